@@ -1,0 +1,59 @@
+"""What the policy can traverse: the capability spec the planner's traversability check uses.
+
+The trainer's ``eval-policy`` measures it and writes ``models/capability.json``; until that file exists the
+spec below is a PROVISIONAL guess (``provisional=True``), labelled so wherever it is reported.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+from typing import Any
+
+from pydantic import BaseModel, ConfigDict, Field
+
+#: Repository root (three levels above this file: shared/s3d_shared/capability.py).
+REPO_ROOT = Path(__file__).resolve().parents[2]
+
+
+def models_dir() -> Path:
+    """The models/ folder: ``$S3D_MODELS_DIR`` or ``<repo>/models``."""
+    return Path(os.environ.get("S3D_MODELS_DIR", REPO_ROOT / "models"))
+
+
+class CapabilitySpec(BaseModel):
+    """Traversability limits in metres. An edge is traversable when every obstacle on it is within them."""
+
+    model_config = ConfigDict(extra="ignore", frozen=True)
+
+    max_climb_up_m: float = Field(ge=0.0, description="highest step up onto a block")
+    max_climb_down_m: float = Field(ge=0.0, description="highest step down off a block")
+    max_gap_m: float = Field(ge=0.0, description="widest gap jumped")
+    max_hurdle_m: float = Field(ge=0.0, description="highest hurdle crossed (up and down in one edge)")
+    step_tolerance_m: float = Field(
+        default=0.05, ge=0.0, description="height change treated as flat (the obstacle-avoidance baseline's limit)"
+    )
+    gap_depth_m: float = Field(default=0.15, gt=0.0, description="a drop below the lower end this deep is a gap")
+    provisional: bool = True
+    source: str = "provisional default (no models/capability.json yet)"
+
+
+PROVISIONAL = CapabilitySpec(
+    max_climb_up_m=0.20,
+    max_climb_down_m=0.30,
+    max_gap_m=0.30,
+    max_hurdle_m=0.15,
+    provisional=True,
+)
+
+
+def load_capability(path: str | Path | None = None) -> CapabilitySpec:
+    """The measured spec from ``models/capability.json`` if present, else ``PROVISIONAL``."""
+    p = Path(path) if path is not None else models_dir() / "capability.json"
+    if not p.is_file():
+        return PROVISIONAL
+    obj: dict[str, Any] = json.loads(p.read_text())
+    obj.setdefault("provisional", False)
+    obj.setdefault("source", str(p))
+    return CapabilitySpec.model_validate(obj)
