@@ -53,8 +53,8 @@ Q_STAND = np.array([STAND_LEG[i] for _ in LEGS for i in range(3)])  # rad, (12,)
 STAND_HEIGHT = float(2 * THIGH_LENGTH * np.cos(0.9) + FOOT_RADIUS)  # ≈ 0.288 (legs ⟂ ground, no penetration)
 
 # ---- actuation and timing ----------------------------------------------------------------------------------------
-KP = 30.0  # N·m/rad
-KD = 0.8  # N·m·s/rad
+KP = 35.0  # N·m/rad (35 stands at 0.245 m, pitch -5°; 20 sags to 0.205 m, -10°)
+KD = 1.0  # N·m·s/rad
 ARMATURE = 0.005  # kg·m², reflected rotor inertia (stabilises the joint dynamics)
 SIM_DT = 0.005  # s, physics step
 DECIMATION = 4  # physics steps per control step
