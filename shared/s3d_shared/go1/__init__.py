@@ -8,14 +8,22 @@ Quick use::
 """
 
 from . import constants
-from .model import DEFAULT_OPTIONS, PhysicsOptions, actuator_xml, defaults_xml, keyframe_qpos, options_xml
-from .model import robot_xml, standalone_xml
+from .model import (
+    DEFAULT_OPTIONS,
+    PhysicsOptions,
+    actuator_xml,
+    defaults_xml,
+    keyframe_qpos,
+    options_xml,
+    robot_xml,
+    standalone_xml,
+)
 
 __all__ = [
-    "constants",
     "DEFAULT_OPTIONS",
     "PhysicsOptions",
     "actuator_xml",
+    "constants",
     "defaults_xml",
     "keyframe_qpos",
     "options_xml",

@@ -22,6 +22,7 @@ import numpy as np
 
 from . import constants as C
 
+
 #: Contact / solver settings, chosen by measurement (bench/sim.py; see /tmp/go1_ready.md and the report).
 @dataclass(frozen=True)
 class PhysicsOptions:
