@@ -1,0 +1,123 @@
+"""Go1 state helpers shared by the sim executor and the trainer: fall detection and energy accounting.
+
+All functions are batched over N robots of a ``s3d_shared.scene.Scene`` (numpy arrays, SI units).
+
+Energy (DESIGN.md): per physics step of ``dt`` seconds, ``energy_j += Σ_j |τ_j ω_j| dt`` (mechanical work the 12
+motors do, positive) and ``energy_signed_j += Σ_j τ_j ω_j dt`` (the thesis's Σ τ·ω Δt, negative work counted
+negative). τ is the actuator torque applied during the step and ω the joint velocity at the start of the step
+(both at the same instant). ``EnergyMeter`` does this bookkeeping around ``mj_step``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+
+@dataclass(frozen=True)
+class FallLimits:
+    """A robot has fallen when its trunk box touches the terrain, |roll| or |pitch| exceed the limits, or its trunk
+    origin is less than ``min_height_m`` above the lowest terrain within ``ground_window_m`` of it."""
+
+    max_roll_rad: float = 1.0
+    max_pitch_rad: float = 1.0
+    min_height_m: float = 0.12
+    ground_window_m: float = 0.3
+    trunk_contact: bool = True
+
+
+DEFAULT_FALL = FallLimits()
+
+
+def roll_pitch(quat_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Roll and pitch (rad, ZYX Euler) of quaternions (..., 4) in MuJoCo (w, x, y, z) order."""
+    w, x, y, z = (quat_wxyz[..., i] for i in range(4))
+    roll = np.arctan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = np.arcsin(np.clip(2 * (w * y - z * x), -1.0, 1.0))
+    return roll, pitch
+
+
+def trunk_contacts(scene, d: mujoco.MjData) -> np.ndarray:
+    """(N,) bool: robot's trunk box is in contact with the terrain (``scene``: a ``Scene``)."""
+    out = np.zeros(scene.n_robots, dtype=bool)
+    if d.ncon == 0:
+        return out
+    g = d.contact.geom[: d.ncon]  # (ncon, 2)
+    is_trunk = np.zeros(scene.model.ngeom, dtype=bool)
+    is_trunk[scene.trunk_geom] = True
+    hit = is_trunk[g[:, 0]] | is_trunk[g[:, 1]]
+    if np.any(hit):
+        gg = np.where(is_trunk[g[hit, 0]], g[hit, 0], g[hit, 1])
+        out[scene.geom_robot[gg]] = True
+    return out
+
+
+def local_min_ground(terrain, x: np.ndarray, y: np.ndarray, window_m: float) -> np.ndarray:
+    """Lowest terrain height (m) at the 9 points of a ±``window_m`` square around each (x, y) (0 off the map)."""
+    o = np.array([-window_m, 0.0, window_m])
+    ox, oy = np.meshgrid(o, o)
+    hx = np.asarray(x, dtype=np.float64)[:, None] + ox.ravel()[None]
+    hy = np.asarray(y, dtype=np.float64)[:, None] + oy.ravel()[None]
+    return terrain.height_at(hx, hy, outside=0.0).min(axis=1).astype(np.float64)
+
+
+def fallen(scene, d: mujoco.MjData, limits: FallLimits = DEFAULT_FALL) -> tuple[np.ndarray, list[str]]:
+    """(N,) bool fallen, and per robot the reason (``""``, ``"trunk_contact"``, ``"roll"``, ``"pitch"``, ``"height"``)."""
+    q = d.qpos[scene.qpos_idx]
+    roll, pitch = roll_pitch(q[:, 3:7])
+    ground = local_min_ground(scene.terrain, q[:, 0], q[:, 1], limits.ground_window_m)
+    checks = [
+        ("trunk_contact", trunk_contacts(scene, d) if limits.trunk_contact else np.zeros(scene.n_robots, bool)),
+        ("roll", np.abs(roll) > limits.max_roll_rad),
+        ("pitch", np.abs(pitch) > limits.max_pitch_rad),
+        ("height", q[:, 2] - ground < limits.min_height_m),
+    ]
+    fell = np.zeros(scene.n_robots, dtype=bool)
+    reasons = [""] * scene.n_robots
+    for name, mask in checks:
+        for i in np.flatnonzero(mask & ~fell):
+            reasons[i] = name
+        fell |= mask
+    return fell, reasons
+
+
+def energy_increment(tau: np.ndarray, omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Energy of one step: (Σ|τ·ω|·dt, Σ τ·ω·dt) in J, each (N,), for ``tau``, ``omega`` (N, 12) N·m, rad/s."""
+    p = np.asarray(tau, dtype=np.float64) * np.asarray(omega, dtype=np.float64)
+    return np.abs(p).sum(axis=-1) * dt, p.sum(axis=-1) * dt
+
+
+class EnergyMeter:
+    """Steps a scene and accumulates per-robot energy.
+
+    ``meter.step(d, nstep)`` runs ``nstep`` ``mj_step`` calls and adds each step's Σ|τω|dt and Στωdt to
+    ``energy_j`` and ``energy_signed_j`` (both (N,) J); ``reset(mask)`` zeroes robots in ``mask``.
+    """
+
+    def __init__(self, scene) -> None:
+        self.scene = scene
+        self.dt = float(scene.model.opt.timestep)
+        self.energy_j = np.zeros(scene.n_robots)
+        self.energy_signed_j = np.zeros(scene.n_robots)
+        self._dof = scene.qvel_idx[:, 6:]
+        self._act = scene.ctrl_idx
+
+    def reset(self, mask: np.ndarray | None = None) -> None:
+        """Zero the accumulators of robots in ``mask`` (N,) bool (all when None)."""
+        m = slice(None) if mask is None else mask
+        self.energy_j[m] = 0.0
+        self.energy_signed_j[m] = 0.0
+
+    def step(self, d: mujoco.MjData, nstep: int = 1, active: np.ndarray | None = None) -> None:
+        """Advance ``nstep`` physics steps; only robots in ``active`` (N,) bool (all when None) accumulate."""
+        m = self.scene.model
+        for _ in range(nstep):
+            omega = d.qvel[self._dof]
+            mujoco.mj_step(m, d)
+            e_abs, e_sig = energy_increment(d.actuator_force[self._act], omega, self.dt)
+            if active is not None:
+                e_abs, e_sig = e_abs * active, e_sig * active
+            self.energy_j += e_abs
+            self.energy_signed_j += e_sig
