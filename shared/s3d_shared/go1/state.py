@@ -4,8 +4,11 @@ All functions are batched over N robots of a ``s3d_shared.scene.Scene`` (numpy a
 
 Energy (DESIGN.md): per physics step of ``dt`` seconds, ``energy_j += Σ_j |τ_j ω_j| dt`` (mechanical work the 12
 motors do, positive) and ``energy_signed_j += Σ_j τ_j ω_j dt`` (the thesis's Σ τ·ω Δt, negative work counted
-negative). τ is the actuator torque applied during the step and ω the joint velocity at the start of the step
-(both at the same instant). ``EnergyMeter`` does this bookkeeping around ``mj_step``.
+negative). τ is the torque the actuator really applied during the step and ω the mean of the joint velocities at the start
+and end of the step (trapezoid rule). With the implicit(fast) integrator MuJoCo applies the PD damping at the END
+velocity, so the applied torque is ``actuator_force − kv·(ω₁ − ω₀)`` (unless the force is saturated at its limit).
+With both corrections the signed sum equals the kinetic-energy change to ~1 % (tests/shared/test_go1.py); the naive
+``actuator_force · ω₀`` is off by >100 % when targets jump. ``EnergyMeter`` does this around ``mj_step``.
 """
 
 from __future__ import annotations
@@ -103,6 +106,10 @@ class EnergyMeter:
         self.energy_signed_j = np.zeros(scene.n_robots)
         self._dof = scene.qvel_idx[:, 6:]
         self._act = scene.ctrl_idx
+        m = scene.model
+        implicit = m.opt.integrator in (mujoco.mjtIntegrator.mjINT_IMPLICIT, mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
+        self._kv = -m.actuator_biasprm[self._act, 2] if implicit else np.zeros(self._act.shape)  # (N, 12)
+        self._fmax = m.actuator_forcerange[self._act, 1]  # (N, 12) N·m
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Zero the accumulators of robots in ``mask`` (N,) bool (all when None)."""
@@ -114,9 +121,12 @@ class EnergyMeter:
         """Advance ``nstep`` physics steps; only robots in ``active`` (N,) bool (all when None) accumulate."""
         m = self.scene.model
         for _ in range(nstep):
-            omega = d.qvel[self._dof]
+            omega0 = d.qvel[self._dof]
             mujoco.mj_step(m, d)
-            e_abs, e_sig = energy_increment(d.actuator_force[self._act], omega, self.dt)
+            omega1 = d.qvel[self._dof]
+            tau = d.actuator_force[self._act]
+            tau = np.where(np.abs(tau) >= self._fmax - 1e-9, tau, tau - self._kv * (omega1 - omega0))
+            e_abs, e_sig = energy_increment(tau, 0.5 * (omega0 + omega1), self.dt)
             if active is not None:
                 e_abs, e_sig = e_abs * active, e_sig * active
             self.energy_j += e_abs
