@@ -37,9 +37,10 @@ NV_ROBOT = 18  # free joint 6 + 12 hinges
 MAX_BOXES = 1500
 
 
-def robot_prefix(i: int) -> str:
-    """Name prefix of robot ``i`` in a scene: ``"r{i}/"``."""
-    return f"r{i}/"
+def robot_prefix(i: int, n_robots: int = 2) -> str:
+    """Name prefix of robot ``i`` in a scene of ``n_robots``: ``"r{i}/"``, or ``""`` when the scene has one robot
+    (then names are exactly those of ``s3d_shared.go1.model``: ``trunk``, ``FL_foot``, ``FL_hip_joint``, ...)."""
+    return "" if n_robots == 1 else f"r{i}/"
 
 
 def terrain_rectangles(heights: np.ndarray, quantum_m: float = 1e-3) -> list[tuple[int, int, int, int, float]]:
@@ -201,9 +202,9 @@ def scene_xml(
     spawn = np.asarray(spawn, dtype=np.float64).reshape(n_robots, 2)
     gz = terrain.height_at(spawn[:, 0], spawn[:, 1], outside=0.0)
     robots = "".join(
-        robot_xml(robot_prefix(i), (spawn[i, 0], spawn[i, 1], float(gz[i]) + C.STAND_HEIGHT)) for i in range(n_robots)
+        robot_xml(robot_prefix(i, n_robots), (spawn[i, 0], spawn[i, 1], float(gz[i]) + C.STAND_HEIGHT)) for i in range(n_robots)
     )
-    acts = "\n".join(actuator_xml(robot_prefix(i)) for i in range(n_robots))
+    acts = "\n".join(actuator_xml(robot_prefix(i, n_robots)) for i in range(n_robots))
     key_q = " ".join(
         f"{spawn[i, 0]:.6g} {spawn[i, 1]:.6g} {float(gz[i]) + C.STAND_HEIGHT:.6g} 1 0 0 0 "
         + " ".join(f"{v:.6g}" for v in C.Q_STAND)
@@ -241,11 +242,15 @@ def build_scene(
     border_m: float = 3.0,
     max_boxes: int = MAX_BOXES,
 ) -> Scene:
-    """Compile ``terrain`` with ``n_robots`` Go1s (names prefixed ``r{i}/``) into a ``Scene``.
+    """Compile ``terrain`` with ``n_robots`` Go1s into a ``Scene``.
+
+    To add sensors etc.: ``xml, mode, n = scene_xml(...)``; ``spec = mujoco.MjSpec.from_string(xml)``; edit;
+    ``finish_scene(spec.compile(), terrain, n_robots, mode, n)``.
 
     Args:
         terrain: the map (heights in m, row 0 = top).
-        n_robots: robots in the model (they do not collide with each other).
+        n_robots: robots in the model (they do not collide with each other); names are prefixed ``r{i}/`` when
+            there are several, unprefixed when there is one.
         mode: ``"auto"``, ``"boxes"`` or ``"hfield"`` (module docstring).
         options: physics options (``s3d_shared.go1.DEFAULT_OPTIONS``).
         collision: ``"legs"`` (trunk, thighs, calves, feet) or ``"feet"`` (trunk + feet).
@@ -255,10 +260,29 @@ def build_scene(
     """
     xml, used_mode, n_tg = scene_xml(terrain, n_robots, mode, options, collision, spawn, border_m, max_boxes)
     m = mujoco.MjModel.from_xml_string(xml)
-    if used_mode == "hfield":
-        h = terrain.heights.astype(np.float64)[::-1]  # MuJoCo row 0 = lowest y
-        zmin, zmax = float(h.min()), float(h.max())
-        m.hfield_data[:] = ((h - zmin) / max(zmax - zmin, 1e-9)).ravel() if zmax > zmin else 0.0
+    return finish_scene(m, terrain, n_robots, used_mode, n_tg, options)
+
+
+def set_hfield_data(m: mujoco.MjModel, terrain: TerrainMap) -> None:
+    """Fill the ``terrain`` hfield of a model compiled from ``scene_xml(mode="hfield")`` (rows flipped: MuJoCo's
+    row 0 is the lowest y). Needed after every compile of such XML (also via ``mujoco.MjSpec``)."""
+    h = terrain.heights.astype(np.float64)[::-1]
+    zmin, zmax = float(h.min()), float(h.max())
+    m.hfield_data[:] = ((h - zmin) / (zmax - zmin)).ravel() if zmax > zmin else 0.0
+
+
+def finish_scene(
+    m: mujoco.MjModel,
+    terrain: TerrainMap,
+    n_robots: int,
+    terrain_mode: str,
+    n_terrain_geoms: int = 0,
+    options: PhysicsOptions = DEFAULT_OPTIONS,
+) -> Scene:
+    """Wrap a model compiled from ``scene_xml`` (possibly edited through ``mujoco.MjSpec``, e.g. to add sensors)
+    into a ``Scene``: fills the hfield when there is one and builds the index arrays."""
+    if terrain_mode == "hfield":
+        set_hfield_data(m, terrain)
     qpos_idx = np.zeros((n_robots, NQ_ROBOT), dtype=np.int64)
     qvel_idx = np.zeros((n_robots, NV_ROBOT), dtype=np.int64)
     ctrl_idx = np.zeros((n_robots, 12), dtype=np.int64)
@@ -267,7 +291,7 @@ def build_scene(
     foot_geom = np.zeros((n_robots, 4), dtype=np.int64)
     geom_robot = np.full(m.ngeom, -1, dtype=np.int64)
     for i in range(n_robots):
-        p = robot_prefix(i)
+        p = robot_prefix(i, n_robots)
         root = m.joint(f"{p}root")
         qpos_idx[i, :7] = root.qposadr[0] + np.arange(7)
         qvel_idx[i, :6] = root.dofadr[0] + np.arange(6)
@@ -279,10 +303,8 @@ def build_scene(
         trunk_body[i] = m.body(f"{p}trunk").id
         trunk_geom[i] = m.geom(f"{p}trunk_col").id
         foot_geom[i] = [m.geom(f"{p}{f}").id for f in C.FOOT_NAMES]
-    # geom → robot via the root body of each geom's body
-    root_of_body = m.body_rootid
     body_to_robot = {int(b): i for i, b in enumerate(trunk_body)}
     for g in range(m.ngeom):
-        geom_robot[g] = body_to_robot.get(int(root_of_body[m.geom_bodyid[g]]), -1)
-    return Scene(m, terrain, n_robots, used_mode, n_tg, qpos_idx, qvel_idx, ctrl_idx, trunk_body, trunk_geom,
-                 foot_geom, geom_robot, options)
+        geom_robot[g] = body_to_robot.get(int(m.body_rootid[m.geom_bodyid[g]]), -1)
+    return Scene(m, terrain, n_robots, terrain_mode, n_terrain_geoms, qpos_idx, qvel_idx, ctrl_idx, trunk_body,
+                 trunk_geom, foot_geom, geom_robot, options)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from s3d_shared import maps
 from s3d_shared.go1 import constants as C
-from s3d_shared.scene import build_scene, terrain_rectangles
+from s3d_shared.scene import build_scene, finish_scene, scene_xml, terrain_rectangles
 from s3d_shared.terrain import TerrainMap
 
 
@@ -96,3 +96,24 @@ def test_index_arrays_address_each_robot():
         assert sc.geom_robot[sc.trunk_geom[i]] == i
     assert len(set(sc.qpos_idx.ravel().tolist())) == 4 * 19
     assert sc.geom_robot[m.geom("border_0").id] == -1
+
+
+def test_single_robot_scene_has_plain_names_and_free_joint_first():
+    sc = build_scene(maps.flat(4, 4), 1)
+    m = sc.model
+    assert m.joint(0).name == "root" and sc.qpos_idx[0].tolist() == list(range(19))
+    assert m.geom("FL_foot").id == sc.foot_geom[0, 0] and m.body("trunk").id == sc.trunk_body[0]
+    assert [m.actuator(i).name for i in range(12)] == list(C.JOINT_NAMES)
+
+
+def test_spec_edit_then_finish_scene():
+    t = _asymmetric_map()
+    xml, mode, n = scene_xml(t, 1, mode="hfield")
+    spec = mujoco.MjSpec.from_string(xml)
+    spec.add_sensor(type=mujoco.mjtSensor.mjSENS_FRAMEPOS, objtype=mujoco.mjtObj.mjOBJ_GEOM, objname="FL_foot")
+    sc = finish_scene(spec.compile(), t, 1, mode, n)
+    assert sc.model.nsensor == 1
+    assert sc.model.hfield_data.max() == pytest.approx(1.0)
+    r = sc.model.hfield_nrow[0]
+    # MuJoCo hfield row 0 = lowest y = our last row (which holds the pit at rows 30..34 → flipped rows 5..9)
+    assert sc.model.hfield_data.reshape(r, -1)[5:10, 40:55].max() == pytest.approx(0.0)
