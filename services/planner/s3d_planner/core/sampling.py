@@ -1,0 +1,121 @@
+"""PRM sampling in 2-D (thesis 3.2.3 step 1, 4.0.2): free-space rules and seeded samples.
+
+Free space for waypoints: not on a wall (higher than the spec lets the robot climb from the floor), not in a
+gap (deeper than the spec's gap depth below the floor), and at least ``EDGE_CLEARANCE_M`` from any obstacle
+edge (a height step larger than the step tolerance). The floor is the map's median height.
+Extra samples are placed on both sides of the edges of traversable obstacles so that crossings exist.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from s3d_shared.capability import CapabilitySpec
+from s3d_shared.terrain import TerrainMap
+
+EDGE_CLEARANCE_M = 0.3
+#: Distance from an obstacle edge at which the crossing samples are placed (m).
+CROSSING_OFFSET_M = 0.4
+
+
+def occupancy(terrain: TerrainMap, cap: CapabilitySpec) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) bool masks: (walls or gaps, obstacle-edge cells)."""
+    h = terrain.heights
+    floor = float(np.median(h))
+    occupied = (h - floor > cap.max_climb_up_m) | (h - floor < -cap.gap_depth_m)
+    pad = np.pad(h, 1, mode="edge")
+    rows, cols = h.shape
+    hi = np.full_like(h, -np.inf)
+    lo = np.full_like(h, np.inf)
+    for dr in (0, 1, 2):
+        for dc in (0, 1, 2):
+            win = pad[dr:dr + rows, dc:dc + cols]
+            hi = np.maximum(hi, win)
+            lo = np.minimum(lo, win)
+    edges = (hi - lo) > cap.step_tolerance_m
+    return occupied, edges
+
+
+def dilate(mask: np.ndarray, radius_cells: int) -> np.ndarray:
+    """Binary dilation of ``mask`` by a disc of ``radius_cells``."""
+    rows, cols = mask.shape
+    r = radius_cells
+    pad = np.pad(mask, r, mode="constant", constant_values=False)
+    out = np.zeros_like(mask)
+    for dr in range(-r, r + 1):
+        for dc in range(-r, r + 1):
+            if dr * dr + dc * dc <= r * r:
+                out |= pad[r + dr:r + dr + rows, r + dc:r + dc + cols]
+    return out
+
+
+def free_mask(terrain: TerrainMap, cap: CapabilitySpec, clearance_m: float = EDGE_CLEARANCE_M) -> np.ndarray:
+    """(H, W) bool: cells where a waypoint may be sampled."""
+    occupied, edges = occupancy(terrain, cap)
+    near = dilate(edges, int(np.ceil(clearance_m / terrain.resolution)))
+    return ~(occupied | near)
+
+
+def in_mask(terrain: TerrainMap, mask: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Look up a cell mask at world points; False off the map."""
+    r, c = terrain.world_to_cell(x, y)
+    rows, cols = mask.shape
+    ok = (r >= 0) & (r < rows) & (c >= 0) & (c < cols)
+    out = np.zeros(np.shape(r), bool)
+    out[ok] = mask[r[ok], c[ok]]
+    return out
+
+
+def sample_nodes(terrain: TerrainMap, cap: CapabilitySpec, n: int, seed: int,
+                 crossing_fraction: float = 0.2) -> tuple[np.ndarray, int]:
+    """``n`` uniform free-space samples plus crossing samples: ((M, 2) world xy, number of crossing samples).
+
+    Reproducible for a given seed. Uniform samples are drawn until ``n`` are free (bounded attempts).
+    """
+    rng = np.random.default_rng(seed)
+    free = free_mask(terrain, cap)
+    x0, x1, y0, y1 = terrain.extent
+    pts: list[np.ndarray] = []
+    have = 0
+    for _ in range(50):
+        if have >= n:
+            break
+        k = max(64, int((n - have) * 1.5 / max(free.mean(), 0.05)))
+        cand = np.stack([rng.uniform(x0, x1, k), rng.uniform(y0, y1, k)], axis=1)
+        cand = cand[in_mask(terrain, free, cand[:, 0], cand[:, 1])][: n - have]
+        pts.append(cand)
+        have += len(cand)
+    uniform = np.concatenate(pts) if pts else np.zeros((0, 2))
+    crossing = _crossing_samples(terrain, cap, free, rng, int(round(crossing_fraction * n)))
+    return np.concatenate([uniform, crossing]), len(crossing)
+
+
+def _crossing_samples(terrain: TerrainMap, cap: CapabilitySpec, free: np.ndarray, rng: np.random.Generator,
+                      k: int) -> np.ndarray:
+    """Pairs of points ``CROSSING_OFFSET_M`` either side of edge cells of traversable obstacles (kept if free)."""
+    if k <= 0:
+        return np.zeros((0, 2))
+    h = terrain.heights
+    _, edges = occupancy(terrain, cap)
+    gy, gx = np.gradient(h.astype(np.float64))  # along rows (down = -y) and columns (+x)
+    rr, cc = np.nonzero(edges)
+    if len(rr) == 0:
+        return np.zeros((0, 2))
+    pick = rng.choice(len(rr), size=min(len(rr), 4 * k), replace=len(rr) < 4 * k)
+    rr, cc = rr[pick], cc[pick]
+    nx, ny = gx[rr, cc], -gy[rr, cc]
+    norm = np.hypot(nx, ny)
+    keep = norm > 1e-9
+    rr, cc, nx, ny, norm = rr[keep], cc[keep], nx[keep], ny[keep], norm[keep]
+    nx, ny = nx / norm, ny / norm
+    ex, ey = terrain.cell_centre(rr, cc)
+    out = []
+    for sgn in (1.0, -1.0):
+        px = ex + sgn * CROSSING_OFFSET_M * nx
+        py = ey + sgn * CROSSING_OFFSET_M * ny
+        out.append(np.stack([px, py], axis=1))
+    both = np.concatenate(out)
+    both = both[in_mask(terrain, free, both[:, 0], both[:, 1])]
+    if len(both) > k:
+        both = both[rng.choice(len(both), size=k, replace=False)]
+    return both

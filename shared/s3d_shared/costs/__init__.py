@@ -1,0 +1,1 @@
+"""Edge-cost models behind one batched interface (see ``base.CostModel``): analytical fits and learned predictors."""

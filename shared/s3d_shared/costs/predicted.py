@@ -1,0 +1,233 @@
+"""Learned edge costs (thesis 3.2.2, Fig 3.7): a CNN on the local patch + an MLP on the edge features.
+
+One ``CostNet`` per output (energy, time, success). The regression outputs carry the lower bound in their form:
+``energy_j = lb_per_m · Δd + scale · softplus(raw)`` (same for time), so ``energy_j ≥ lb_per_m · Δd`` for any
+input; success is a classifier, ``p = σ(raw)``, so ``−log p ≥ 0``.
+
+Artifacts (``models/predictors/``): ``predictors.json`` (schema ``s3d.predictors/1``: architecture, input
+normalisation, per-output lower bound, scale, metrics, provenance) and one ``{output}.pt`` state dict per output,
+loaded with ``torch.load(weights_only=True)``.
+
+The planner uses a factored form that is exact: the first head layer splits into a patch part (computed once per
+patch, ``encode``) and a feature part (computed per transition, ``transition_costs``), evaluated in numpy.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from s3d_shared.capability import models_dir
+from s3d_shared.costs.base import EdgeCosts
+from s3d_shared.patch import COLS, ROWS
+
+SCHEMA = "s3d.predictors/1"
+OUTPUTS = ("energy_j", "time_s", "success_p")
+EMBED = 64
+FEAT_HIDDEN = 32
+HEAD_HIDDEN = 64
+
+
+class CostNet(nn.Module):
+    """CNN(patch (B, ROWS, COLS)) ⊕ MLP(features (B, 4)) → FC → raw output (B,)."""
+
+    def __init__(self, channels: tuple[int, int, int] = (8, 16, 16)) -> None:
+        super().__init__()
+        c1, c2, c3 = channels
+        self.cnn = nn.Sequential(
+            nn.Conv2d(1, c1, 5, stride=2, padding=2), nn.ReLU(),
+            nn.Conv2d(c1, c2, 3, stride=2, padding=1), nn.ReLU(),
+            nn.Conv2d(c2, c3, 3, stride=2, padding=1), nn.ReLU(),
+            nn.Flatten(),
+        )
+        with torch.no_grad():
+            flat = self.cnn(torch.zeros(1, 1, ROWS, COLS)).shape[1]
+        self.patch_fc = nn.Linear(flat, EMBED)
+        self.feat_fc = nn.Linear(4, FEAT_HIDDEN)
+        self.head1 = nn.Linear(EMBED + FEAT_HIDDEN, HEAD_HIDDEN)
+        self.head2 = nn.Linear(HEAD_HIDDEN, HEAD_HIDDEN)
+        self.out = nn.Linear(HEAD_HIDDEN, 1)
+
+    def embed(self, patches: torch.Tensor) -> torch.Tensor:
+        """(B, ROWS, COLS) normalised patches → (B, EMBED)."""
+        return torch.relu(self.patch_fc(self.cnn(patches.unsqueeze(1))))
+
+    def forward(self, patches: torch.Tensor, features: torch.Tensor) -> torch.Tensor:
+        """Normalised patches (B, ROWS, COLS) and features (B, 4) → raw (B,)."""
+        e = self.embed(patches)
+        f = torch.relu(self.feat_fc(features))
+        h = torch.relu(self.head1(torch.cat([e, f], dim=1)))
+        h = torch.relu(self.head2(h))
+        return self.out(h).squeeze(1)
+
+
+def _softplus(x: np.ndarray) -> np.ndarray:
+    return np.logaddexp(0.0, x)
+
+
+def _sigmoid(x: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * x))
+
+
+class _NumpyHead:
+    """The per-transition part of one CostNet, in numpy (float32)."""
+
+    def __init__(self, net: CostNet) -> None:
+        sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in net.state_dict().items()}
+        self.wp = sd["head1.weight"][:, :EMBED].T.copy()  # (EMBED, H)
+        self.wf = sd["head1.weight"][:, EMBED:].T.copy()  # (FEAT_HIDDEN, H)
+        self.b1 = sd["head1.bias"]
+        self.wfeat = sd["feat_fc.weight"].T.copy()
+        self.bfeat = sd["feat_fc.bias"]
+        self.w2 = sd["head2.weight"].T.copy()
+        self.b2 = sd["head2.bias"]
+        self.w3 = sd["out.weight"].T.copy()[:, 0]
+        self.b3 = float(sd["out.bias"][0])
+
+    def raw(self, ctx: np.ndarray, feats: np.ndarray) -> np.ndarray:
+        f = np.maximum(feats @ self.wfeat + self.bfeat, 0.0)
+        h = np.maximum(ctx + f @ self.wf, 0.0)
+        h = np.maximum(h @ self.w2 + self.b2, 0.0)
+        return h @ self.w3 + self.b3
+
+
+class PredictedCostModel:
+    """The three CostNets with their normalisation; see the module docstring."""
+
+    needs_patches = True
+
+    def __init__(self, config: dict[str, Any], nets: dict[str, CostNet]) -> None:
+        if config.get("schema") != SCHEMA:
+            raise ValueError(f"not a predictor config (schema {config.get('schema')!r}, expected {SCHEMA})")
+        self.config = config
+        self.name = "predicted"
+        self.nets = {k: nets[k].eval() for k in OUTPUTS}
+        self.patch_scale = float(config["patch_scale_m"])
+        self.feat_mean = np.asarray(config["feature_mean"], np.float32)
+        self.feat_std = np.asarray(config["feature_std"], np.float32)
+        outs = config["outputs"]
+        self.lb = {k: float(outs[k].get("lb_per_m", 0.0)) for k in OUTPUTS}
+        self.scale = {k: float(outs[k].get("scale", 1.0)) for k in OUTPUTS}
+        self.lb_energy_per_m = self.lb["energy_j"]
+        self.lb_time_per_m = self.lb["time_s"]
+        self._heads = {k: _NumpyHead(n) for k, n in self.nets.items()}
+
+    # ---- artifacts -----------------------------------------------------------------------------------------
+    @classmethod
+    def load(cls, directory: str | Path | None = None) -> PredictedCostModel:
+        """From ``models/predictors/`` (default), else a randomly initialised PROVISIONAL model."""
+        d = Path(directory) if directory is not None else models_dir() / "predictors"
+        cfg_path = d / "predictors.json"
+        if not cfg_path.is_file():
+            return random_provisional()
+        config = json.loads(cfg_path.read_text())
+        nets = {}
+        for k in OUTPUTS:
+            net = CostNet(tuple(config["arch"]["channels"]))
+            state = torch.load(d / config["outputs"][k]["file"], map_location="cpu", weights_only=True)
+            net.load_state_dict(state)
+            nets[k] = net
+        return cls(config, nets)
+
+    def save(self, directory: str | Path) -> None:
+        d = Path(directory)
+        d.mkdir(parents=True, exist_ok=True)
+        for k, net in self.nets.items():
+            torch.save(net.state_dict(), d / self.config["outputs"][k]["file"])
+        (d / "predictors.json").write_text(json.dumps(self.config, indent=2))
+
+    # ---- factored interface used by the planner ----------------------------------------------------------------
+    def normalise_features(self, features: np.ndarray) -> np.ndarray:
+        return ((features - self.feat_mean) / self.feat_std).astype(np.float32)
+
+    @torch.no_grad()
+    def encode(self, patches: np.ndarray, batch: int = 4096) -> np.ndarray:
+        """Per-patch context (N, 3·HEAD_HIDDEN) float32: each net's patch part of its first head layer."""
+        out = np.empty((len(patches), len(OUTPUTS) * HEAD_HIDDEN), np.float32)
+        for lo in range(0, len(patches), batch):
+            p = torch.from_numpy(np.ascontiguousarray(patches[lo:lo + batch], np.float32) / self.patch_scale)
+            for i, k in enumerate(OUTPUTS):
+                e = self.nets[k].embed(p).numpy()
+                h = self._heads[k]
+                out[lo:lo + batch, i * HEAD_HIDDEN:(i + 1) * HEAD_HIDDEN] = e @ h.wp + h.b1
+        return out
+
+    def transition_costs(self, ctx: np.ndarray, features: np.ndarray, obstacles: np.ndarray | None = None,
+                         which: tuple[str, ...] = OUTPUTS) -> dict[str, np.ndarray]:
+        """Requested outputs for N transitions from their patch context rows ``ctx`` (N, 3·HEAD_HIDDEN)."""
+        fn = self.normalise_features(features)
+        d = features[:, 0].astype(np.float64)
+        out: dict[str, np.ndarray] = {}
+        for i, k in enumerate(OUTPUTS):
+            if k not in which:
+                continue
+            raw = self._heads[k].raw(ctx[:, i * HEAD_HIDDEN:(i + 1) * HEAD_HIDDEN], fn).astype(np.float64)
+            if k == "success_p":
+                out[k] = np.clip(_sigmoid(raw), 1e-12, 1.0)
+            else:
+                out[k] = self.lb[k] * d + self.scale[k] * _softplus(raw)
+        return out
+
+    @torch.no_grad()
+    def forward_reference(self, patches: np.ndarray, features: np.ndarray) -> dict[str, np.ndarray]:
+        """The plain torch forward pass (the exact reference the factored form is tested against)."""
+        p = torch.from_numpy(np.asarray(patches, np.float32) / self.patch_scale)
+        f = torch.from_numpy(self.normalise_features(features))
+        d = features[:, 0].astype(np.float64)
+        out = {}
+        for k in OUTPUTS:
+            raw = self.nets[k](p, f).numpy().astype(np.float64)
+            out[k] = np.clip(_sigmoid(raw), 1e-12, 1.0) if k == "success_p" else self.lb[k] * d + self.scale[
+                k] * _softplus(raw)
+        return out
+
+    def costs(self, patches: np.ndarray, features: np.ndarray, obstacles: np.ndarray | None = None) -> EdgeCosts:
+        o = self.transition_costs(self.encode(patches), features)
+        return EdgeCosts(o["energy_j"], o["time_s"], o["success_p"])
+
+    def info(self) -> dict[str, Any]:
+        c = self.config
+        return {"name": self.name, "schema": SCHEMA, "provisional": bool(c.get("provisional", False)),
+                "source": c.get("source"), "policy": c.get("policy"),
+                "lb_energy_per_m": self.lb_energy_per_m, "lb_time_per_m": self.lb_time_per_m,
+                "metrics": {k: c["outputs"][k].get("metrics", {}) for k in OUTPUTS}}
+
+
+def default_config(provisional: bool, source: str, lb_energy_per_m: float, lb_time_per_m: float,
+                   energy_scale: float, time_scale: float) -> dict[str, Any]:
+    """A predictor config with the standard architecture and feature normalisation for Δd ∈ [0.5, 2.5], |δ| ≤ 2π/3."""
+    return {
+        "schema": SCHEMA,
+        "provisional": provisional,
+        "source": source,
+        "policy": None,
+        "arch": {"channels": [8, 16, 16], "embed": EMBED, "feat_hidden": FEAT_HIDDEN, "head_hidden": HEAD_HIDDEN,
+                 "patch": [ROWS, COLS]},
+        "patch_scale_m": 0.5,
+        "feature_mean": [1.5, 0.0, 0.0, 0.5],
+        "feature_std": [0.6, 1.2, 0.7, 0.5],
+        "outputs": {
+            "energy_j": {"file": "energy.pt", "lb_per_m": lb_energy_per_m, "scale": energy_scale, "metrics": {}},
+            "time_s": {"file": "time.pt", "lb_per_m": lb_time_per_m, "scale": time_scale, "metrics": {}},
+            "success_p": {"file": "success.pt", "metrics": {}},
+        },
+    }
+
+
+def random_provisional(seed: int = 0) -> PredictedCostModel:
+    """A RANDOMLY INITIALISED predictor (not trained) so the code path is real and measured until the trainer's.
+
+    Its lower bounds match the provisional analytical model's (60 J/m, 2 s/m); the success net's output bias is
+    set to +3 (p ≈ 0.95) so that random weights do not prune the roadmap.
+    """
+    torch.manual_seed(seed)
+    nets = {k: CostNet() for k in OUTPUTS}
+    with torch.no_grad():
+        nets["success_p"].out.bias.fill_(3.0)
+    cfg = default_config(True, "randomly initialised, untrained (provisional)", 60.0, 2.0, 20.0, 0.5)
+    return PredictedCostModel(cfg, nets)
