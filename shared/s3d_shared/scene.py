@@ -17,6 +17,7 @@ Around the map a 0 m floor extends ``border_m`` (matching ``TerrainMap.height_at
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import mujoco
 import numpy as np
@@ -104,6 +105,27 @@ def _border_xml(t: TerrainMap, border_m: float, base_z: float) -> str:
     )
 
 
+@lru_cache(maxsize=1)
+def settled_stand() -> tuple[float, np.ndarray, np.ndarray]:
+    """The zero-action standing equilibrium on flat ground: (trunk height above ground m, trunk quaternion (w,x,y,z)
+    at yaw 0, joint angles (12,) rad), found once by simulating 3 s from the nominal pose. ``Scene.place`` spawns
+    robots in it so that trials start at rest instead of sagging onto their feet."""
+    from s3d_shared.go1.model import standalone_xml
+
+    m = mujoco.MjModel.from_xml_string(standalone_xml())
+    d = mujoco.MjData(m)
+    d.qpos[:] = np.concatenate([[0.0, 0.0, C.STAND_HEIGHT, 1.0, 0.0, 0.0, 0.0], C.Q_STAND])
+    d.ctrl[:] = C.Q_STAND
+    for _ in range(int(3.0 / m.opt.timestep)):
+        mujoco.mj_step(m, d)
+    w, x, y, z = d.qpos[3:7]
+    yaw = np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    unyaw = np.array([np.cos(-yaw / 2), 0.0, 0.0, np.sin(-yaw / 2)])
+    quat = np.zeros(4)
+    mujoco.mju_mulQuat(quat, unyaw, d.qpos[3:7].copy())
+    return float(d.qpos[2]) + 0.001, quat, d.qpos[7:19].copy()
+
+
 @dataclass
 class Scene:
     """A compiled scene and where each robot lives in it (all index arrays are numpy int arrays).
@@ -138,9 +160,13 @@ class Scene:
         """Terrain height (m) under world points (0 outside the map)."""
         return self.terrain.height_at(x, y, outside=0.0).astype(np.float64)
 
-    def place(self, d: mujoco.MjData, robots: np.ndarray | list[int], x, y, yaw, z_clear: float = 0.0) -> None:
-        """Put robots (indices) standing at (x, y, yaw) arrays, trunk at ground + STAND_HEIGHT + z_clear, at rest,
-        with their position targets at Q_STAND. Call ``mujoco.mj_forward`` afterwards if you read derived data."""
+    def place(
+        self, d: mujoco.MjData, robots: np.ndarray | list[int], x, y, yaw, z_clear: float = 0.0, settled: bool = True
+    ) -> None:
+        """Put robots (indices) standing at (x, y, yaw) arrays, at rest, position targets at Q_STAND, on the highest
+        terrain under their footprint. ``settled``: in the zero-action equilibrium (``settled_stand``), else in the
+        nominal pose with the trunk at STAND_HEIGHT (+ ``z_clear``). Call ``mujoco.mj_forward`` before reading
+        derived quantities."""
         robots = np.atleast_1d(np.asarray(robots, dtype=np.int64))
         x, y, yaw = (np.broadcast_to(np.asarray(v, dtype=np.float64), robots.shape) for v in (x, y, yaw))
         # stand on the highest cell under the footprint so that feet never start inside a block
@@ -150,9 +176,16 @@ class Scene:
         fy = y[:, None] + s * foot[None, :, 0] + c * foot[None, :, 1]
         gz = np.maximum(self.ground_height(x, y), self.ground_height(fx, fy).max(axis=1))
         q = np.zeros((robots.size, NQ_ROBOT))
-        q[:, 0], q[:, 1], q[:, 2] = x, y, gz + C.STAND_HEIGHT + z_clear
-        q[:, 3], q[:, 6] = np.cos(yaw / 2), np.sin(yaw / 2)
-        q[:, 7:] = C.Q_STAND
+        yq = np.stack([np.cos(yaw / 2), 0 * yaw, 0 * yaw, np.sin(yaw / 2)], axis=1)
+        if settled:
+            hz, q0, joints = settled_stand()
+            for i in range(robots.size):
+                mujoco.mju_mulQuat(q[i, 3:7], yq[i], q0)
+        else:
+            hz, joints = C.STAND_HEIGHT, C.Q_STAND
+            q[:, 3:7] = yq
+        q[:, 0], q[:, 1], q[:, 2] = x, y, gz + hz + z_clear
+        q[:, 7:] = joints
         d.qpos[self.qpos_idx[robots]] = q
         d.qvel[self.qvel_idx[robots]] = 0.0
         d.ctrl[self.ctrl_idx[robots]] = C.Q_STAND
