@@ -12,7 +12,6 @@ from typing import Any
 
 import numpy as np
 
-from s3d_shared.geometry import to_world
 from s3d_shared.terrain import TerrainMap
 
 ROBOT_LENGTH_M = 0.688
@@ -35,21 +34,30 @@ def in_patch(forward: Any, left: Any) -> np.ndarray:
     return (f >= -BACK_M) & (f < LENGTH_M - BACK_M) & (np.abs(lft) < WIDTH_M / 2)
 
 
-def extract_patches(terrain: TerrainMap, x: Any, y: Any, heading: Any, outside: float | None = None) -> np.ndarray:
+def extract_patches(terrain: TerrainMap, x: Any, y: Any, heading: Any) -> np.ndarray:
     """Patches for robots at world (x, y) facing ``heading`` (arrays of N): float32 (N, ROWS, COLS).
 
-    Heights are relative to the map height under each robot; off-map points read ``outside`` (default: the
-    robot's own ground height, i.e. 0 after the subtraction).
+    Heights (nearest cell) relative to the map height under each robot; off-map points read as the robot's own
+    ground (0 after the subtraction).
     """
     x = np.atleast_1d(np.asarray(x, dtype=np.float64))
     y = np.atleast_1d(np.asarray(y, dtype=np.float64))
     heading = np.broadcast_to(np.asarray(heading, dtype=np.float64), x.shape)
-    f = FORWARD_OFFSETS[None, :, None]
-    lft = LEFT_OFFSETS[None, None, :]
-    px, py = to_world(f, lft, x[:, None, None], y[:, None, None], heading[:, None, None])
-    ground = terrain.height_at(x, y)
-    fill = np.nan if outside is None else outside
-    h = terrain.height_at(px, py, outside=fill)
-    if outside is None:
-        h = np.where(np.isnan(h), ground[:, None, None], h)
-    return (h - ground[:, None, None]).astype(np.float32)
+    rows, cols = terrain.shape
+    res = terrain.resolution
+    padded = terrain.padded()
+    cs = (np.cos(heading) / res).astype(np.float32)[:, None, None]
+    sn = (np.sin(heading) / res).astype(np.float32)[:, None, None]
+    f = FORWARD_OFFSETS.astype(np.float32)[None, :, None]
+    lft = LEFT_OFFSETS.astype(np.float32)[None, None, :]
+    # fractional column / row-from-bottom of every sample point, then nearest cell
+    cx = ((x - terrain.origin[0]) / res).astype(np.float32)[:, None, None]
+    cy = ((y - terrain.origin[1]) / res).astype(np.float32)[:, None, None]
+    col = np.floor(cx + cs * f - sn * lft)
+    rb = np.floor(cy + sn * f + cs * lft)
+    col = np.clip(col, -1, cols).astype(np.int32) + 1
+    row = np.clip(rows - 1 - rb, -1, rows).astype(np.int32) + 1
+    h = padded[row, col]
+    ground = terrain.height_at(x, y)[:, None, None]
+    h = np.where(np.isnan(h), ground, h)
+    return (h - ground).astype(np.float32)

@@ -87,13 +87,16 @@ class MLPPolicy:
 
     # ---- Policy protocol ----
     def act(self, obs: np.ndarray) -> np.ndarray:
-        """Actions (N, action_dim) float32 for observations (N, obs_dim)."""
+        """Actions (N, action_dim) float32 for observations (N, obs_dim), clipped to ±``meta["action_clip"]``."""
         x = (np.asarray(obs, dtype=np.float32) - self.obs_mean) * self._inv_std
         n = len(self.weights)
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = x @ w.T + b
             if i < n - 1:
                 x = self._act(x)
+        clip = self.meta.get("action_clip")
+        if clip is not None:
+            x = np.clip(x, -float(clip), float(clip))
         return x.astype(np.float32)
 
     def reset(self, mask: np.ndarray | None = None) -> None:

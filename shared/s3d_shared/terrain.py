@@ -38,6 +38,8 @@ class TerrainMap:
     origin: tuple[float, float] = (0.0, 0.0)
     name: str = ""
     description: str = field(default="", compare=False)
+    #: Derived grids computed once per map (padded heights, masks); never part of the map's value.
+    cache: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         h = np.asarray(self.heights, dtype=np.float32)
@@ -98,6 +100,22 @@ class TerrainMap:
         x = np.asarray(x)
         y = np.asarray(y)
         return (x >= x0) & (x < x1) & (y >= y0) & (y < y1)
+
+    def padded(self) -> np.ndarray:
+        """The height grid with a 1-cell NaN border, (H + 2, W + 2) float32 (cached)."""
+        if "padded" not in self.cache:
+            self.cache["padded"] = np.pad(self.heights, 1, mode="constant", constant_values=np.nan)
+        return self.cache["padded"]
+
+    def lookup_index(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """Flat indices into ``padded().ravel()`` of the cells containing world points (off-map → NaN border)."""
+        rows, cols = self.shape
+        res = self.resolution
+        c = np.floor((np.asarray(x, np.float32) - np.float32(self.origin[0])) / np.float32(res))
+        rb = np.floor((np.asarray(y, np.float32) - np.float32(self.origin[1])) / np.float32(res))
+        c = np.clip(c, -1, cols).astype(np.int32) + 1
+        r = np.clip(rows - 1 - rb, -1, rows).astype(np.int32) + 1
+        return r * (cols + 2) + c
 
     def height_at(self, x: Any, y: Any, outside: float = 0.0) -> np.ndarray:
         """Height (m) of the cell containing each world point; ``outside`` where off the map."""

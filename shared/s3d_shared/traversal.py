@@ -48,47 +48,112 @@ class SegmentFeatures:
                                self.deviation_end_m, self.deviation_m)
 
 
+def step_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
+    """(H, W) bool: cells whose 3×3 neighbourhood spans more than ``step_tol_m`` of height (obstacle edges)."""
+    key = f"edges:{step_tol_m:.4f}"
+    if key not in terrain.cache:
+        h = terrain.heights
+        pad = np.pad(h, 1, mode="edge")
+        rows, cols = h.shape
+        hi = np.full_like(h, -np.inf)
+        lo = np.full_like(h, np.inf)
+        for dr in (0, 1, 2):
+            for dc in (0, 1, 2):
+                win = pad[dr:dr + rows, dc:dc + cols]
+                hi = np.maximum(hi, win)
+                lo = np.minimum(lo, win)
+        terrain.cache[key] = (hi - lo) > step_tol_m
+    return terrain.cache[key]
+
+
+def dilate(mask: np.ndarray, radius_cells: int) -> np.ndarray:
+    """Binary dilation of ``mask`` by a disc of ``radius_cells``."""
+    rows, cols = mask.shape
+    r = radius_cells
+    pad = np.pad(mask, r, mode="constant", constant_values=False)
+    out = np.zeros_like(mask)
+    for dr in range(-r, r + 1):
+        for dc in range(-r, r + 1):
+            if dr * dr + dc * dc <= r * r:
+                out |= pad[r + dr:r + dr + rows, r + dc:r + dc + cols]
+    return out
+
+
+def _near_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
+    """Flat bool array over ``terrain.padded()``: within the footprint half-width (+1 cell) of an obstacle edge."""
+    key = f"near:{step_tol_m:.4f}"
+    if key not in terrain.cache:
+        near = dilate(step_edges(terrain, step_tol_m), int(np.ceil(HALF_WIDTH_M / terrain.resolution)) + 1)
+        terrain.cache[key] = np.pad(near, 1, mode="constant", constant_values=False).ravel()
+    return terrain.cache[key]
+
+
 def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray,
-                     gap_depth_m: float, chunk: int = 20000) -> SegmentFeatures:
-    """Features of the directed segments (x0, y0) → (x1, y1); arrays of N, metres."""
+                     gap_depth_m: float, step_tol_m: float = 0.05, chunk: int = 16384) -> SegmentFeatures:
+    """Features of the directed segments (x0, y0) → (x1, y1); arrays of N, metres.
+
+    Speed: segments are processed in chunks sorted by length (each chunk samples only as far as its longest
+    segment), and the two side lines are sampled only for segments whose centre line passes within the
+    footprint half-width of an obstacle edge; elsewhere the footprint is free of height steps and the centre
+    line stands for it.
+    """
     x0, y0, x1, y1 = (np.asarray(a, dtype=np.float64) for a in (x0, y0, x1, y1))
     n = x0.shape[0]
-    outs = [np.empty(n, np.float32) for _ in range(6)]
+    outs = [np.zeros(n, np.float32) for _ in range(6)]
     res = terrain.resolution
+    flat_h = terrain.padded().ravel()
+    near_flat = _near_edges(terrain, step_tol_m)
+    length_all = np.hypot(x1 - x0, y1 - y0)
+    order = np.argsort(length_all, kind="stable")
+    z_start_all = terrain.height_at(x0, y0)
+    z_end_all = terrain.height_at(x1, y1)
     for lo in range(0, n, chunk):
-        sl = slice(lo, min(n, lo + chunk))
-        a0, b0, a1, b1 = x0[sl], y0[sl], x1[sl], y1[sl]
-        length = np.hypot(a1 - a0, b1 - b0)
-        m = max(2, int(np.ceil(length.max() / res)) + 1 if length.size else 2)
-        t = np.linspace(0.0, 1.0, m)
-        ux = np.where(length > 0, (a1 - a0) / np.maximum(length, 1e-9), 1.0)
-        uy = np.where(length > 0, (b1 - b0) / np.maximum(length, 1e-9), 0.0)
-        z_start = terrain.height_at(a0, b0)
-        z_end = terrain.height_at(a1, b1)
+        sel = order[lo:lo + chunk]
+        a0, b0, a1, b1 = x0[sel], y0[sel], x1[sel], y1[sel]
+        length = length_all[sel]
+        m = max(2, int(np.ceil(length.max() / res)) + 1)
+        t = np.linspace(0.0, 1.0, m, dtype=np.float32)[None, :]
+        dx = (a1 - a0).astype(np.float32)[:, None]
+        dy = (b1 - b0).astype(np.float32)[:, None]
+        z_start = z_start_all[sel]
+        z_end = z_end_all[sel]
         zhi = np.maximum(z_start, z_end)
         zlo = np.minimum(z_start, z_end)
-        hurdle = np.zeros(a0.shape, np.float32)
-        gap = np.zeros(a0.shape, np.float32)
-        dev = np.zeros(a0.shape, np.float32)
-        dev_end = np.zeros(a0.shape, np.float32)
-        step = length / (m - 1)
-        for side in (-HALF_WIDTH_M, 0.0, HALF_WIDTH_M):
-            ox, oy = -uy * side, ux * side
-            px = a0[:, None] + (a1 - a0)[:, None] * t[None, :] + ox[:, None]
-            py = b0[:, None] + (b1 - b0)[:, None] * t[None, :] + oy[:, None]
-            prof = terrain.height_at(px, py, outside=0.0)
-            hurdle = np.maximum(hurdle, prof.max(axis=1) - zhi)
-            dev = np.maximum(dev, np.abs(prof - z_start[:, None]).max(axis=1))
-            dev_end = np.maximum(dev_end, np.abs(prof - z_end[:, None]).max(axis=1))
-            low = prof < (zlo - gap_depth_m)[:, None]
-            gap = np.maximum(gap, _longest_run(low) * step)
-        outs[0][sl] = np.maximum(0.0, z_end - z_start)
-        outs[1][sl] = np.maximum(0.0, z_start - z_end)
-        outs[2][sl] = gap
-        outs[3][sl] = np.maximum(0.0, hurdle)
-        outs[4][sl] = dev
-        outs[5][sl] = dev_end
+        step = (length / (m - 1)).astype(np.float32)
+        px = a0.astype(np.float32)[:, None] + dx * t
+        py = b0.astype(np.float32)[:, None] + dy * t
+        idx = terrain.lookup_index(px, py)
+        near = near_flat[idx].any(axis=1)
+        hurdle, dev, dev_end, gap = _profile_stats(flat_h[idx], z_start, z_end, zhi, zlo, gap_depth_m, step)
+        if near.any():
+            ln = np.maximum(length[near], 1e-9).astype(np.float32)[:, None]
+            ux, uy = dx[near] / ln, dy[near] / ln
+            for side in (-HALF_WIDTH_M, HALF_WIDTH_M):
+                sidx = terrain.lookup_index(px[near] - uy * side, py[near] + ux * side)
+                st = _profile_stats(flat_h[sidx], z_start[near], z_end[near], zhi[near], zlo[near], gap_depth_m,
+                                    step[near])
+                hurdle[near] = np.maximum(hurdle[near], st[0])
+                dev[near] = np.maximum(dev[near], st[1])
+                dev_end[near] = np.maximum(dev_end[near], st[2])
+                gap[near] = np.maximum(gap[near], st[3])
+        outs[0][sel] = np.maximum(0.0, z_end - z_start)
+        outs[1][sel] = np.maximum(0.0, z_start - z_end)
+        outs[2][sel] = gap
+        outs[3][sel] = np.maximum(0.0, hurdle)
+        outs[4][sel] = dev
+        outs[5][sel] = dev_end
     return SegmentFeatures(*outs)
+
+
+def _profile_stats(prof: np.ndarray, z_start: np.ndarray, z_end: np.ndarray, zhi: np.ndarray, zlo: np.ndarray,
+                   gap_depth_m: float, step: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(hurdle, deviation from start, deviation from end, gap length) of height profiles (N, M); off-map = start."""
+    prof = np.where(np.isnan(prof), z_start[:, None], prof)
+    hurdle = prof.max(axis=1) - zhi
+    dev = np.abs(prof - z_start[:, None]).max(axis=1)
+    dev_end = np.abs(prof - z_end[:, None]).max(axis=1)
+    gap = _longest_run(prof < (zlo - gap_depth_m)[:, None]) * step
+    return hurdle, dev, dev_end, gap.astype(np.float32)
 
 
 def _longest_run(mask: np.ndarray) -> np.ndarray:

@@ -90,7 +90,7 @@ class AnalyticalCostModel:
         return cls(provisional_spec(cap))
 
     # ---- factored interface used by the planner ----------------------------------------------------------------
-    def encode(self, patches: np.ndarray) -> np.ndarray:
+    def encode(self, patches: np.ndarray, which: tuple[str, ...] = ()) -> np.ndarray:
         """No patch context is needed: (N, 0)."""
         return np.zeros((len(patches), 0), np.float32)
 

@@ -146,12 +146,18 @@ class PredictedCostModel:
         return ((features - self.feat_mean) / self.feat_std).astype(np.float32)
 
     @torch.no_grad()
-    def encode(self, patches: np.ndarray, batch: int = 4096) -> np.ndarray:
-        """Per-patch context (N, 3·HEAD_HIDDEN) float32: each net's patch part of its first head layer."""
-        out = np.empty((len(patches), len(OUTPUTS) * HEAD_HIDDEN), np.float32)
+    def encode(self, patches: np.ndarray, which: tuple[str, ...] = OUTPUTS, batch: int = 4096) -> np.ndarray:
+        """Per-patch context (N, 3·HEAD_HIDDEN) float32: each net's patch part of its first head layer.
+
+        Only the nets in ``which`` are run (the other columns are left zero): planning for one objective
+        encodes patches with that objective's net alone.
+        """
+        out = np.zeros((len(patches), len(OUTPUTS) * HEAD_HIDDEN), np.float32)
         for lo in range(0, len(patches), batch):
             p = torch.from_numpy(np.ascontiguousarray(patches[lo:lo + batch], np.float32) / self.patch_scale)
             for i, k in enumerate(OUTPUTS):
+                if k not in which:
+                    continue
                 e = self.nets[k].embed(p).numpy()
                 h = self._heads[k]
                 out[lo:lo + batch, i * HEAD_HIDDEN:(i + 1) * HEAD_HIDDEN] = e @ h.wp + h.b1
@@ -159,7 +165,7 @@ class PredictedCostModel:
 
     def transition_costs(self, ctx: np.ndarray, features: np.ndarray, obstacles: np.ndarray | None = None,
                          which: tuple[str, ...] = OUTPUTS) -> dict[str, np.ndarray]:
-        """Requested outputs for N transitions from their patch context rows ``ctx`` (N, 3·HEAD_HIDDEN)."""
+        """Requested outputs for N transitions from their patch context rows ``ctx`` ((N or 1), 3·HEAD_HIDDEN)."""
         fn = self.normalise_features(features)
         d = features[:, 0].astype(np.float64)
         out: dict[str, np.ndarray] = {}

@@ -3,7 +3,7 @@
 Cost evaluation design: costs are computed lazily, only for the successors of states A* expands. The learned
 model is factored (``PredictedCostModel.encode`` / ``transition_costs``): the CNN runs once per patch context,
 a (node, quantised heading) pair, in batches of up to ``ENCODE_BATCH`` contexts (the popped state's plus the
-contexts of states pushed since the last batch), and the small per-transition MLP runs in numpy for each
+not-yet-encoded contexts of pushed states with the lowest f, the ones A* will expand next), and the small per-transition MLP runs in numpy for each
 expansion's successors. ``heading_bins = 0`` uses each state's exact heading (the exact reference).
 """
 
@@ -24,7 +24,7 @@ from s3d_planner.core.roadmap import Roadmap, build_roadmap
 from s3d_planner.core.sampling import free_mask, in_mask, occupancy, sample_nodes
 from s3d_planner.core.search import NoPath, SearchTimeout, astar, backward_dijkstra
 
-ENCODE_BATCH = 2048
+ENCODE_BATCH = 384
 OBJECTIVE_OUTPUT = {"energy": "energy_j", "time": "time_s", "success": "success_p"}
 
 
@@ -79,86 +79,112 @@ def check_endpoint(terrain: TerrainMap, cap: CapabilitySpec, x: float, y: float,
 
 
 class _CostEvaluator:
-    """Lazily evaluates the objective cost of candidate transitions (see the module docstring)."""
+    """Lazily evaluates the objective cost of candidate transitions (see the module docstring).
+
+    Patch contexts are keyed by (node, heading bin) — or by state with ``heading_bins = 0`` — in flat arrays:
+    ``row[key]`` (−1 until encoded) and ``pending_f[key]``, the lowest f of a pushed state with that key.
+    """
 
     def __init__(self, terrain: TerrainMap, rm: Roadmap, model: Any, objective: str, threshold: float | None,
-                 heading_bins: int, start_heading: float) -> None:
+                 heading_bins: int, start: int, start_heading: float) -> None:
         self.terrain, self.rm, self.model = terrain, rm, model
-        out = OBJECTIVE_OUTPUT[objective]
-        self.objective = objective
+        self.out = OBJECTIVE_OUTPUT[objective]
         self.threshold = threshold
-        which = {out}
-        if threshold is not None:
-            which.add("success_p")
-        self.which = tuple(sorted(which))
-        self.out = out
+        self.which = tuple(sorted({self.out} | ({"success_p"} if threshold is not None else set())))
         self.bins = heading_bins
-        self.start_heading = start_heading
-        self.ctx_row: dict[int, int] = {}
+        self.start_state = rm.n_edges
+        if heading_bins > 0:
+            ebin = np.floor((rm.heading + np.pi) / (2 * np.pi) * heading_bins + 0.5).astype(np.int64) % heading_bins
+            sbin = int(np.floor((start_heading + np.pi) / (2 * np.pi) * heading_bins + 0.5)) % heading_bins
+            self.edge_key = np.append(rm.dst * heading_bins + ebin, start * heading_bins + sbin)
+            n_keys = rm.n_nodes * heading_bins
+            keys = np.arange(n_keys)
+            self.key_node = keys // heading_bins
+            self.key_heading = -np.pi + (keys % heading_bins) * (2 * np.pi / heading_bins)
+        else:
+            n_keys = rm.n_edges + 1
+            self.edge_key = np.arange(n_keys)
+            self.key_node = np.append(rm.dst, start)
+            self.key_heading = np.append(rm.heading, start_heading)
+        self.row = np.full(n_keys, -1, np.int64)
+        self.pending_f = np.full(n_keys, np.inf)
         self.ctx = np.zeros((0, 0), np.float32)
-        self.pending: dict[int, tuple[int, float]] = {}
+        self.n_ctx = 0
         self.encode_s = 0.0
-        self.patches = 0
 
-    def _key(self, state: int, node: int, heading: float) -> tuple[int, float]:
-        if self.bins <= 0:
-            return state, heading
-        b = int(np.floor((heading + np.pi) / (2 * np.pi) * self.bins + 0.5)) % self.bins
-        return node * self.bins + b, -np.pi + b * 2 * np.pi / self.bins
-
-    def _encode(self, keys: list[int], poses: list[tuple[int, float]]) -> None:
+    def _encode(self, keys: np.ndarray) -> None:
         t0 = time.perf_counter()
-        nodes = np.array([p[0] for p in poses])
-        heads = np.array([p[1] for p in poses])
-        patches = extract_patches(self.terrain, self.rm.xy[nodes, 0], self.rm.xy[nodes, 1], heads)
-        new = self.model.encode(patches)
-        base = len(self.ctx_row)
-        self.ctx = new if base == 0 else np.concatenate([self.ctx, new])
-        for i, k in enumerate(keys):
-            self.ctx_row[k] = base + i
-            self.pending.pop(k, None)
-        self.patches += len(keys)
+        nodes = self.key_node[keys]
+        patches = extract_patches(self.terrain, self.rm.xy[nodes, 0], self.rm.xy[nodes, 1], self.key_heading[keys])
+        new = self.model.encode(patches, self.which)
+        need = self.n_ctx + len(keys)
+        if need > len(self.ctx):
+            grown = np.zeros((max(need, 2 * len(self.ctx), 1024), new.shape[1]), np.float32)
+            if self.n_ctx:
+                grown[:self.n_ctx] = self.ctx[:self.n_ctx]
+            self.ctx = grown
+        self.ctx[self.n_ctx:need] = new
+        self.row[keys] = np.arange(self.n_ctx, need)
+        self.pending_f[keys] = np.inf
+        self.n_ctx = need
         self.encode_s += time.perf_counter() - t0
 
-    def context(self, state: int, node: int, heading: float) -> np.ndarray:
-        """(1, C) patch context of the robot at ``node`` facing ``heading``."""
+    def context(self, state: int) -> np.ndarray:
+        """(1, C) patch context of ``state``'s robot pose (encoding a batch when it is missing)."""
         if not self.model.needs_patches:
             return np.zeros((1, 0), np.float32)
-        key, qh = self._key(state, node, heading)
-        row = self.ctx_row.get(key)
-        if row is None:
-            keys = [key] + [k for k in list(self.pending)[-(ENCODE_BATCH - 1):] if k != key]
-            poses = [(node, qh)] + [self.pending[k] for k in keys[1:]]
-            self._encode(keys, poses)
-            row = self.ctx_row[key]
-        return self.ctx[row:row + 1]
+        key = int(self.edge_key[state])
+        if self.row[key] < 0:
+            self.pending_f[key] = np.inf
+            cand = np.flatnonzero(np.isfinite(self.pending_f))
+            take = min(len(cand), ENCODE_BATCH - 1)
+            if 0 < take < len(cand):
+                cand = cand[np.argpartition(self.pending_f[cand], take - 1)[:take]]
+            self._encode(np.concatenate([[key], cand]).astype(np.int64))
+        r = self.row[key]
+        return self.ctx[r:r + 1]
 
-    def note_pushed(self, states: np.ndarray) -> None:
-        """Remember contexts of newly pushed states so they are encoded in the next batch."""
-        if not self.model.needs_patches:
-            return
-        for s in states.tolist():
-            node, heading = int(self.rm.dst[s]), float(self.rm.heading[s])
-            key, qh = self._key(s, node, heading)
-            if key not in self.ctx_row and key not in self.pending:
-                self.pending[key] = (node, qh)
+    def on_push(self, states: np.ndarray, f: np.ndarray) -> None:
+        """Remember the lowest f per not-yet-encoded context so the next encoding batch takes the likeliest."""
+        if self.model.needs_patches:
+            keys = self.edge_key[states]
+            fresh = self.row[keys] < 0
+            np.minimum.at(self.pending_f, keys[fresh], f[fresh])
 
-    def outputs(self, state: int, node: int, heading: float, es: np.ndarray, delta: np.ndarray,
+    def outputs(self, state: int, es: np.ndarray, delta: np.ndarray,
                 which: tuple[str, ...]) -> dict[str, np.ndarray]:
-        ctx = self.context(state, node, heading)
+        ctx = self.context(state)  # (1, C): broadcasts over the successors
         feats = edge_features(self.rm.length[es], delta)
-        if ctx.shape[1]:
-            ctx = np.broadcast_to(ctx, (len(es), ctx.shape[1]))
         return self.model.transition_costs(ctx, feats, self.rm.obstacles[es], which)
+
+    def report(self, states: list[int], start_heading: float) -> dict[str, list[float]]:
+        """All three predicted costs of a path's transitions (patches re-encoded with every net)."""
+        rm = self.rm
+        out: dict[str, list[float]] = {"energy_j": [], "time_s": [], "success_p": []}
+        if len(states) < 2:
+            return out
+        prev = np.array(states[:-1])
+        nxt = np.array(states[1:])
+        prev_heading = np.where(prev == self.start_state, start_heading, rm.heading[np.minimum(prev, rm.n_edges - 1)])
+        delta = wrap_angle(rm.heading[nxt] - prev_heading)
+        feats = edge_features(rm.length[nxt], delta)
+        if self.model.needs_patches:
+            keys = self.edge_key[prev]
+            nodes = self.key_node[keys]
+            patches = extract_patches(self.terrain, rm.xy[nodes, 0], rm.xy[nodes, 1], self.key_heading[keys])
+            ctx = self.model.encode(patches)
+        else:
+            ctx = None
+        o = self.model.transition_costs(ctx, feats, rm.obstacles[nxt], tuple(out))
+        return {k: [float(v) for v in o[k]] for k in out}
 
     def __call__(self, state: int, node: int, heading: float, es: np.ndarray,
                  delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        o = self.outputs(state, node, heading, es, delta, self.which)
+        o = self.outputs(state, es, delta, self.which)
         keep = np.ones(len(es), bool)
         if self.threshold is not None:
             keep = o["success_p"] >= self.threshold
         cost = -np.log(o["success_p"]) if self.out == "success_p" else o[self.out]
-        self.note_pushed(es[keep])
         return cost, keep
 
 
@@ -188,11 +214,12 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: Any, q: PlanQuery) -> 
         raise PlanError("no_valid_path", "the goal is not connected to the start on the roadmap "
                         "(walls, untraversable obstacles, or too few samples)")
 
-    evaluator = _CostEvaluator(terrain, rm, model, q.objective, q.success_threshold, q.heading_bins, sh)
+    sh = float(wrap_angle(sh))
+    evaluator = _CostEvaluator(terrain, rm, model, q.objective, q.success_threshold, q.heading_bins, start, sh)
     t0 = time.perf_counter()
     try:
-        res = astar(rm, start, float(wrap_angle(sh)), goal, h, q.heuristic_weight, evaluator,
-                    goal_heading=q.goal_heading, deadline=deadline)
+        res = astar(rm, start, sh, goal, h, q.heuristic_weight, evaluator,
+                    goal_heading=q.goal_heading, deadline=deadline, on_push=evaluator.on_push)
     except SearchTimeout:
         raise PlanError("timeout", f"planning exceeded its time budget of {q.time_budget_s:.1f} s",
                         status=504) from None
@@ -202,18 +229,10 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: Any, q: PlanQuery) -> 
     t_search_total = time.perf_counter() - t0
 
     # report all three predicted costs of the chosen transitions
-    waypoints = [(float(sx), float(sy), float(wrap_angle(sh)))]
-    energy, tsec, succ = [], [], []
-    prev_state, prev_node, prev_heading = rm.n_edges, start, float(wrap_angle(sh))
-    for s in res.states[1:]:
-        delta = np.array([float(wrap_angle(rm.heading[s] - prev_heading))])
-        o = evaluator.outputs(prev_state, prev_node, prev_heading, np.array([s]), delta,
-                              ("energy_j", "success_p", "time_s"))
-        energy.append(float(o["energy_j"][0]))
-        tsec.append(float(o["time_s"][0]))
-        succ.append(float(o["success_p"][0]))
-        prev_state, prev_node, prev_heading = s, int(rm.dst[s]), float(rm.heading[s])
-        waypoints.append((float(rm.xy[prev_node, 0]), float(rm.xy[prev_node, 1]), prev_heading))
+    waypoints = [(float(sx), float(sy), sh)] + [
+        (float(rm.xy[rm.dst[e], 0]), float(rm.xy[rm.dst[e], 1]), float(rm.heading[e])) for e in res.states[1:]]
+    states = [rm.n_edges] + res.states[1:]
+    costs = evaluator.report(states, sh)
 
     cost_eval = res.stats.cost_eval_s
     stats = {
@@ -229,9 +248,10 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: Any, q: PlanQuery) -> 
         "states": rm.n_edges + 1,
         "expansions": res.stats.expansions,
         "transitions_evaluated": res.stats.transitions,
-        "patches_encoded": evaluator.patches,
+        "patches_encoded": evaluator.n_ctx,
         "heading_bins": q.heading_bins,
         "free_fraction": float(free_mask(terrain, cap).mean()),
     }
-    return PlanResult(waypoints=waypoints, energy_j=energy, time_s=tsec, success_p=succ,
+    return PlanResult(waypoints=waypoints, energy_j=costs["energy_j"], time_s=costs["time_s"],
+                      success_p=costs["success_p"],
                       objective_cost=res.total_cost, stats=stats)

@@ -27,6 +27,8 @@ class Roadmap:
     dst: np.ndarray
     length: np.ndarray
     heading: np.ndarray
+    dx: np.ndarray
+    dy: np.ndarray
     obstacles: np.ndarray
     out_ptr: np.ndarray
 
@@ -42,9 +44,15 @@ class Roadmap:
 def build_roadmap(terrain: TerrainMap, xy: np.ndarray, cap: CapabilitySpec, baseline: bool = False) -> Roadmap:
     """Connect every node pair within [MIN_EDGE_M, MAX_EDGE_M] whose segment is traversable (per direction)."""
     m = len(xy)
-    d2 = ((xy[:, None, :] - xy[None, :, :]) ** 2).sum(-1)
-    iu, ju = np.nonzero(np.triu((d2 >= MIN_EDGE_M**2) & (d2 <= MAX_EDGE_M**2), k=1))
-    f = segment_features(terrain, xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1], cap.gap_depth_m)
+    x = xy[:, 0].astype(np.float32)
+    y = xy[:, 1].astype(np.float32)
+    d2 = np.square(x[:, None] - x[None, :])
+    d2 += np.square(y[:, None] - y[None, :])
+    pair = (d2 >= MIN_EDGE_M**2) & (d2 <= MAX_EDGE_M**2)
+    pair &= np.tri(m, k=-1, dtype=bool).T  # i < j
+    iu, ju = np.nonzero(pair)
+    f = segment_features(terrain, xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1], cap.gap_depth_m,
+                         cap.step_tolerance_m)
     fr = f.reversed()
     ok_f = traversable(f, cap, baseline)
     ok_r = traversable(fr, cap, baseline)
@@ -57,4 +65,5 @@ def build_roadmap(terrain: TerrainMap, xy: np.ndarray, cap: CapabilitySpec, base
     out_ptr = np.zeros(m + 1, np.int64)
     np.add.at(out_ptr, src + 1, 1)
     return Roadmap(xy=xy, src=src, dst=dst, length=np.hypot(delta[:, 0], delta[:, 1]),
-                   heading=np.arctan2(delta[:, 1], delta[:, 0]), obstacles=obst, out_ptr=np.cumsum(out_ptr))
+                   heading=np.arctan2(delta[:, 1], delta[:, 0]), dx=delta[:, 0].copy(), dy=delta[:, 1].copy(),
+                   obstacles=obst, out_ptr=np.cumsum(out_ptr))

@@ -12,6 +12,7 @@ import numpy as np
 
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.terrain import TerrainMap
+from s3d_shared.traversal import dilate, step_edges
 
 EDGE_CLEARANCE_M = 0.3
 #: Distance from an obstacle edge at which the crossing samples are placed (m).
@@ -23,37 +24,17 @@ def occupancy(terrain: TerrainMap, cap: CapabilitySpec) -> tuple[np.ndarray, np.
     h = terrain.heights
     floor = float(np.median(h))
     occupied = (h - floor > cap.max_climb_up_m) | (h - floor < -cap.gap_depth_m)
-    pad = np.pad(h, 1, mode="edge")
-    rows, cols = h.shape
-    hi = np.full_like(h, -np.inf)
-    lo = np.full_like(h, np.inf)
-    for dr in (0, 1, 2):
-        for dc in (0, 1, 2):
-            win = pad[dr:dr + rows, dc:dc + cols]
-            hi = np.maximum(hi, win)
-            lo = np.minimum(lo, win)
-    edges = (hi - lo) > cap.step_tolerance_m
-    return occupied, edges
-
-
-def dilate(mask: np.ndarray, radius_cells: int) -> np.ndarray:
-    """Binary dilation of ``mask`` by a disc of ``radius_cells``."""
-    rows, cols = mask.shape
-    r = radius_cells
-    pad = np.pad(mask, r, mode="constant", constant_values=False)
-    out = np.zeros_like(mask)
-    for dr in range(-r, r + 1):
-        for dc in range(-r, r + 1):
-            if dr * dr + dc * dc <= r * r:
-                out |= pad[r + dr:r + dr + rows, r + dc:r + dc + cols]
-    return out
+    return occupied, step_edges(terrain, cap.step_tolerance_m)
 
 
 def free_mask(terrain: TerrainMap, cap: CapabilitySpec, clearance_m: float = EDGE_CLEARANCE_M) -> np.ndarray:
-    """(H, W) bool: cells where a waypoint may be sampled."""
-    occupied, edges = occupancy(terrain, cap)
-    near = dilate(edges, int(np.ceil(clearance_m / terrain.resolution)))
-    return ~(occupied | near)
+    """(H, W) bool: cells where a waypoint may be sampled (cached per map and spec)."""
+    key = f"free:{cap.model_dump_json()}:{clearance_m}"
+    if key not in terrain.cache:
+        occupied, edges = occupancy(terrain, cap)
+        near = dilate(edges, int(np.ceil(clearance_m / terrain.resolution)))
+        terrain.cache[key] = ~(occupied | near)
+    return terrain.cache[key]
 
 
 def in_mask(terrain: TerrainMap, mask: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -84,8 +84,12 @@ Evaluator = Callable[[int, int, float, np.ndarray, np.ndarray], tuple[np.ndarray
 
 def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarray, weight: float,
           evaluate: Evaluator, goal_heading: float | None = None, goal_tol_rad: float = np.deg2rad(15.0),
-          deadline: float | None = None) -> SearchResult:
-    """Weighted A* from the virtual start state; raises ``NoPath`` or ``SearchTimeout``."""
+          deadline: float | None = None,
+          on_push: Callable[[np.ndarray, np.ndarray], None] | None = None) -> SearchResult:
+    """Weighted A* from the virtual start state; raises ``NoPath`` or ``SearchTimeout``.
+
+    ``on_push(states, f)`` is told about every push (the lazy cost evaluator prefetches patch contexts with it).
+    """
     n_states = rm.n_edges + 1
     start_state = rm.n_edges  # index of the virtual start state
     g = np.full(n_states, np.inf)
@@ -96,6 +100,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     heap = [(weight * h[start], start_state)]
     stats = SearchStats()
     half_w = WIDTH_M / 2
+    cos_max_turn = float(np.cos(MAX_TURN_RAD))
     front = LENGTH_M - BACK_M
     heading_of_state = np.append(rm.heading, start_heading)
     node_of_state = np.append(rm.dst, start)
@@ -115,17 +120,17 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
         lo, hi = int(rm.out_ptr[node]), int(rm.out_ptr[node + 1])
         if lo == hi:
             continue
-        es = np.arange(lo, hi)
-        delta = rm.heading[lo:hi] - psi
-        delta = (delta + np.pi) % (2 * np.pi) - np.pi
-        d = rm.length[lo:hi]
-        fwd = d * np.cos(delta)
-        lat = d * np.sin(delta)
-        ok = (np.abs(delta) <= MAX_TURN_RAD) & (fwd >= -BACK_M) & (fwd < front) & (np.abs(lat) < half_w)
+        # successor k in the robot frame at j: forward = d cos δ, lateral = d sin δ (no trig per expansion)
+        c, sn = np.cos(psi), np.sin(psi)
+        dx, dy = rm.dx[lo:hi], rm.dy[lo:hi]
+        fwd = dx * c + dy * sn
+        lat = dy * c - dx * sn
+        ok = (fwd >= cos_max_turn * rm.length[lo:hi]) & (fwd >= -BACK_M) & (fwd < front) & (np.abs(lat) < half_w)
         ok &= ~closed[lo:hi]
         if not ok.any():
             continue
-        es, delta = es[ok], delta[ok]
+        es = np.flatnonzero(ok) + lo
+        delta = np.arctan2(lat[ok], fwd[ok])
         t0 = time.perf_counter()
         cost, keep = evaluate(s, node, psi, es, delta)
         stats.cost_eval_s += time.perf_counter() - t0
@@ -142,8 +147,11 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
         hv = h[rm.dst[es]]
         reach = np.isfinite(hv)  # states that cannot reach the goal are never pushed
         fn = gn[reach] + weight * hv[reach]
-        for fv, ev in zip(fn.tolist(), es[reach].tolist()):
+        es = es[reach]
+        for fv, ev in zip(fn.tolist(), es.tolist()):
             heapq.heappush(heap, (fv, ev))
+        if on_push is not None:
+            on_push(es, fn)
     raise NoPath
 
 

@@ -1,0 +1,150 @@
+"""Zenoh wire schemas (DESIGN.md "Zenoh"): JSON payloads, each with a ``schema`` version field.
+
+Keys (helpers in ``s3d_shared.zenoh_io``): ``s3d/robots/{robot_id}/plan`` ← ``PlanMessage``;
+``s3d/robots/{robot_id}/state`` → ``RobotState`` (50 Hz of sim time while executing, 2 Hz idle);
+``s3d/robots/{robot_id}/events`` → ``RobotEvent``; liveliness token ``s3d/robots/{robot_id}/alive``.
+
+Protocol of one execution (``execution_id`` chosen by the sender of the plan):
+1. ``started`` (one per trial), then ``waypoint_reached`` for every waypoint reached (plan index in ``waypoint``;
+   the ``edge`` that just ended with its measured energy/time, none for waypoint 0 which is the start).
+2. Each trial ends with ``finished`` | ``fell`` | ``timeout`` | ``cancelled``.
+3. Exactly one event has ``final: true``; it closes the execution and carries the outcome: ``success``, ``edges``
+   (per-edge measurements of trial 0), ``totals`` and ``summary`` (all trials: mean/std over successful ones, n/K).
+   With one trial (the default) the final event is that trial's terminal event; with K > 1 trials a last
+   ``finished`` event with ``trial: null`` follows the trials. A plan that cannot be parsed or executed yields one
+   ``error`` event with ``final: true`` and a ``message`` (``execution_id`` as sent if it could be read, else "").
+A new plan for a busy robot preempts the running one (its final event is ``cancelled``).
+
+Python: ``PlanMessage.model_validate_json(payload)``, ``msg.model_dump_json(by_alias=True)`` (or ``to_json()``).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field
+
+PLAN_SCHEMA = "s3d.plan/1"
+STATE_SCHEMA = "s3d.state/1"
+EVENT_SCHEMA = "s3d.event/1"
+
+EventKind = Literal["started", "waypoint_reached", "fell", "timeout", "finished", "cancelled", "error"]
+TERMINAL_KINDS = ("fell", "timeout", "finished", "cancelled", "error")
+
+
+class _Msg(BaseModel):
+    """Base: field ``schema`` on the wire (``schema_`` in Python); unknown fields are ignored (forward compatible)."""
+
+    model_config = ConfigDict(populate_by_name=True, extra="ignore")
+
+    def to_json(self) -> bytes:
+        """UTF-8 JSON with the wire field names."""
+        return self.model_dump_json(by_alias=True).encode()
+
+
+class Waypoint(BaseModel):
+    """A plan waypoint: world x, y (m) and the heading (rad, from +x CCW) to hold on reaching it; None = along the
+    path."""
+
+    x: float
+    y: float
+    heading: float | None = None
+
+
+class PlanMessage(_Msg):
+    """A plan for one robot to execute.
+
+    ``map``: TerrainMap JSON (``{"resolution", "origin", "heights", "name"}``, DESIGN.md) — always inline, so the sim
+    needs no map store; ``map_id`` is a label for logs. ``waypoints[0]`` is the start pose (the robot is placed
+    there); edges run between consecutive waypoints. ``policy``: ``"default"`` (the committed trained policy),
+    ``"stand"`` (hold the standing pose; for tests of the machinery) or a path to a policy ``.npz``; None = the
+    service's configured default. The remaining fields override executor settings (None = defaults).
+    """
+
+    schema_: Literal["s3d.plan/1"] = Field(PLAN_SCHEMA, alias="schema")
+    execution_id: str = Field(min_length=1, max_length=200)
+    plan_id: str | None = None
+    robot_id: str = Field(min_length=1, max_length=100)
+    map_id: str | None = None
+    map: dict[str, Any]
+    waypoints: list[Waypoint] = Field(min_length=2, max_length=10_000)
+    policy: str | None = None
+    trials: int = Field(1, ge=1, le=50)
+    start_offset_m: float = Field(0.5, ge=0.0, le=2.0)
+    seed: int = 0
+    require_heading: bool | None = None
+    edge_timeout_base_s: float | None = Field(None, gt=0.0, le=600.0)
+    edge_timeout_per_m_s: float | None = Field(None, ge=0.0, le=600.0)
+
+
+class RobotState(_Msg):
+    """One robot's state. Pose in the world frame; ``twist_linear`` world (m/s), ``twist_angular`` body (rad/s);
+    joints in ``s3d_shared.go1.constants.JOINT_NAMES`` order (rad, rad/s, N·m). ``energy_j`` / ``energy_signed_j``
+    cumulative since the execution started (J). ``seq`` increases by 1 per message of this robot (gaps = drops)."""
+
+    schema_: Literal["s3d.state/1"] = Field(STATE_SCHEMA, alias="schema")
+    robot_id: str
+    seq: int
+    execution_id: str | None = None
+    status: Literal["idle", "executing"] = "idle"
+    sim_time_s: float
+    stamp: float = Field(default_factory=time.time, description="wall clock, unix seconds")
+    x: float
+    y: float
+    z: float
+    roll: float
+    pitch: float
+    yaw: float
+    quat_wxyz: list[float]
+    twist_linear: list[float]
+    twist_angular: list[float]
+    joint_q: list[float]
+    joint_dq: list[float]
+    joint_tau: list[float]
+    waypoint_index: int | None = None
+    energy_j: float = 0.0
+    energy_signed_j: float = 0.0
+
+
+class EdgeMeasurement(BaseModel):
+    """Measured cost of one edge (waypoint ``edge`` → ``edge + 1``). ``status``: reached | fell | timeout |
+    cancelled | not_started."""
+
+    edge: int
+    success: bool
+    status: str
+    energy_j: float = 0.0
+    energy_signed_j: float = 0.0
+    time_s: float = 0.0
+
+
+class Totals(BaseModel):
+    """Sums over the edges of a trial (J, J, s)."""
+
+    energy_j: float = 0.0
+    energy_signed_j: float = 0.0
+    time_s: float = 0.0
+
+
+class RobotEvent(_Msg):
+    """An execution event (module docstring for the protocol). ``time_s``: sim time since the policy started."""
+
+    schema_: Literal["s3d.event/1"] = Field(EVENT_SCHEMA, alias="schema")
+    robot_id: str
+    execution_id: str
+    plan_id: str | None = None
+    kind: EventKind
+    final: bool = False
+    seq: int = 0
+    trial: int | None = 0
+    time_s: float = 0.0
+    stamp: float = Field(default_factory=time.time)
+    waypoint: int | None = None
+    edge: EdgeMeasurement | None = None
+    edges: list[EdgeMeasurement] = Field(default_factory=list)
+    totals: Totals | None = None
+    success: bool | None = None
+    reason: str = ""
+    message: str = ""
+    summary: dict[str, Any] | None = None

@@ -1,0 +1,120 @@
+"""Zenoh keys and session configuration shared by the sim and the planner (DESIGN.md "Zenoh").
+
+Keys: ``plan_key(id)``, ``state_key(id)``, ``events_key(id)``, ``alive_key(id)`` → ``s3d/robots/{id}/plan|state|
+events|alive``; ``robot_id_from_key(key)`` inverts them; ``ALL_EVENTS`` / ``ALL_STATES`` / ``ALL_ALIVE`` are the
+wildcards over every robot.
+
+Session: ``ZenohSettings`` (mode, connect, listen, multicast scouting — OFF by default) read from the environment
+by ``ZenohSettings.from_env()``: ``S3D_ZENOH_MODE`` (peer | client | router, default peer),
+``S3D_ZENOH_CONNECT`` and ``S3D_ZENOH_LISTEN`` (comma-separated endpoints such as ``tcp/127.0.0.1:7447``),
+``S3D_ZENOH_MULTICAST`` (1 to enable multicast scouting). ``open_session(settings)`` opens a session.
+Embedded default: one process listens (``S3D_ZENOH_LISTEN=tcp/127.0.0.1:7447``) and the others connect to it, or
+all connect to a router of our own; in compose the services run in client mode against the ``eclipse/zenoh`` router.
+
+Payloads: ``put_json(publisher_or_session, model, key=None)`` publishes a pydantic message as JSON with
+``Encoding.APPLICATION_JSON``; ``decode(sample, Model)`` parses one.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+from typing import Any, TypeVar
+
+import zenoh
+from pydantic import BaseModel
+
+PREFIX = "s3d/robots"
+ALL_EVENTS = f"{PREFIX}/*/events"
+ALL_STATES = f"{PREFIX}/*/state"
+ALL_ALIVE = f"{PREFIX}/*/alive"
+
+M = TypeVar("M", bound=BaseModel)
+
+
+def plan_key(robot_id: str) -> str:
+    """``s3d/robots/{robot_id}/plan`` (PlanMessage in)."""
+    return f"{PREFIX}/{robot_id}/plan"
+
+
+def state_key(robot_id: str) -> str:
+    """``s3d/robots/{robot_id}/state`` (RobotState out, 50 Hz of sim time)."""
+    return f"{PREFIX}/{robot_id}/state"
+
+
+def events_key(robot_id: str) -> str:
+    """``s3d/robots/{robot_id}/events`` (RobotEvent out)."""
+    return f"{PREFIX}/{robot_id}/events"
+
+
+def alive_key(robot_id: str) -> str:
+    """``s3d/robots/{robot_id}/alive`` (liveliness token while the robot's sim runs)."""
+    return f"{PREFIX}/{robot_id}/alive"
+
+
+def robot_id_from_key(key: str) -> str:
+    """The ``{robot_id}`` part of any of the keys above."""
+    parts = str(key).split("/")
+    if len(parts) < 4 or "/".join(parts[:2]) != PREFIX:
+        raise ValueError(f"not an s3d robot key: {key}")
+    return parts[2]
+
+
+def _split(v: str | None) -> list[str]:
+    return [s.strip() for s in (v or "").split(",") if s.strip()]
+
+
+@dataclass
+class ZenohSettings:
+    """How to join zenoh. ``mode``: peer | client | router; endpoints like ``tcp/127.0.0.1:7447``."""
+
+    mode: str = "peer"
+    connect: list[str] = field(default_factory=list)
+    listen: list[str] = field(default_factory=list)
+    multicast_scouting: bool = False
+
+    @classmethod
+    def from_env(cls, env: dict[str, str] | None = None) -> ZenohSettings:
+        """Read ``S3D_ZENOH_MODE``, ``S3D_ZENOH_CONNECT``, ``S3D_ZENOH_LISTEN``, ``S3D_ZENOH_MULTICAST``."""
+        e = os.environ if env is None else env
+        return cls(
+            mode=e.get("S3D_ZENOH_MODE", "peer") or "peer",
+            connect=_split(e.get("S3D_ZENOH_CONNECT")),
+            listen=_split(e.get("S3D_ZENOH_LISTEN")),
+            multicast_scouting=e.get("S3D_ZENOH_MULTICAST", "0").lower() in ("1", "true", "yes"),
+        )
+
+    def config(self) -> zenoh.Config:
+        """A ``zenoh.Config`` with these settings."""
+        import json
+
+        if self.mode not in ("peer", "client", "router"):
+            raise ValueError(f"zenoh mode must be peer, client or router, got {self.mode!r}")
+        c = zenoh.Config()
+        c.insert_json5("mode", json.dumps(self.mode))
+        if self.connect:
+            c.insert_json5("connect/endpoints", json.dumps(self.connect))
+        if self.listen:
+            c.insert_json5("listen/endpoints", json.dumps(self.listen))
+        c.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
+        return c
+
+
+def open_session(settings: ZenohSettings | None = None) -> zenoh.Session:
+    """Open a zenoh session (settings from the environment when None)."""
+    return zenoh.open((settings or ZenohSettings.from_env()).config())
+
+
+def put_json(target: Any, msg: BaseModel, key: str | None = None) -> None:
+    """Publish ``msg`` as JSON (wire field names) with ``Encoding.APPLICATION_JSON`` on a ``zenoh.Publisher``,
+    or on ``key`` through a ``zenoh.Session``."""
+    payload = msg.model_dump_json(by_alias=True).encode()
+    if key is None:
+        target.put(payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+    else:
+        target.put(key, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+
+
+def decode(sample: zenoh.Sample, model: type[M]) -> M:
+    """Parse a sample's JSON payload into ``model`` (raises ``pydantic.ValidationError`` / ``ValueError``)."""
+    return model.model_validate_json(sample.payload.to_bytes())
