@@ -1,0 +1,44 @@
+"""CLI: ``python -m s3d_trainer policy --stage N [--resume] [--budget-minutes M]`` and ``eval-policy``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m s3d_trainer")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("policy", help="train one stage of the locomotion policy")
+    p.add_argument("--stage", type=int, required=True, choices=[1, 2, 3, 4])
+    p.add_argument("--resume", action="store_true", help="continue this stage from its own checkpoint")
+    p.add_argument("--budget-minutes", type=float, default=None, help="wall-clock budget (default: stage config)")
+    p.add_argument("--num-envs", type=int, default=1024)
+    p.add_argument("--checkpoint-every-s", type=float, default=180.0)
+    p.add_argument("--max-iterations", type=int, default=None)
+    e = sub.add_parser("eval-policy", help="measure the committed policy in the sim executor -> capability.json")
+    e.add_argument("--trials", type=int, default=200, help="trials per cell")
+    e.add_argument("--policy", default=None, help="policy .npz (default models/policy/policy.npz)")
+    e.add_argument("--out", default=None, help="capability.json path (default models/capability.json)")
+    e.add_argument("--quick", action="store_true", help="fewer cells (smoke)")
+    x = sub.add_parser("export-policy", help="re-export models/policy/policy.npz from a stage checkpoint")
+    x.add_argument("--stage", type=int, required=True, choices=[1, 2, 3, 4])
+    a = ap.parse_args(argv)
+    if a.cmd == "policy":
+        from .train import train_stage
+
+        train_stage(a.stage, a.resume, a.budget_minutes, a.num_envs, a.checkpoint_every_s,
+                    max_iterations=a.max_iterations)
+    elif a.cmd == "eval-policy":
+        from .evaluate import run_eval
+
+        run_eval(trials=a.trials, policy_path=a.policy, out_path=a.out, quick=a.quick)
+    elif a.cmd == "export-policy":
+        from .train import export_from_checkpoint
+
+        print(export_from_checkpoint(a.stage))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

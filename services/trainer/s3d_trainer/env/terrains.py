@@ -1,0 +1,243 @@
+"""Curriculum terrain: one big ``TerrainMap`` of tiles (legged_gym style) and the waypoint tasks placed on them.
+
+The map is a grid of ``n_levels`` rows (difficulty, along y) × ``len(columns)`` columns (terrain kinds, along x);
+each tile is ``TILE_X_M`` × ``TILE_Y_M`` m and the robot crosses it along +x. Kinds (thesis 3.2.1):
+
+- ``flat``          random waypoint sequences with turns (turn range grows with the level)
+- ``block_up``      a step up at x = 3.0 m of height h
+- ``block_down``    the robot starts on a platform of height h that ends at x = 2.6 m
+- ``block``         a block of height h and length 1.2 m (up then down), a waypoint on top
+- ``gap``           a pit (1 m deep) of width w at x = 2.8 m
+- ``hurdle``        a 0.15 m thick bar of height h at x = 3.0 m
+- ``wall``          a 1 m wall across 2/3 of the tile: go around its open end (stage II)
+- ``block_edge`` / ``gap_edge``   half-width obstacles; the path runs along their edge (stage II)
+Tiles may carry ``distractors`` (stage III): random blocks, gaps and walls beside the task corridor.
+
+Obstacle size at level l of L: ``lo + (hi − lo) · l / (L − 1)`` with the ranges in ``LEVEL_RANGES`` (m).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from s3d_shared.maps import MapCanvas
+from s3d_shared.terrain import TerrainMap
+
+TILE_X_M = 6.0
+TILE_Y_M = 3.0
+RES_M = 0.05
+GAP_DEPTH_M = -1.0
+WALL_HEIGHT_M = 1.0
+MAX_WAYPOINTS = 3
+Y_CENTRE = TILE_Y_M / 2
+
+#: (lo, hi) obstacle size in m per kind: heights for blocks/hurdles, widths for gaps; turn range (rad) for flat.
+LEVEL_RANGES: dict[str, tuple[float, float]] = {
+    "flat": (0.5, np.pi),
+    "block_up": (0.05, 0.6),
+    "block_down": (0.05, 0.6),
+    "block": (0.05, 0.6),
+    "gap": (0.1, 0.9),
+    "hurdle": (0.05, 0.5),
+    "wall": (WALL_HEIGHT_M, WALL_HEIGHT_M),
+    "block_edge": (0.05, 0.5),
+    "gap_edge": (0.1, 0.8),
+}
+KINDS = tuple(LEVEL_RANGES)
+EDGE_KINDS = frozenset({"wall", "block_edge", "gap_edge"})
+
+
+@dataclass(frozen=True)
+class TerrainConfig:
+    """Which tiles the curriculum map holds.
+
+    columns: kinds, one per column (repeat a kind to give it more robots).
+    n_levels: difficulty rows. distractors: add stage-III distractors beside the corridor.
+    """
+
+    columns: tuple[str, ...] = ("flat", "flat", "block_up", "block_up", "block_down", "block", "gap", "gap", "hurdle")
+    n_levels: int = 10
+    distractors: bool = False
+    seed: int = 0
+
+
+@dataclass
+class CurriculumTerrain:
+    """The compiled curriculum map with per-tile metadata.
+
+    Attributes:
+        terrain: the map (origin (0, 0)); tile (level l, column c) spans x ∈ [c·6, c·6+6), y ∈ [l·3, l·3+3).
+        kinds: (C,) kind per column. params: (L, C) obstacle size (m) or turn range (rad) per tile.
+        mirror: (L, C) bool, wall tiles with the open end at low y.
+    """
+
+    cfg: TerrainConfig
+    terrain: TerrainMap
+    kinds: tuple[str, ...]
+    params: np.ndarray
+    mirror: np.ndarray
+    edge_column: np.ndarray = field(init=False)
+
+    def __post_init__(self) -> None:
+        self.edge_column = np.array([k in EDGE_KINDS for k in self.kinds])
+
+    @property
+    def n_levels(self) -> int:
+        return self.params.shape[0]
+
+    @property
+    def n_cols(self) -> int:
+        return self.params.shape[1]
+
+    def tile_origin(self, level: np.ndarray, col: np.ndarray) -> np.ndarray:
+        """World (x, y) of the lower-left corner of tiles, (M, 2) m."""
+        return np.stack([np.asarray(col) * TILE_X_M, np.asarray(level) * TILE_Y_M], axis=-1).astype(np.float64)
+
+    def sample_tasks(
+        self, level: np.ndarray, col: np.ndarray, rng: np.random.Generator
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Spawn poses and waypoint sequences for robots on tiles (level, col), each (M,).
+
+        Returns start_xy (M, 2) m, yaw (M,) rad, waypoints (M, MAX_WAYPOINTS, 2) m (padded with the last), count (M,).
+        """
+        level = np.asarray(level, dtype=np.int64)
+        col = np.asarray(col, dtype=np.int64)
+        m = level.size
+        start = np.zeros((m, 2))
+        yaw = np.zeros(m)
+        wps = np.zeros((m, MAX_WAYPOINTS, 2))
+        count = np.full(m, 2, dtype=np.int64)
+        corridor = 0.2 if self.cfg.distractors else 0.3
+        for i in range(m):
+            kind = self.kinds[col[i]]
+            p = float(self.params[level[i], col[i]])
+            yc = Y_CENTRE + rng.uniform(-corridor, corridor)
+            j = rng.uniform(-0.25, 0.25, size=2)
+            y0 = rng.uniform(-0.3, 0.3)
+            if kind == "flat":
+                s, y, w = _flat_task(p, rng)
+                start[i], yaw[i], wps[i], count[i] = s, y, w, MAX_WAYPOINTS
+                continue
+            sx = rng.uniform(0.8, 1.2)
+            if kind == "block_up":
+                pts = [(4.2, yc + j[0]), (5.4, yc + j[1])]
+            elif kind == "block_down":
+                pts = [(3.8, yc + j[0]), (5.3, yc + j[1])]
+            elif kind == "block":
+                pts = [(3.2, yc + 0.5 * j[0]), (5.3, yc + j[1])]
+            elif kind == "gap":
+                pts = [(min(2.8 + p + 0.8, 5.0), yc + j[0]), (5.6, yc + j[1])]
+            elif kind == "hurdle":
+                pts = [(4.3, yc + j[0]), (5.4, yc + j[1])]
+            elif kind == "wall":
+                # wall covers y in [0, 2.1) (or mirrored [0.9, 3.0)); start and goal behind the covered part
+                ys = rng.uniform(0.5, 1.7, size=3)
+                if self.mirror[level[i], col[i]]:
+                    ys = TILE_Y_M - ys
+                yc = ys[0]
+                pts = [(4.4, ys[1]), (5.5, ys[2])]
+                y0 = 0.0
+            elif kind in ("block_edge", "gap_edge"):
+                # obstacle covers y < 1.5: run along its edge, the waypoints near the edge on either side
+                yc = Y_CENTRE + rng.uniform(-0.45, 0.45)
+                pts = [(3.3 + rng.uniform(-0.3, 0.3), Y_CENTRE + rng.uniform(-0.4, 0.4)),
+                       (5.3, Y_CENTRE + rng.uniform(-0.6, 0.6))]
+            else:
+                raise ValueError(kind)
+            start[i] = (sx, yc)
+            yaw[i] = y0
+            w = np.array(pts)
+            wps[i, : len(pts)] = w
+            wps[i, len(pts):] = w[-1]
+            count[i] = len(pts)
+        o = self.tile_origin(level, col)
+        return start + o, yaw, wps + o[:, None, :], count
+
+
+def _flat_task(turn: float, rng: np.random.Generator) -> tuple[np.ndarray, float, np.ndarray]:
+    """Local start, yaw and 3 waypoints on a flat tile; segment 1.0–2.0 m, turns within ±``turn`` rad."""
+    lo, hi = np.array([0.4, 0.4]), np.array([TILE_X_M - 0.4, TILE_Y_M - 0.4])
+    start = rng.uniform([1.5, 1.0], [4.5, 2.0])
+    yaw = float(rng.uniform(-np.pi, np.pi))
+    heading = yaw + rng.uniform(-turn, turn)
+    p = start
+    pts = []
+    for _ in range(MAX_WAYPOINTS):
+        for _try in range(8):
+            seg = rng.uniform(1.0, 2.0)
+            q = p + seg * np.array([np.cos(heading), np.sin(heading)])
+            if np.all(q >= lo) and np.all(q <= hi):
+                break
+            heading = heading + rng.uniform(-np.pi, np.pi)
+        q = np.clip(q, lo, hi)
+        pts.append(q)
+        p = q
+        heading = heading + rng.uniform(-turn, turn)
+    return start, yaw, np.array(pts)
+
+
+def level_param(kind: str, level: int, n_levels: int) -> float:
+    """Obstacle size (m) or turn range (rad) of ``kind`` at ``level``."""
+    lo, hi = LEVEL_RANGES[kind]
+    return float(lo + (hi - lo) * level / max(n_levels - 1, 1))
+
+
+def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
+    """Draw every tile of the curriculum map (deterministic for ``cfg.seed``)."""
+    rng = np.random.default_rng(cfg.seed)
+    nl, nc = cfg.n_levels, len(cfg.columns)
+    can = MapCanvas(nc * TILE_X_M, nl * TILE_Y_M, RES_M)
+    params = np.zeros((nl, nc))
+    mirror = np.zeros((nl, nc), dtype=bool)
+    for lv in range(nl):
+        for c, kind in enumerate(cfg.columns):
+            p = level_param(kind, lv, nl)
+            params[lv, c] = p
+            x0, y0 = c * TILE_X_M, lv * TILE_Y_M
+            mirror[lv, c] = bool(rng.random() < 0.5)
+            _draw_tile(can, kind, p, x0, y0, mirror[lv, c])
+            if cfg.distractors and kind != "flat":
+                _draw_distractors(can, x0, y0, lv / max(nl - 1, 1), rng)
+    t = can.build("curriculum", f"curriculum {nl} levels x {nc} columns: {','.join(cfg.columns)}")
+    return CurriculumTerrain(cfg, t, tuple(cfg.columns), params, mirror)
+
+
+def _draw_tile(can: MapCanvas, kind: str, p: float, x0: float, y0: float, mirror: bool) -> None:
+    Y = TILE_Y_M
+    if kind == "flat":
+        return
+    if kind == "block_up":
+        can.rect(x0 + 3.0, x0 + TILE_X_M, y0, y0 + Y, p)
+    elif kind == "block_down":
+        can.rect(x0, x0 + 2.6, y0, y0 + Y, p)
+    elif kind == "block":
+        can.rect(x0 + 2.6, x0 + 3.8, y0, y0 + Y, p)
+    elif kind == "gap":
+        can.rect(x0 + 2.8, x0 + 2.8 + p, y0, y0 + Y, GAP_DEPTH_M)
+    elif kind == "hurdle":
+        can.rect(x0 + 3.0, x0 + 3.15, y0, y0 + Y, p)
+    elif kind == "wall":
+        if mirror:
+            can.rect(x0 + 3.0, x0 + 3.2, y0 + 0.9, y0 + Y, p)
+        else:
+            can.rect(x0 + 3.0, x0 + 3.2, y0, y0 + 2.1, p)
+    elif kind == "block_edge":
+        can.rect(x0 + 2.6, x0 + 4.0, y0, y0 + Y / 2, p)
+    elif kind == "gap_edge":
+        can.rect(x0 + 2.8, x0 + 2.8 + p, y0, y0 + Y / 2, GAP_DEPTH_M)
+    else:
+        raise ValueError(f"unknown terrain kind {kind!r}")
+
+
+def _draw_distractors(can: MapCanvas, x0: float, y0: float, frac: float, rng: np.random.Generator) -> None:
+    """Random blocks / gaps / walls in the bands y < 0.6 m and y > 2.4 m of the tile (beside the corridor)."""
+    for band in ((0.0, 0.6), (2.4, TILE_Y_M)):
+        for _ in range(rng.integers(1, 3)):
+            kind = rng.choice(["block", "gap", "wall"])
+            xa = rng.uniform(1.8, 5.0)
+            xb = xa + rng.uniform(0.2, 1.0)
+            ya = rng.uniform(*band)
+            yb = min(ya + rng.uniform(0.2, 0.6), band[1])
+            z = {"block": rng.uniform(0.05, 0.1 + 0.4 * frac), "gap": GAP_DEPTH_M, "wall": WALL_HEIGHT_M}[kind]
+            can.rect(x0 + xa, x0 + min(xb, TILE_X_M), y0 + ya, y0 + yb, float(z))

@@ -1,0 +1,90 @@
+"""Reward terms, one module per term (MuJoCo Playground style), combined by a ``RewardConfig``.
+
+Each module has ``compute(ctx: RewardContext, **params) -> (N,)``; modules with ``SPARSE = True`` are added as is,
+the others are multiplied by the control period dt (legged_gym convention), so a dense weight is "per second".
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from types import ModuleType
+from typing import Any
+
+import numpy as np
+
+from . import (
+    action_rate,
+    ang_vel_xy,
+    collision,
+    dof_acc,
+    dof_pos_limits,
+    energy,
+    feet_air_time,
+    heading_alignment,
+    hip_pos,
+    lin_vel_z,
+    orientation,
+    sideways,
+    stumble,
+    termination,
+    torques,
+    tracking_goal_vel,
+    tracking_yaw,
+    waypoint,
+)
+from .context import RewardContext
+
+TERMS: dict[str, ModuleType] = {
+    m.__name__.rsplit(".", 1)[-1]: m
+    for m in (
+        tracking_goal_vel,
+        tracking_yaw,
+        heading_alignment,
+        waypoint,
+        termination,
+        lin_vel_z,
+        ang_vel_xy,
+        orientation,
+        torques,
+        energy,
+        dof_acc,
+        action_rate,
+        collision,
+        stumble,
+        sideways,
+        hip_pos,
+        dof_pos_limits,
+        feet_air_time,
+    )
+}
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """Weights per term (0 or absent = off) and keyword parameters per term."""
+
+    weights: dict[str, float] = field(default_factory=dict)
+    params: dict[str, dict[str, Any]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        unknown = set(self.weights) - set(TERMS)
+        if unknown:
+            raise ValueError(f"unknown reward terms: {sorted(unknown)}")
+
+    def compute(self, ctx: RewardContext) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+        """Total reward (N,) and each weighted term (N,) by name."""
+        total = np.zeros(ctx.lin_vel_b.shape[0])
+        parts: dict[str, np.ndarray] = {}
+        for name, w in self.weights.items():
+            if w == 0.0:
+                continue
+            mod = TERMS[name]
+            v = mod.compute(ctx, **self.params.get(name, {})) * w
+            if not getattr(mod, "SPARSE", False):
+                v = v * ctx.dt
+            parts[name] = v
+            total += v
+        return total, parts
+
+
+__all__ = ["TERMS", "RewardConfig", "RewardContext"]

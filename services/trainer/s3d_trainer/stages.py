@@ -1,0 +1,145 @@
+"""The four training stages of thesis 3.2.1 as configs; each resumes from the previous stage's checkpoint.
+
+I   core skills: flat running with turns, blocks up/down, gaps, hurdles; the robot placed to traverse.
+II  edges: half-width obstacles and walls, spawn near edges; stronger stumble penalty, sideways penalty, yaw
+    tracking halved on edge terrains.
+III distractors: extra blocks, gaps and walls beside the task corridor.
+IV  heading control: a waypoint counts only with |yaw − target| ≤ 5° (``require_heading_prob`` = 1).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+from .env.go1_env import EnvConfig
+from .env.terrains import TerrainConfig
+from .rewards import RewardConfig
+
+BASE_WEIGHTS: dict[str, float] = {
+    "tracking_goal_vel": 1.5,
+    "tracking_yaw": 0.5,
+    "heading_alignment": 0.3,
+    "waypoint": 2.0,
+    "termination": -5.0,
+    "lin_vel_z": -0.5,
+    "ang_vel_xy": -0.05,
+    "orientation": -1.0,
+    "torques": -1e-5,
+    "energy": -2e-4,
+    "dof_acc": -2.5e-7,
+    "action_rate": -0.01,
+    "collision": -1.0,
+    "stumble": -0.5,
+    "hip_pos": -0.5,
+    "dof_pos_limits": -5.0,
+    "feet_air_time": 0.5,
+}
+
+STAGE1_COLUMNS = ("flat", "flat", "block_up", "block_up", "block_down", "block", "gap", "gap", "hurdle")
+STAGE2_COLUMNS = ("flat", "block_up", "block_down", "gap", "hurdle", "wall", "wall", "block_edge", "gap_edge")
+STAGE4_COLUMNS = ("flat", "flat", "flat", "block_up", "block_down", "block", "gap", "wall", "block_edge")
+
+
+@dataclass(frozen=True)
+class StageConfig:
+    """A stage: env config, PPO/runner config and the time budget."""
+
+    stage: int
+    name: str
+    env: EnvConfig
+    budget_minutes: float
+    num_steps_per_env: int = 24
+    actor_hidden: tuple[int, ...] = (256, 128, 64)
+    critic_hidden: tuple[int, ...] = (256, 128, 64)
+    learning_rate: float = 1e-3
+    entropy_coef: float = 0.01
+    num_learning_epochs: int = 5
+    num_mini_batches: int = 4
+    init_std: float = 1.0
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def runner_cfg(self) -> dict[str, Any]:
+        """The rsl-rl 5.x ``OnPolicyRunner`` train config (obs groups: actor ← policy, critic ← critic)."""
+        return {
+            "num_steps_per_env": self.num_steps_per_env,
+            "save_interval": 10**9,  # checkpoints are written by our driver on a wall-clock interval
+            "obs_groups": {"actor": ["policy"], "critic": ["critic"]},
+            "logger": {"class_name": "s3d_trainer.logwriter:JsonlLogWriter"},
+            "check_for_nan": True,
+            "algorithm": {
+                "class_name": "PPO",
+                "num_learning_epochs": self.num_learning_epochs,
+                "num_mini_batches": self.num_mini_batches,
+                "clip_param": 0.2,
+                "gamma": 0.99,
+                "lam": 0.95,
+                "value_loss_coef": 1.0,
+                "entropy_coef": self.entropy_coef,
+                "learning_rate": self.learning_rate,
+                "max_grad_norm": 1.0,
+                "use_clipped_value_loss": True,
+                "schedule": "adaptive",
+                "desired_kl": 0.01,
+            },
+            "actor": {
+                "class_name": "MLPModel",
+                "hidden_dims": list(self.actor_hidden),
+                "activation": "elu",
+                "obs_normalization": True,
+                "distribution_cfg": {"class_name": "GaussianDistribution", "init_std": self.init_std,
+                                     "std_type": "scalar"},
+            },
+            "critic": {
+                "class_name": "MLPModel",
+                "hidden_dims": list(self.critic_hidden),
+                "activation": "elu",
+                "obs_normalization": True,
+            },
+        }
+
+
+def _stage1(num_envs: int) -> StageConfig:
+    env = EnvConfig(
+        num_envs=num_envs,
+        terrain=TerrainConfig(columns=STAGE1_COLUMNS, n_levels=10, distractors=False, seed=1),
+        rewards=RewardConfig(weights=dict(BASE_WEIGHTS)),
+        require_heading_prob=0.0,
+        init_max_level=2,
+    )
+    return StageConfig(1, "core skills", env, budget_minutes=120.0)
+
+
+def _stage2(num_envs: int) -> StageConfig:
+    w = dict(BASE_WEIGHTS, stumble=-2.0, sideways=-0.5)
+    env = EnvConfig(
+        num_envs=num_envs,
+        terrain=TerrainConfig(columns=STAGE2_COLUMNS, n_levels=10, distractors=False, seed=2),
+        rewards=RewardConfig(weights=w, params={"tracking_yaw": {"edge_scale": 0.5}}),
+        init_max_level=3,
+    )
+    return StageConfig(2, "edges", env, budget_minutes=40.0, learning_rate=5e-4, init_std=0.5)
+
+
+def _stage3(num_envs: int) -> StageConfig:
+    base = _stage2(num_envs)
+    env = replace(base.env, terrain=replace(base.env.terrain, columns=STAGE2_COLUMNS, distractors=True, seed=3))
+    return replace(base, stage=3, name="distractors", env=env, budget_minutes=40.0)
+
+
+def _stage4(num_envs: int) -> StageConfig:
+    base = _stage3(num_envs)
+    env = replace(
+        base.env,
+        terrain=replace(base.env.terrain, columns=STAGE4_COLUMNS, distractors=True, seed=4),
+        require_heading_prob=1.0,
+    )
+    return replace(base, stage=4, name="heading control", env=env, budget_minutes=40.0)
+
+
+def stage_config(stage: int, num_envs: int = 1024) -> StageConfig:
+    """The config of stage 1..4."""
+    makers = {1: _stage1, 2: _stage2, 3: _stage3, 4: _stage4}
+    if stage not in makers:
+        raise ValueError("stage must be 1, 2, 3 or 4")
+    return makers[stage](num_envs)

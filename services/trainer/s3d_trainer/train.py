@@ -1,0 +1,289 @@
+"""Stage training driver around rsl-rl's ``OnPolicyRunner``: time budget, progress/ETA lines, wall-clock
+checkpoints (resumable after a kill), export of the inference actor and the model card.
+
+Files (``models_dir`` = ``models/``):
+  models/policy/checkpoints/stage{N}.pt   latest training state of stage N (torch.save of tensors/plain values;
+                                          loaded with ``weights_only=True``): actor, critic, optimizer, progress
+  models/policy/policy.npz                exported actor (``s3d_shared.policy`` plain format)
+  models/policy/card.json                 command, steps, wall time and metrics per stage
+  runs/policy/stage{N}/                   rsl-rl logs (scalars.jsonl), git-ignored
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as dt
+import io
+import json
+import os
+import shlex
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from rsl_rl.runners import OnPolicyRunner
+from s3d_shared.capability import REPO_ROOT, models_dir
+from s3d_shared.go1 import constants as C
+from s3d_shared.observation import OBS_DIM, OBS_VERSION
+from s3d_shared.policy import MLPPolicy
+
+from .env.vec_env import RslGo1VecEnv
+from .stages import StageConfig, stage_config
+
+
+def policy_dir() -> Path:
+    return models_dir() / "policy"
+
+
+def checkpoint_path(stage: int) -> Path:
+    return policy_dir() / "checkpoints" / f"stage{stage}.pt"
+
+
+def _now() -> str:
+    return dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+class Trainer:
+    """Owns the env, the runner and the bookkeeping of one stage run."""
+
+    def __init__(
+        self,
+        sc: StageConfig,
+        run_dir: Path | None = None,
+        log=None,
+        out_dir: Path | None = None,
+        command: str | None = None,
+    ) -> None:
+        torch.set_num_threads(max(1, sc.env.nthread))
+        self.sc = sc
+        stdout = sys.stdout  # learn() runs with stdout redirected; our lines go to the real one
+
+        def _print(msg: str) -> None:
+            print(msg, file=stdout, flush=True)
+
+        self.log = log or _print
+        self.out_dir = Path(out_dir) if out_dir is not None else policy_dir()
+        self.command = command or " ".join(shlex.quote(a) for a in ["python", "-m", "s3d_trainer", *sys.argv[1:]])
+        self.env = RslGo1VecEnv(sc.env)
+        self.run_dir = Path(run_dir) if run_dir is not None else REPO_ROOT / "runs" / "policy" / f"stage{sc.stage}"
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        with contextlib.redirect_stdout(io.StringIO()):
+            self.runner = OnPolicyRunner(self.env, sc.runner_cfg(), log_dir=str(self.run_dir), device="cpu")
+        # rsl-rl would pickle a full checkpoint into run_dir after every learn() call; ours are written by
+        # save_checkpoint() on a wall-clock interval instead
+        self.runner.save = lambda path, infos=None: None  # type: ignore[method-assign]
+        self.steps_per_it = sc.num_steps_per_env * sc.env.num_envs
+        self.progress: dict[str, Any] = {"stage": sc.stage, "iterations": 0, "total_steps": 0, "wall_s": 0.0}
+        self.history: list[dict[str, Any]] = []
+        self._install_log_hook()
+
+    # ---- checkpoints -----------------------------------------------------------------------------------------
+    def ckpt_path(self) -> Path:
+        return self.out_dir / "checkpoints" / f"stage{self.sc.stage}.pt"
+
+    def save_checkpoint(self) -> Path:
+        p = self.ckpt_path()
+        p.parent.mkdir(parents=True, exist_ok=True)
+        alg = self.runner.alg
+        obj = {
+            "actor_state_dict": alg.actor.state_dict(),
+            "critic_state_dict": alg.critic.state_dict(),
+            "optimizer_state_dict": alg.optimizer.state_dict(),
+            "learning_rate": float(alg.learning_rate),
+            "iter": int(self.runner.current_learning_iteration),
+            "progress": json.dumps(self.progress),
+            "levels": torch.from_numpy(self.env.core.level.copy()),
+        }
+        tmp = p.with_suffix(".tmp")
+        torch.save(obj, tmp)
+        os.replace(tmp, p)
+        return p
+
+    def load_checkpoint(self, path: Path, full: bool) -> None:
+        """Load a checkpoint (``weights_only=True``). ``full``: also optimizer, iteration, progress, levels."""
+        obj = torch.load(path, weights_only=True, map_location="cpu")
+        alg = self.runner.alg
+        alg.actor.load_state_dict(obj["actor_state_dict"])
+        alg.critic.load_state_dict(obj["critic_state_dict"])
+        if full:
+            alg.optimizer.load_state_dict(obj["optimizer_state_dict"])
+            alg.learning_rate = float(obj.get("learning_rate", alg.optimizer.param_groups[0]["lr"]))
+            self.runner.current_learning_iteration = int(obj["iter"])
+            self.progress.update(json.loads(obj["progress"]))
+            lv = obj.get("levels")
+            if lv is not None and lv.numel() == self.env.num_envs:
+                self.env.core.level[:] = lv.numpy()
+        else:
+            # a new stage: keep the skills, restart exploration noise no higher than this stage's init_std
+            dist = alg.actor.distribution
+            if hasattr(dist, "std_param"):
+                with torch.no_grad():
+                    dist.std_param.clamp_(max=self.sc.init_std)
+
+    # ---- export ----------------------------------------------------------------------------------------------
+    def export(self) -> Path:
+        meta = {
+            "obs_version": OBS_VERSION,
+            "obs_dim": OBS_DIM,
+            "action_scale": C.ACTION_SCALE,
+            "action_clip": self.sc.env.action_clip,
+            "control_dt": C.CONTROL_DT,
+            "stage": self.sc.stage,
+            "stage_name": self.sc.name,
+            "iterations": self.progress["iterations"],
+            "total_steps": self.progress["total_steps"],
+            "exported_utc": _now(),
+        }
+        pol = MLPPolicy.from_rsl_rl_state_dict(self.runner.alg.actor.state_dict(), meta)
+        return pol.save(self.out_dir / "policy.npz")
+
+    def write_card(self) -> Path:
+        p = self.out_dir / "card.json"
+        card: dict[str, Any] = json.loads(p.read_text()) if p.is_file() else {}
+        card.setdefault("what", "Go1 goal-conditioned locomotion policy (thesis 3.2.1), rsl-rl PPO in MuJoCo on CPU")
+        card["policy_file"] = "policy/policy.npz"
+        card["obs_version"] = OBS_VERSION
+        card["latest_stage"] = self.sc.stage
+        card["updated_utc"] = _now()
+        stages = card.setdefault("stages", {})
+        last = self.history[-1] if self.history else {}
+        stages[str(self.sc.stage)] = {
+            "name": self.sc.name,
+            "command": self.command,
+            "num_envs": self.sc.env.num_envs,
+            "iterations": self.progress["iterations"],
+            "total_steps": self.progress["total_steps"],
+            "wall_s": round(self.progress["wall_s"], 1),
+            "steps_per_s": round(self.progress["total_steps"] / max(self.progress["wall_s"], 1e-9), 1),
+            "checkpoint": f"policy/checkpoints/stage{self.sc.stage}.pt",
+            "training_metrics_last_iteration": last,
+            "curriculum_mean_level_by_kind": self.env.core.level_summary(),
+            "n_levels": self.sc.env.terrain.n_levels,
+        }
+        card["total_steps_all_stages"] = sum(int(s["total_steps"]) for s in stages.values())
+        card["total_wall_s_all_stages"] = round(sum(float(s["wall_s"]) for s in stages.values()), 1)
+        p.parent.mkdir(parents=True, exist_ok=True)
+        p.write_text(json.dumps(card, indent=2, sort_keys=True) + "\n")
+        return p
+
+    # ---- logging ---------------------------------------------------------------------------------------------
+    def _install_log_hook(self) -> None:
+        logger = self.runner.logger
+        orig = logger.log
+        trainer = self
+
+        def log(**kw: Any) -> None:
+            with contextlib.redirect_stdout(io.StringIO()):
+                orig(**kw)
+            trainer._on_iteration(kw["collect_time"] + kw["learn_time"], kw["collect_time"])
+
+        logger.log = log  # type: ignore[method-assign]
+
+    def _on_iteration(self, it_time: float, collect_time: float) -> None:
+        self.progress["iterations"] += 1
+        self.progress["total_steps"] += self.steps_per_it
+        self.progress["wall_s"] += it_time
+        lg = self.runner.logger
+        w = getattr(lg.writer, "last", {})
+        rew = float(np.mean(lg.rewbuffer)) if len(lg.rewbuffer) else float("nan")
+        eplen = float(np.mean(lg.lenbuffer)) if len(lg.lenbuffer) else float("nan")
+        rec = {
+            "iteration": self.progress["iterations"],
+            "total_steps": self.progress["total_steps"],
+            "steps_per_s": round(self.steps_per_it / it_time, 1),
+            "collect_steps_per_s": round(self.steps_per_it / max(collect_time, 1e-9), 1),
+            "mean_reward": round(rew, 4),
+            "mean_episode_length": round(eplen, 1),
+            "success_rate": round(w.get("/episode/success", float("nan")), 4),
+            "fall_rate": round(w.get("/episode/fell", float("nan")), 4),
+            "mean_level": round(w.get("/curriculum/mean_level", float("nan")), 3),
+            "action_std": round(w.get("Policy/mean_std", float("nan")), 3),
+        }
+        self.history.append(rec)
+        elapsed = time.time() - self._t0
+        frac = min(elapsed / self._budget_s, 1.0) if self._budget_s > 0 else 1.0
+        eta = max(self._budget_s - elapsed, 0.0)
+        bar = "#" * int(frac * 20) + "-" * (20 - int(frac * 20))
+        self.log(
+            f"[stage {self.sc.stage}] [{bar}] {100 * frac:5.1f}% it {self.progress['iterations']} "
+            f"steps {self.progress['total_steps'] / 1e6:.2f}M | {rec['steps_per_s']:.0f} steps/s "
+            f"(collect {rec['collect_steps_per_s']:.0f}) | rew {rew:.2f} len {eplen:.0f} | "
+            f"succ {rec['success_rate']:.2f} fall {rec['fall_rate']:.2f} lvl {rec['mean_level']:.2f} "
+            f"std {rec['action_std']:.2f} | ETA {dt.timedelta(seconds=int(eta))}"
+        )
+
+    # ---- main loop -------------------------------------------------------------------------------------------
+    def train(self, budget_minutes: float, checkpoint_every_s: float = 180.0, chunk_iters: int = 5,
+              max_iterations: int | None = None, on_checkpoint=None) -> dict[str, Any]:
+        self._budget_s = budget_minutes * 60.0
+        self._t0 = time.time()
+        last_ckpt = time.time()
+        first = self.progress["iterations"] == 0
+        done_its = 0
+        while True:
+            n = chunk_iters if max_iterations is None else min(chunk_iters, max_iterations - done_its)
+            if n <= 0:
+                break
+            with contextlib.redirect_stdout(io.StringIO()):
+                self.runner.learn(n, init_at_random_ep_len=first)
+            first = False
+            done_its += n
+            now = time.time()
+            out_of_time = now - self._t0 >= self._budget_s
+            if now - last_ckpt >= checkpoint_every_s or out_of_time:
+                self.checkpoint_all()
+                if on_checkpoint is not None:
+                    on_checkpoint(self)
+                last_ckpt = now
+            if out_of_time:
+                break
+        self.checkpoint_all()
+        return self.progress
+
+    def checkpoint_all(self) -> None:
+        c = self.save_checkpoint()
+        e = self.export()
+        self.write_card()
+        self.log(f"[stage {self.sc.stage}] checkpoint {c.name}, exported {e.name} at {_now()}")
+
+    def close(self) -> None:
+        self.env.close()
+
+
+def train_stage(
+    stage: int,
+    resume: bool = False,
+    budget_minutes: float | None = None,
+    num_envs: int = 1024,
+    checkpoint_every_s: float = 180.0,
+    out_dir: Path | None = None,
+    run_dir: Path | None = None,
+    max_iterations: int | None = None,
+    overrides: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """Train stage ``stage``: resume its own checkpoint with ``resume``, else start from the previous stage's
+    checkpoint (stage 1: from scratch). Returns the progress dict."""
+    sc = stage_config(stage, num_envs)
+    if overrides:
+        from dataclasses import replace
+
+        sc = replace(sc, **overrides)
+    tr = Trainer(sc, run_dir=run_dir, out_dir=out_dir)
+    own = tr.ckpt_path()
+    prev = tr.out_dir / "checkpoints" / f"stage{stage - 1}.pt"
+    if resume and own.is_file():
+        tr.load_checkpoint(own, full=True)
+        tr.log(f"[stage {stage}] resumed {own} at iteration {tr.progress['iterations']}")
+    elif stage > 1:
+        if not prev.is_file():
+            raise FileNotFoundError(f"stage {stage} starts from {prev}; train stage {stage - 1} first")
+        tr.load_checkpoint(prev, full=False)
+        tr.log(f"[stage {stage}] initialised from {prev}")
+    budget = sc.budget_minutes if budget_minutes is None else budget_minutes
+    try:
+        return tr.train(budget, checkpoint_every_s, max_iterations=max_iterations)
+    finally:
+        tr.close()
