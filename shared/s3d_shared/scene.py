@@ -72,6 +72,15 @@ def terrain_rectangles(heights: np.ndarray, quantum_m: float = 1e-3) -> list[tup
     return rects
 
 
+def _height_rgba(z: float) -> str:
+    """Display colour by height: ground grey-green, blocks towards brown with height, pits dark."""
+    if z < -1e-3:
+        return "0.25 0.27 0.32 1"
+    a = min(max(z, 0.0) / 1.0, 1.0)
+    g, b = np.array([0.55, 0.6, 0.55]), np.array([0.75, 0.45, 0.2])
+    return " ".join(f"{v:.3f}" for v in (1 - a) * g + a * b) + " 1"
+
+
 def _terrain_boxes_xml(t: TerrainMap, base_z: float) -> tuple[str, int]:
     res, (ox, oy), rows = t.resolution, t.origin, t.shape[0]
     parts = []
@@ -81,7 +90,7 @@ def _terrain_boxes_xml(t: TerrainMap, base_z: float) -> tuple[str, int]:
         hz = max((z - base_z) / 2, 1e-3)
         parts.append(
             f'    <geom name="terrain_{k}" class="terrain" type="box" pos="{(x0 + x1) / 2:.5g} {(y0 + y1) / 2:.5g} '
-            f'{base_z + hz:.5g}" size="{(x1 - x0) / 2:.5g} {(y1 - y0) / 2:.5g} {hz:.5g}"/>'
+            f'{base_z + hz:.5g}" size="{(x1 - x0) / 2:.5g} {(y1 - y0) / 2:.5g} {hz:.5g}" rgba="{_height_rgba(z)}"/>'
         )
     return "\n".join(parts), len(parts)
 

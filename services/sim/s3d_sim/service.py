@@ -1,0 +1,307 @@
+"""The sim service: a zenoh shell around ``s3d_shared.executor`` (one worker thread per robot).
+
+Per robot ``{id}`` (``SimSettings.robot_ids()``): a liveliness token on ``s3d/robots/{id}/alive``, a subscriber on
+``s3d/robots/{id}/plan`` (``PlanMessage``), and publishers of ``RobotState`` on ``.../state`` (every control step =
+50 Hz of sim time while executing, ``sim_idle_state_hz`` when idle) and ``RobotEvent`` on ``.../events`` (protocol
+in ``s3d_shared.messages``). A plan that does not parse, names a bad map or policy, or crashes the executor gives an
+``error`` event (``final: true``), never a crash of the service. A new plan for a busy robot preempts the running
+one. ``--realtime F`` paces sim time to F × wall time (0 = as fast as possible). SIGTERM/SIGINT: running executions
+are cancelled (final ``cancelled`` event), tokens undeclared, the session closed, exit code 0.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import logging
+import queue
+import signal
+import threading
+import time
+from collections import OrderedDict
+from typing import Any
+
+import numpy as np
+import zenoh
+from pydantic import ValidationError
+from s3d_shared.executor import (
+    ExecConfig,
+    ExecEvent,
+    ExecutionResult,
+    StepInfo,
+    execute_plan,
+)
+from s3d_shared.go1.state import roll_pitch
+from s3d_shared.messages import (
+    EdgeMeasurement,
+    PlanMessage,
+    RobotEvent,
+    RobotState,
+    Totals,
+)
+from s3d_shared.observation import quat_yaw
+from s3d_shared.scene import Scene, build_scene, settled_stand
+from s3d_shared.terrain import MapError, TerrainMap
+from s3d_shared.zenoh_io import (
+    alive_key,
+    events_key,
+    open_session,
+    plan_key,
+    put_json,
+    state_key,
+)
+
+from .policies import PolicyError, resolve_policy
+from .settings import SimSettings
+
+log = logging.getLogger("s3d_sim")
+
+
+def _state_from(robot_id: str, seq: int, execution_id: str | None, status: str, sim_time_s: float,
+                qpos: np.ndarray, qvel: np.ndarray, tau: np.ndarray, wp_index: int | None,
+                energy_j: float, energy_signed_j: float) -> RobotState:
+    roll, pitch = roll_pitch(qpos[3:7])
+    return RobotState(
+        robot_id=robot_id, seq=seq, execution_id=execution_id, status=status, sim_time_s=float(sim_time_s),
+        x=float(qpos[0]), y=float(qpos[1]), z=float(qpos[2]), roll=float(roll), pitch=float(pitch),
+        yaw=float(quat_yaw(qpos[3:7])), quat_wxyz=[float(v) for v in qpos[3:7]],
+        twist_linear=[float(v) for v in qvel[:3]], twist_angular=[float(v) for v in qvel[3:6]],
+        joint_q=[float(v) for v in qpos[7:19]], joint_dq=[float(v) for v in qvel[6:18]],
+        joint_tau=[float(v) for v in tau], waypoint_index=wp_index, energy_j=float(energy_j),
+        energy_signed_j=float(energy_signed_j),
+    )
+
+
+def _edge(e: Any) -> EdgeMeasurement:
+    return EdgeMeasurement(edge=e.edge, success=e.success, status=e.status, energy_j=e.energy_j,
+                           energy_signed_j=e.energy_signed_j, time_s=e.time_s)
+
+
+class RobotWorker(threading.Thread):
+    """Executes the plans of one robot; see the module docstring."""
+
+    def __init__(self, robot_id: str, session: zenoh.Session, settings: SimSettings, shutdown: threading.Event):
+        super().__init__(name=f"sim-{robot_id}", daemon=True)
+        self.robot_id = robot_id
+        self.settings = settings
+        self.shutdown = shutdown
+        self.session = session
+        self.plans: queue.Queue[bytes] = queue.Queue()
+        self.preempt = threading.Event()
+        self.busy = threading.Event()
+        self.state_seq = 0
+        self.event_seq = 0
+        self._scenes: OrderedDict[tuple, Scene] = OrderedDict()
+        hz, quat, joints = settled_stand()
+        self._last_q = np.concatenate([[0.0, 0.0, hz], quat, joints])
+        self._last_v = np.zeros(18)
+        self._last_tau = np.zeros(12)
+        json_enc = zenoh.Encoding.APPLICATION_JSON
+        self.pub_state = session.declare_publisher(state_key(robot_id), encoding=json_enc)
+        self.pub_events = session.declare_publisher(
+            events_key(robot_id), encoding=json_enc, congestion_control=zenoh.CongestionControl.BLOCK,
+            reliability=zenoh.Reliability.RELIABLE,
+        )
+        self.sub = session.declare_subscriber(plan_key(robot_id), self._on_plan)
+        self.token = session.liveliness().declare_token(alive_key(robot_id))
+
+    # ---- zenoh callbacks (zenoh threads: keep short) ----
+    def _on_plan(self, sample: zenoh.Sample) -> None:
+        self.plans.put(sample.payload.to_bytes())
+        if self.busy.is_set():
+            self.preempt.set()
+
+    # ---- publishing ----
+    def publish_event(self, ev: RobotEvent) -> None:
+        ev.seq = self.event_seq
+        self.event_seq += 1
+        put_json(self.pub_events, ev)
+
+    def publish_state(self, st: RobotState) -> None:
+        put_json(self.pub_state, st)
+        self.state_seq += 1
+
+    def _idle_state(self) -> None:
+        self.publish_state(_state_from(self.robot_id, self.state_seq, None, "idle", 0.0, self._last_q, self._last_v,
+                                       self._last_tau, None, 0.0, 0.0))
+
+    def _error(self, execution_id: str, plan_id: str | None, message: str) -> None:
+        log.warning("%s: plan rejected: %s", self.robot_id, message)
+        self.publish_event(RobotEvent(robot_id=self.robot_id, execution_id=execution_id, plan_id=plan_id,
+                                      kind="error", final=True, trial=None, success=False, message=message))
+
+    # ---- main loop ----
+    def run(self) -> None:
+        period = 1.0 / self.settings.sim_idle_state_hz
+        next_idle = time.monotonic()
+        while not self.shutdown.is_set():
+            try:
+                payload = self.plans.get(timeout=max(0.0, min(period, next_idle - time.monotonic())))
+            except queue.Empty:
+                if time.monotonic() >= next_idle:
+                    self._idle_state()
+                    next_idle = time.monotonic() + period
+                continue
+            self.preempt.clear()
+            self.busy.set()
+            try:
+                self.handle(payload)
+            except Exception as exc:  # a bug must not kill the robot: report it
+                log.exception("%s: execution crashed", self.robot_id)
+                self._error(self._peek_id(payload), None, f"internal error: {type(exc).__name__}: {exc}")
+            finally:
+                self.busy.clear()
+            next_idle = time.monotonic() + period
+
+    @staticmethod
+    def _peek_id(payload: bytes) -> str:
+        try:
+            obj = json.loads(payload)
+            return str(obj.get("execution_id", "")) if isinstance(obj, dict) else ""
+        except (ValueError, UnicodeDecodeError):
+            return ""
+
+    def _scene(self, tmap: TerrainMap, trials: int) -> Scene:
+        key = (hashlib.sha1(tmap.heights.tobytes()).hexdigest(), tmap.shape, tmap.resolution, tmap.origin, trials)
+        sc = self._scenes.get(key)
+        if sc is None:
+            sc = build_scene(tmap, trials)
+            self._scenes[key] = sc
+            while len(self._scenes) > 4:
+                self._scenes.popitem(last=False)
+        else:
+            self._scenes.move_to_end(key)
+        return sc
+
+    def handle(self, payload: bytes) -> None:
+        """Parse, validate and execute one plan message, publishing state and events."""
+        try:
+            msg = PlanMessage.model_validate_json(payload)
+        except ValidationError as exc:
+            errs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors()[:5])
+            self._error(self._peek_id(payload), None, f"invalid plan message: {errs}")
+            return
+        if msg.robot_id != self.robot_id:
+            self._error(msg.execution_id, msg.plan_id, f"plan is for robot {msg.robot_id!r}, not {self.robot_id!r}")
+            return
+        try:
+            tmap = TerrainMap.from_json(msg.map, name=msg.map_id or "")
+        except MapError as exc:
+            self._error(msg.execution_id, msg.plan_id, f"invalid map: {exc.detail}")
+            return
+        try:
+            policy = resolve_policy(msg.policy, self.settings.sim_policy)
+        except PolicyError as exc:
+            self._error(msg.execution_id, msg.plan_id, str(exc))
+            return
+        x0, x1, y0, y1 = tmap.extent
+        wps = [(w.x, w.y, w.heading) for w in msg.waypoints]
+        if not (x0 <= wps[0][0] < x1 and y0 <= wps[0][1] < y1):
+            self._error(msg.execution_id, msg.plan_id, "the start waypoint lies outside the map")
+            return
+        over = {k: v for k, v in {"require_heading": msg.require_heading,
+                                  "edge_timeout_base_s": msg.edge_timeout_base_s,
+                                  "edge_timeout_per_m_s": msg.edge_timeout_per_m_s}.items() if v is not None}
+        cfg = ExecConfig(trials=msg.trials, start_offset_m=msg.start_offset_m, seed=msg.seed, **over)
+        scene = self._scene(tmap, msg.trials)
+        self._execute(msg, scene, wps, policy, cfg)
+
+    def _execute(self, msg: PlanMessage, scene: Scene, wps: list, policy: Any, cfg: ExecConfig) -> None:
+        rt = self.settings.sim_realtime
+        every = self.settings.sim_state_every
+        wall0 = time.monotonic()
+        held: list[RobotEvent] = []
+        steps = 0
+
+        def on_step(s: StepInfo) -> None:
+            nonlocal steps
+            steps += 1
+            self._last_q, self._last_v, self._last_tau = s.qpos[0], s.qvel[0], s.tau[0]
+            if steps % every == 0:
+                self.publish_state(_state_from(self.robot_id, self.state_seq, msg.execution_id, "executing",
+                                               s.time_s, s.qpos[0], s.qvel[0], s.tau[0], int(s.waypoint_index[0]),
+                                               s.energy_j[0], s.energy_signed_j[0]))
+            if rt > 0:
+                delay = wall0 + s.time_s / rt - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
+
+        def on_event(e: ExecEvent) -> None:
+            ev = RobotEvent(robot_id=self.robot_id, execution_id=msg.execution_id, plan_id=msg.plan_id, kind=e.kind,
+                            trial=e.trial, time_s=e.time_s, waypoint=e.waypoint,
+                            edge=_edge(e.edge) if e.edge is not None else None, reason=e.reason,
+                            totals=Totals(**e.totals) if e.totals else None)
+            if e.kind in ("finished", "fell", "timeout", "cancelled"):
+                ev.success = e.kind == "finished"
+                if cfg.trials == 1:
+                    held.append(ev)  # becomes the final event once the summary is known
+                    return
+            self.publish_event(ev)
+
+        res: ExecutionResult = execute_plan(
+            scene, wps, policy, cfg, on_step=on_step, on_event=on_event,
+            should_stop=lambda: self.shutdown.is_set() or self.preempt.is_set(),
+        )
+        t0 = res.trials[0]
+        final = held[0] if held else RobotEvent(robot_id=self.robot_id, execution_id=msg.execution_id,
+                                                plan_id=msg.plan_id, kind="cancelled" if res.cancelled else "finished",
+                                                trial=None, time_s=res.sim_time_s)
+        final.final = True
+        final.success = res.success
+        final.edges = [_edge(e) for e in t0.edges]
+        final.totals = Totals(energy_j=t0.energy_j, energy_signed_j=t0.energy_signed_j, time_s=t0.time_s)
+        final.summary = res.to_dict()
+        final.summary.pop("trials", None)
+        final.summary["trials"] = [
+            {k: v for k, v in (vars(tr)).items() if k != "edges"} for tr in res.trials
+        ]
+        final.summary["wall_s"] = time.monotonic() - wall0
+        self.publish_event(final)
+        log.info("%s: execution %s %s (%d/%d trials ok, %.1f s sim)", self.robot_id, msg.execution_id,
+                 final.kind, res.n_success, res.n_trials, res.sim_time_s)
+
+    def close(self) -> None:
+        """Undeclare the token, subscriber and publishers."""
+        for obj in (self.token, self.sub, self.pub_state, self.pub_events):
+            with contextlib.suppress(zenoh.ZError):  # already closed with the session
+                obj.undeclare()
+
+
+class SimService:
+    """Owns the zenoh session and one ``RobotWorker`` per robot."""
+
+    def __init__(self, settings: SimSettings, session: zenoh.Session | None = None) -> None:
+        self.settings = settings
+        self.shutdown = threading.Event()
+        self._own_session = session is None
+        self.session = session or open_session(settings.zenoh())
+        settled_stand()  # warm the cache before the workers start
+        self.workers = [RobotWorker(rid, self.session, settings, self.shutdown) for rid in settings.robot_ids()]
+
+    def start(self) -> None:
+        """Start the worker threads."""
+        for w in self.workers:
+            w.start()
+
+    def stop(self, timeout_s: float = 10.0) -> None:
+        """Cancel running executions, join the workers, undeclare everything, close the session we opened."""
+        self.shutdown.set()
+        for w in self.workers:
+            w.join(timeout_s)
+        for w in self.workers:
+            w.close()
+        if self._own_session:
+            self.session.close()
+
+    def serve_forever(self) -> None:
+        """Run until SIGTERM / SIGINT, then ``stop()``."""
+        for sig in (signal.SIGTERM, signal.SIGINT):
+            signal.signal(sig, lambda *_: self.shutdown.set())
+        self.start()
+        print(f"sim ready: robots {','.join(self.settings.robot_ids())} (zenoh {self.settings.zenoh_mode}, "
+              f"realtime {self.settings.sim_realtime or 'max'})", flush=True)
+        while not self.shutdown.wait(0.2):
+            pass
+        self.stop()
+        print("sim stopped", flush=True)

@@ -1,0 +1,46 @@
+"""Sim service settings from environment variables with the ``S3D_`` prefix (pydantic-settings).
+
+``S3D_SIM_ROBOTS`` (robots in the process, ids ``{S3D_SIM_ROBOT_PREFIX}-{i}``, default ``go1-0``...),
+``S3D_SIM_REALTIME`` (pace factor: 1 = real time, 0 = as fast as possible), ``S3D_SIM_POLICY`` (``default`` |
+``stand`` | path to a policy ``.npz``), ``S3D_SIM_IDLE_STATE_HZ``, ``S3D_SIM_STATE_EVERY`` (publish every n-th control
+step while executing; 1 = 50 Hz), and zenoh: ``S3D_ZENOH_MODE``, ``S3D_ZENOH_CONNECT``, ``S3D_ZENOH_LISTEN``
+(comma-separated), ``S3D_ZENOH_MULTICAST``.
+"""
+
+from __future__ import annotations
+
+from pydantic import Field
+from pydantic_settings import BaseSettings, SettingsConfigDict
+from s3d_shared.zenoh_io import ZenohSettings
+
+
+class SimSettings(BaseSettings):
+    """Settings of ``sim serve``."""
+
+    model_config = SettingsConfigDict(env_prefix="S3D_", extra="ignore")
+
+    sim_robots: int = Field(1, ge=1, le=64)
+    sim_robot_prefix: str = "go1"
+    sim_realtime: float = Field(0.0, ge=0.0, le=100.0)
+    sim_policy: str = "default"
+    sim_idle_state_hz: float = Field(2.0, gt=0.0, le=50.0)
+    sim_state_every: int = Field(1, ge=1, le=50)
+    zenoh_mode: str = "peer"
+    zenoh_connect: str = ""
+    zenoh_listen: str = ""
+    zenoh_multicast: bool = False
+
+    def robot_ids(self) -> list[str]:
+        """``["go1-0", "go1-1", ...]``."""
+        return [f"{self.sim_robot_prefix}-{i}" for i in range(self.sim_robots)]
+
+    def zenoh(self) -> ZenohSettings:
+        """The zenoh session settings."""
+        return ZenohSettings.from_env(
+            {
+                "S3D_ZENOH_MODE": self.zenoh_mode,
+                "S3D_ZENOH_CONNECT": self.zenoh_connect,
+                "S3D_ZENOH_LISTEN": self.zenoh_listen,
+                "S3D_ZENOH_MULTICAST": "1" if self.zenoh_multicast else "0",
+            }
+        )
