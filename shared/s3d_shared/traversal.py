@@ -79,7 +79,7 @@ def dilate(mask: np.ndarray, radius_cells: int) -> np.ndarray:
     return out
 
 
-def _near_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
+def near_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
     """Flat bool array over ``terrain.padded()``: within the footprint half-width (+1 cell) of an obstacle edge."""
     key = f"near:{step_tol_m:.4f}"
     if key not in terrain.cache:
@@ -102,7 +102,7 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
     outs = [np.zeros(n, np.float32) for _ in range(6)]
     res = terrain.resolution
     flat_h = terrain.padded().ravel()
-    near_flat = _near_edges(terrain, step_tol_m)
+    near_flat = near_edges(terrain, step_tol_m)
     length_all = np.hypot(x1 - x0, y1 - y0)
     order = np.argsort(length_all, kind="stable")
     z_start_all = terrain.height_at(x0, y0)

@@ -1,0 +1,33 @@
+"""``python -m s3d_planner serve|demo``."""
+
+from __future__ import annotations
+
+import argparse
+import logging
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="s3d_planner", description="S3D-OWNS planner service")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    sub.add_parser("serve", help="run the HTTP service (host/port from S3D_PLANNER_HOST / S3D_PLANNER_PORT)")
+    d = sub.add_parser("demo", help="plan the built-in maps with S3D and the baseline; print a table, write PNGs")
+    d.add_argument("--out", default="out/demo")
+    d.add_argument("--samples", type=int, default=None)
+    args = ap.parse_args(argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    if args.cmd == "serve":
+        import uvicorn
+
+        from s3d_planner.api.app import create_app
+        from s3d_planner.settings import PlannerSettings
+
+        s = PlannerSettings()
+        uvicorn.run(create_app(s), host=s.planner_host, port=s.planner_port, log_level="info")
+    else:
+        from s3d_planner.demo import run_demo
+
+        run_demo(args.out, args.samples)
+
+
+if __name__ == "__main__":
+    main()

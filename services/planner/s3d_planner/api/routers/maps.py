@@ -1,0 +1,72 @@
+"""``/v1/maps``: register (JSON, base64 PNG, or a raw ``image/png`` body), list, fetch."""
+
+from __future__ import annotations
+
+import base64
+import binascii
+import json
+
+from fastapi import APIRouter, Query, Request
+
+from s3d_shared.schemas import MapCreated, MapDetail, MapIn, MapSummary
+from s3d_shared.terrain import MapError, TerrainMap
+from s3d_planner.api.deps import StateDep
+from s3d_planner.api.problems import Problem
+
+router = APIRouter(prefix="/v1/maps", tags=["maps"])
+
+
+def terrain_from(m: MapIn) -> TerrainMap:
+    """A validated TerrainMap from the wire form; raises ``MapError``."""
+    if m.heights is not None:
+        return TerrainMap.from_json({"resolution": m.resolution, "origin": list(m.origin), "heights": m.heights,
+                                     "name": m.name})
+    try:
+        data = base64.b64decode(m.png_base64 or "", validate=True)
+    except (binascii.Error, ValueError):
+        raise MapError("png_base64 is not valid base64") from None
+    return TerrainMap.from_png(data, m.resolution, float(m.z_min), float(m.z_max), m.origin, m.name)
+
+
+@router.post("", status_code=201, response_model=MapCreated)
+async def create_map(request: Request, state: StateDep,
+                     resolution: float | None = Query(None, gt=0), z_min: float | None = None,
+                     z_max: float | None = None, origin_x: float = 0.0, origin_y: float = 0.0,
+                     name: str = Query("", max_length=100)) -> MapCreated:
+    """JSON body (``MapIn``), or a raw PNG (``Content-Type: image/png``) with ``resolution``, ``z_min``, ``z_max``
+    query parameters."""
+    body = await request.body()
+    ctype = request.headers.get("content-type", "").split(";")[0].strip().lower()
+    if ctype == "image/png":
+        if resolution is None or z_min is None or z_max is None:
+            raise Problem(422, "validation_error", "a PNG map needs resolution, z_min and z_max query parameters")
+        terrain = TerrainMap.from_png(body, resolution, z_min, z_max, (origin_x, origin_y), name)
+    else:
+        try:
+            obj = json.loads(body or b"null")
+        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+            raise Problem(422, "validation_error", f"body is not valid JSON: {exc}") from None
+        from pydantic import ValidationError
+
+        try:
+            m = MapIn.model_validate(obj)
+        except ValidationError as exc:
+            errs = [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
+            raise Problem(422, "validation_error", "; ".join(
+                f"{'.'.join(map(str, e['loc']))}: {e['msg']}" for e in errs[:5]), errors=errs) from None
+        terrain = terrain_from(m)
+    entry = state.maps.add(terrain)
+    return MapCreated(map_id=entry.map_id, summary=entry.summary())
+
+
+@router.get("", response_model=list[MapSummary])
+def list_maps(state: StateDep) -> list[MapSummary]:
+    return [m.summary() for m in state.maps.all()]
+
+
+@router.get("/{map_id}", response_model=MapDetail)
+def get_map(map_id: str, state: StateDep) -> MapDetail:
+    entry = state.maps.get(map_id)
+    if entry is None:
+        raise Problem(404, "map_not_found", f"no map with id {map_id!r}")
+    return MapDetail(**entry.summary().model_dump(), heights=entry.terrain.to_json()["heights"])

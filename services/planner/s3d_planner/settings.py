@@ -1,0 +1,26 @@
+"""Planner settings, all from environment variables with the ``S3D_`` prefix (e.g. ``S3D_PLANNER_PORT``)."""
+
+from __future__ import annotations
+
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+
+class PlannerSettings(BaseSettings):
+    model_config = SettingsConfigDict(env_prefix="S3D_", extra="ignore")
+
+    planner_host: str = "127.0.0.1"
+    planner_port: int = 8080
+    #: Largest request body accepted (bytes); larger bodies get 413.
+    max_body_bytes: int = 16 * 1024 * 1024
+    #: Plans computed at once; further requests wait for a slot (each plan is single-threaded numpy/torch).
+    max_concurrent_plans: int = 2
+    #: Default and largest time budget of one plan (s); past it the request fails with code ``timeout``.
+    plan_time_budget_s: float = 30.0
+    max_user_maps: int = 128
+    max_plans: int = 1000
+    torch_threads: int = 1
+    #: Zenoh for executions (session from ``S3D_ZENOH_MODE/CONNECT/LISTEN``, see ``s3d_shared.zenoh_io``);
+    #: disabled → ``POST .../executions`` answers 503 ``execution_unavailable``.
+    zenoh_enabled: bool = True
+    #: How long to wait for a robot's liveliness token before refusing an execution (s).
+    robot_alive_timeout_s: float = 2.0

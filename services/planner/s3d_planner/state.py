@@ -1,0 +1,57 @@
+"""What the planner service holds while it runs: settings, capability spec, cost models, stores, executions."""
+
+from __future__ import annotations
+
+import asyncio
+import time
+from dataclasses import dataclass
+from typing import Any
+
+import json
+
+from s3d_shared.capability import CapabilitySpec, load_capability, models_dir
+from s3d_shared.costs.analytical import AnalyticalCostModel
+from s3d_shared.costs.predicted import PredictedCostModel
+from s3d_shared.zenoh_io import ZenohSettings
+from s3d_planner.executions import ExecutionManager
+from s3d_planner.settings import PlannerSettings
+from s3d_planner.store import MapStore, PlanStore
+
+
+def policy_info() -> dict[str, Any]:
+    """The committed policy's card (``models/policy/card.json``), or that there is none yet."""
+    card = models_dir() / "policy" / "card.json"
+    if card.is_file():
+        return {"present": True, **json.loads(card.read_text())}
+    return {"present": False, "detail": "no trained policy committed yet (models/policy/card.json missing)"}
+
+
+@dataclass
+class PlannerState:
+    settings: PlannerSettings
+    capability: CapabilitySpec
+    models: dict[str, Any]
+    maps: MapStore
+    plans: PlanStore
+    executions: ExecutionManager
+    plan_slots: asyncio.Semaphore
+    started_at: float
+
+    @classmethod
+    def create(cls, settings: PlannerSettings) -> PlannerState:
+        import torch
+
+        torch.set_num_threads(settings.torch_threads)
+        cap = load_capability()
+        analytical = AnalyticalCostModel.load(cap=cap)
+        predicted = PredictedCostModel.load()
+        zs = ZenohSettings.from_env() if settings.zenoh_enabled else None
+        return cls(settings=settings, capability=cap, models={"analytical": analytical, "predicted": predicted},
+                   maps=MapStore(cap, settings.max_user_maps), plans=PlanStore(settings.max_plans),
+                   executions=ExecutionManager(zs, settings.robot_alive_timeout_s),
+                   plan_slots=asyncio.Semaphore(settings.max_concurrent_plans), started_at=time.time())
+
+    def models_info(self) -> dict[str, Any]:
+        return {"cost_models": {k: m.info() for k, m in self.models.items()},
+                "capability": self.capability.model_dump(),
+                "policy": policy_info()}

@@ -1,0 +1,189 @@
+"""HTTP wire schemas of the planner API v1 (DESIGN.md "Planner HTTP API"). Units: m, rad, J, s."""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+Objective = Literal["energy", "time", "success"]
+PlannerKind = Literal["s3d", "obstacle_avoidance"]
+CostModelKind = Literal["predicted", "analytical"]
+
+
+def _finite(v: float) -> float:
+    if not math.isfinite(v):
+        raise ValueError("must be a finite number")
+    return v
+
+
+class Pose2D(BaseModel):
+    """World pose: x, y (m), heading (rad, from +x counter-clockwise)."""
+
+    model_config = ConfigDict(extra="forbid")
+    x: float
+    y: float
+    heading: float = 0.0
+
+    _fin = field_validator("x", "y", "heading")(_finite)
+
+
+class Goal(BaseModel):
+    """Goal position (m); ``heading`` (rad) optional: when given, the final approach must face it (±15°)."""
+
+    model_config = ConfigDict(extra="forbid")
+    x: float
+    y: float
+    heading: float | None = None
+
+    _fin = field_validator("x", "y")(_finite)
+
+
+class MapIn(BaseModel):
+    """A map as JSON (``heights`` rows, row 0 = top) or as a base64 PNG with ``z_min``/``z_max``."""
+
+    model_config = ConfigDict(extra="forbid")
+    name: str = Field("", max_length=100)
+    resolution: float = Field(gt=0.0, description="m per cell")
+    origin: tuple[float, float] = (0.0, 0.0)
+    heights: list[list[float]] | None = None
+    png_base64: str | None = None
+    z_min: float | None = None
+    z_max: float | None = None
+
+    @model_validator(mode="after")
+    def _one_source(self) -> MapIn:
+        if (self.heights is None) == (self.png_base64 is None):
+            raise ValueError("give exactly one of heights or png_base64")
+        if self.png_base64 is not None and (self.z_min is None or self.z_max is None):
+            raise ValueError("a PNG map needs z_min and z_max")
+        return self
+
+
+class MapSummary(BaseModel):
+    map_id: str
+    name: str
+    builtin: bool
+    resolution: float
+    origin: tuple[float, float]
+    shape: tuple[int, int] = Field(description="(rows, cols)")
+    extent: tuple[float, float, float, float] = Field(description="(x0, x1, y0, y1) m")
+    z_range: tuple[float, float]
+    description: str = ""
+    suggested_start: Pose2D | None = None
+    suggested_goal: Goal | None = None
+
+
+class MapDetail(MapSummary):
+    heights: list[list[float]]
+
+
+class MapCreated(BaseModel):
+    map_id: str
+    summary: MapSummary
+
+
+class PlanRequest(BaseModel):
+    """``POST /v1/plans``. Give ``map_id`` or an inline ``map``."""
+
+    model_config = ConfigDict(extra="forbid")
+    map_id: str | None = None
+    map: MapIn | None = None
+    start: Pose2D
+    goal: Goal
+    objective: Objective = "energy"
+    success_threshold: float | None = Field(None, ge=0.0, le=1.0)
+    planner: PlannerKind = "s3d"
+    cost_model: CostModelKind = "predicted"
+    heuristic_weight: float = Field(1.0, ge=0.0, le=10.0)
+    samples: int = Field(1000, ge=10, le=5000)
+    seed: int = Field(0, ge=0, le=2**31 - 1)
+    heading_bins: int = Field(32, ge=0, le=360, description="patch-encoder heading quantisation; 0 = exact")
+    time_budget_s: float | None = Field(None, gt=0.0, le=300.0)
+
+    @model_validator(mode="after")
+    def _one_map(self) -> PlanRequest:
+        if (self.map_id is None) == (self.map is None):
+            raise ValueError("give exactly one of map_id or map")
+        return self
+
+
+class WaypointOut(BaseModel):
+    x: float
+    y: float
+    heading: float
+
+
+class EdgeCostOut(BaseModel):
+    """Predicted cost of the edge from waypoint ``index`` to ``index + 1``."""
+
+    index: int
+    length_m: float
+    turn_rad: float
+    energy_j: float
+    time_s: float
+    success_p: float
+
+
+class PlanStats(BaseModel):
+    """The thesis's columns (s) and counts."""
+
+    sampling_s: float
+    node_generation_s: float
+    cost_evaluation_s: float
+    search_s: float
+    total_s: float
+    nodes: int
+    states: int
+    expansions: int
+    edges: int
+    transitions_evaluated: int
+    patches_encoded: int
+    crossing_samples: int
+    heading_bins: int
+
+
+class PlanOut(BaseModel):
+    plan_id: str
+    map_id: str
+    created_at: float
+    request: dict[str, Any]
+    waypoints: list[WaypointOut]
+    edges: list[EdgeCostOut]
+    energy_j: list[float]
+    time_s: list[float]
+    success_p: list[float]
+    totals: dict[str, float]
+    objective_cost: float
+    stats: PlanStats
+    cost_model: dict[str, Any]
+    capability: dict[str, Any]
+
+
+class ExecutionRequest(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+    robot_id: str = Field("go1-0", min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.-]+$")
+    policy: str | None = Field(None, max_length=300, description='"default", "stand", or None for the sim default')
+    trials: int = Field(1, ge=1, le=50)
+    start_offset_m: float = Field(0.0, ge=0.0, le=2.0)
+    seed: int = 0
+
+
+class ExecutionOut(BaseModel):
+    """``status``: pending → running → succeeded | failed | error (``outcome`` says how: finished, fell, ...)."""
+
+    execution_id: str
+    plan_id: str
+    robot_id: str
+    status: Literal["pending", "running", "succeeded", "failed", "error"]
+    outcome: str | None = None
+    created_at: float
+    updated_at: float
+    waypoints_reached: int = 0
+    edges: list[dict[str, Any]] = Field(default_factory=list)
+    totals: dict[str, float] | None = None
+    predicted_totals: dict[str, float]
+    summary: dict[str, Any] | None = None
+    message: str = ""
+    events: int = 0
