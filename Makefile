@@ -1,0 +1,40 @@
+# S3D-OWNS — every target bootstraps .venv on a fresh machine (torch pinned ==2.13.0, the CPU wheel).
+PY ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed-stamp
+PKGS := -e shared -e services/planner -e services/sim -e services/trainer
+
+.PHONY: venv test demo serve bench lint clean
+
+$(STAMP): requirements.txt shared/pyproject.toml services/planner/pyproject.toml services/sim/pyproject.toml services/trainer/pyproject.toml
+	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q -r requirements.txt
+	$(BIN)/python -m pip install -q --no-build-isolation $(PKGS)
+	@touch $(STAMP)
+
+venv: $(STAMP)
+
+## make test: the whole test suite (unit, contract over real HTTP, integration over real zenoh + MuJoCo)
+test: venv
+	$(BIN)/python -m pytest -q tests
+
+## make demo: plan the built-in maps with S3D and the obstacle-avoidance baseline; table + PNGs in out/demo
+demo: venv
+	$(BIN)/python -m s3d_planner demo --out out/demo
+
+## make serve: zenoh router of our own + planner on 127.0.0.1:8080 + sim, in the foreground (Ctrl-C stops all)
+serve: venv
+	$(BIN)/python -m s3d_shared.stack
+
+## make bench: the benchmark tables (planner incl. OMPL reference, sim throughput, trainer env steps/s)
+bench: venv
+	$(BIN)/python bench/planner.py --quick
+	@test ! -f bench/sim.py || $(BIN)/python bench/sim.py --quick
+	@test ! -f bench/trainer_env.py || $(BIN)/python bench/trainer_env.py --quick
+
+lint: venv
+	$(BIN)/python -m ruff check shared services tests bench
+
+clean:
+	rm -rf out .pytest_cache

@@ -1,0 +1,63 @@
+"""``make demo``: plan the three built-in maps with S3D (predicted and analytical costs) and the baseline.
+
+Prints the thesis-style table (planner, sampling / node-gen / cost-eval / search seconds, total predicted cost)
+and writes one PNG per map with the paths.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from s3d_shared.capability import load_capability
+from s3d_shared.costs.analytical import AnalyticalCostModel
+from s3d_shared.costs.predicted import PredictedCostModel
+from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
+from s3d_planner.core.planner import PlanError, PlanQuery, plan
+from s3d_planner.plot import plot_plans
+
+MAPS = {"min_energy": ("energy", 1000), "min_time": ("time", 1000), "long_horizon": ("time", 1400)}
+VARIANTS = [("s3d predicted w=1", "s3d", "predicted", 1.0), ("s3d predicted w=2", "s3d", "predicted", 2.0),
+            ("s3d analytical w=1", "s3d", "analytical", 1.0),
+            ("obstacle_avoidance w=1", "obstacle_avoidance", "analytical", 1.0)]
+
+
+def run_demo(out_dir: str | Path = "out/demo", samples: int | None = None) -> list[dict]:
+    torch.set_num_threads(1)
+    out = Path(out_dir)
+    cap = load_capability()
+    models = {"analytical": AnalyticalCostModel.load(cap=cap), "predicted": PredictedCostModel.load()}
+    maps = builtin_maps(cap)
+    print(f"capability: {'PROVISIONAL' if cap.provisional else 'measured'} ({cap.source})")
+    for k, m in models.items():
+        i = m.info()
+        print(f"cost model {k}: {'PROVISIONAL ' if i['provisional'] else ''}{i['source']}")
+    rows = []
+    head = (f"{'map':13s} {'planner':24s} {'sampling':>9s} {'node-gen':>9s} {'cost-eval':>9s} {'search':>8s} "
+            f"{'total':>7s} {'exp':>6s} {'wps':>4s} {'objective':>10s} {'energy_j':>9s} {'time_s':>7s}")
+    print(head)
+    print("-" * len(head))
+    for name, (objective, n) in MAPS.items():
+        start, goal = BUILTIN_TASKS[name]
+        paths = {}
+        for label, planner, cm, w in VARIANTS:
+            q = PlanQuery(start=start, goal=goal, objective=objective, planner=planner, heuristic_weight=w,
+                          samples=samples or n, seed=0)
+            try:
+                r = plan(maps[name], cap, models[cm], q)
+            except PlanError as exc:
+                print(f"{name:13s} {label:24s} failed: {exc.code}: {exc.detail}")
+                continue
+            s = r.stats
+            t = r.totals
+            print(f"{name:13s} {label:24s} {s['sampling_s']:9.3f} {s['node_generation_s']:9.3f} "
+                  f"{s['cost_evaluation_s']:9.3f} {s['search_s']:8.3f} {s['total_s']:7.3f} {s['expansions']:6d} "
+                  f"{len(r.waypoints):4d} {objective + '=':>5s}{r.objective_cost:5.1f} {t['energy_j']:9.1f} "
+                  f"{t['time_s']:7.1f}")
+            rows.append({"map": name, "planner": label, **s, "objective": objective, "cost": r.objective_cost,
+                         **t})
+            paths[f"{label} ({objective} {r.objective_cost:.1f})"] = r.waypoints
+        png = plot_plans(maps[name], paths, out / f"{name}.png", f"{name}: minimise {objective}")
+        print(f"  -> {png}")
+    return rows

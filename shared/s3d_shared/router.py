@@ -1,0 +1,33 @@
+"""A zenoh router of our own for the embedded stack: ``python -m s3d_shared.router [--listen tcp/127.0.0.1:7447]``.
+
+Runs a zenoh session in router mode (multicast scouting off) until SIGINT/SIGTERM.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import threading
+
+from s3d_shared.zenoh_io import ZenohSettings, open_session
+
+DEFAULT_LISTEN = "tcp/127.0.0.1:7447"
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(prog="s3d_shared.router", description=__doc__)
+    ap.add_argument("--listen", default=DEFAULT_LISTEN, help="comma-separated zenoh endpoints")
+    args = ap.parse_args(argv)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    session = open_session(ZenohSettings(mode="router", listen=[e for e in args.listen.split(",") if e]))
+    print(f"zenoh router listening on {args.listen}", flush=True)
+    try:
+        stop.wait()
+    finally:
+        session.close()
+
+
+if __name__ == "__main__":
+    main()
