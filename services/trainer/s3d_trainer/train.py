@@ -287,3 +287,24 @@ def train_stage(
         return tr.train(budget, checkpoint_every_s, max_iterations=max_iterations)
     finally:
         tr.close()
+
+
+def export_from_checkpoint(stage: int, out_dir: Path | None = None) -> Path:
+    """Write ``policy.npz`` from a stage checkpoint (no env needed; ``weights_only=True`` load)."""
+    out = Path(out_dir) if out_dir is not None else policy_dir()
+    obj = torch.load(out / "checkpoints" / f"stage{stage}.pt", weights_only=True, map_location="cpu")
+    sc = stage_config(stage)
+    prog = json.loads(obj["progress"])
+    meta = {
+        "obs_version": OBS_VERSION,
+        "obs_dim": OBS_DIM,
+        "action_scale": C.ACTION_SCALE,
+        "action_clip": sc.env.action_clip,
+        "control_dt": C.CONTROL_DT,
+        "stage": stage,
+        "stage_name": sc.name,
+        "iterations": prog.get("iterations"),
+        "total_steps": prog.get("total_steps"),
+        "exported_utc": _now(),
+    }
+    return MLPPolicy.from_rsl_rl_state_dict(obj["actor_state_dict"], meta).save(out / "policy.npz")

@@ -178,7 +178,7 @@ class Go1WaypointEnv:
         n = self.n
         self.state = np.tile(self._state0, (n, 1))
         self.col = np.arange(n) % self.curriculum.n_cols
-        self.level = self.rng.integers(0, cfg.init_max_level + 1, size=n)
+        self.level = self.rng.integers(0, min(cfg.init_max_level, self.curriculum.n_levels - 1) + 1, size=n)
         self.models: list[mujoco.MjModel] = [m0] * n
         self.last_action = np.zeros((n, 12))
         self.joint_vel_prev = np.zeros((n, 12))
@@ -323,7 +323,7 @@ class Go1WaypointEnv:
             joint_lower=C.JOINT_LOWER, joint_upper=C.JOINT_UPPER, action=a, last_action=self.last_action,
             torque=tau_sub.mean(axis=1), power_w=power, goal_dir_w=goal_dir, goal_dist=dist, vel_w=qvel[:, 0:3],
             yaw_err_goal=yaw_err_goal, yaw_err_target=yaw_err_target, near_goal=near, reached=reached,
-            finished=finished, fell=fell, foot_contact=foot_contact, foot_force=foot_force,
+            finished=finished, fell=fell | left, foot_contact=foot_contact, foot_force=foot_force,
             body_contact=body_contact, foot_first_contact=first_contact, foot_air_time=air_time_at_contact,
             edge_tile=self.curriculum.edge_column[self.col],
         )

@@ -61,10 +61,15 @@ TERMS: dict[str, ModuleType] = {
 
 @dataclass(frozen=True)
 class RewardConfig:
-    """Weights per term (0 or absent = off) and keyword parameters per term."""
+    """Weights per term (0 or absent = off) and keyword parameters per term.
+
+    ``only_positive``: clip the dense sum at 0 before adding the sparse terms (legged_gym), so that ending an
+    episode early never pays off against a stream of penalties.
+    """
 
     weights: dict[str, float] = field(default_factory=dict)
     params: dict[str, dict[str, Any]] = field(default_factory=dict)
+    only_positive: bool = True
 
     def __post_init__(self) -> None:
         unknown = set(self.weights) - set(TERMS)
@@ -73,18 +78,23 @@ class RewardConfig:
 
     def compute(self, ctx: RewardContext) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Total reward (N,) and each weighted term (N,) by name."""
-        total = np.zeros(ctx.lin_vel_b.shape[0])
+        dense = np.zeros(ctx.lin_vel_b.shape[0])
+        sparse = np.zeros(ctx.lin_vel_b.shape[0])
         parts: dict[str, np.ndarray] = {}
         for name, w in self.weights.items():
             if w == 0.0:
                 continue
             mod = TERMS[name]
             v = mod.compute(ctx, **self.params.get(name, {})) * w
-            if not getattr(mod, "SPARSE", False):
+            if getattr(mod, "SPARSE", False):
+                sparse += v
+            else:
                 v = v * ctx.dt
+                dense += v
             parts[name] = v
-            total += v
-        return total, parts
+        if self.only_positive:
+            dense = np.maximum(dense, 0.0)
+        return dense + sparse, parts
 
 
 __all__ = ["TERMS", "RewardConfig", "RewardContext"]

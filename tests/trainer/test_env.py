@@ -1,0 +1,77 @@
+"""The batched Go1 env: shapes, finiteness, resets, curriculum, and the shared observation code."""
+
+import numpy as np
+from s3d_shared import executor, observation
+from s3d_trainer.env import go1_env
+from s3d_trainer.env.go1_env import CRITIC_DIM, Go1WaypointEnv
+from s3d_trainer.env.terrains import TerrainConfig, build_curriculum
+from s3d_trainer.rewards import TERMS, RewardConfig
+
+
+def test_observation_code_is_the_executors():
+    assert go1_env.build_observation is observation.build_observation is executor.build_observation
+    assert go1_env.WaypointTask is observation.WaypointTask is executor.WaypointTask
+
+
+def test_env_steps_with_finite_obs_and_rewards(make_env_cfg):
+    env = Go1WaypointEnv(make_env_cfg(8))
+    try:
+        obs, critic = env.observations()
+        assert obs.shape == (8, observation.OBS_DIM) and critic.shape == (8, CRITIC_DIM)
+        assert obs.dtype == np.float32 and np.isfinite(obs).all() and np.isfinite(critic).all()
+        rng = np.random.default_rng(0)
+        for _ in range(30):
+            obs, critic, rew, term, trunc, info = env.step(rng.standard_normal((8, 12)))
+            assert obs.shape == (8, observation.OBS_DIM) and rew.shape == (8,)
+            assert np.isfinite(obs).all() and np.isfinite(critic).all() and np.isfinite(rew).all()
+            assert set(info["reward_terms"]) <= set(TERMS)
+        # the robots moved (physics runs) and stand on their tiles
+        assert np.all(env.state[:, 3] > 0.0)
+    finally:
+        env.close()
+
+
+def test_truncation_resets_and_curriculum_moves(make_env_cfg):
+    env = Go1WaypointEnv(make_env_cfg(8, init_max_level=0))
+    try:
+        env.episode_len[:] = env.max_episode_length - 1
+        env.task.index[:4] = 0
+        _, _, _, term, trunc, info = env.step(np.zeros((8, 12)))
+        done = term | trunc
+        assert done.all() and "episodes" in info
+        assert np.all(env.episode_len == 0) and np.all(env.task.index == 0)
+        # an env that finished its waypoints is promoted, one that reached none is not
+        before = env.level.copy()
+        env._update_curriculum(np.ones(8, bool), np.array([True] * 4 + [False] * 4), np.zeros(8, bool))
+        assert np.all(env.level[:4] == np.minimum(before[:4] + 1, 1)) and np.all(env.level[4:] == 0)
+    finally:
+        env.close()
+
+
+def test_dense_reward_is_clipped_at_zero(make_env_cfg):
+    cfg = make_env_cfg(4)
+    env = Go1WaypointEnv(cfg)
+    try:
+        _, _, r0, *_ = env.step(np.zeros((4, 12)))
+        assert np.all(r0 >= 0.0)  # only_positive dense sum, no sparse events at the first step
+    finally:
+        env.close()
+    assert RewardConfig(weights={"tracking_goal_vel": 1.0}).only_positive
+
+
+def test_curriculum_tiles_and_tasks_stay_on_the_tile():
+    ct = build_curriculum(TerrainConfig(columns=("flat", "block_up", "gap", "hurdle", "wall", "block_edge"),
+                                        n_levels=3, distractors=True, seed=0))
+    rng = np.random.default_rng(0)
+    lv = np.repeat(np.arange(3), 6)
+    col = np.tile(np.arange(6), 3)
+    start, yaw, wps, count = ct.sample_tasks(lv, col, rng)
+    o = ct.tile_origin(lv, col)
+    for p in [start, *wps.transpose(1, 0, 2)]:
+        rel = p - o
+        assert np.all(rel >= 0.0) and np.all(rel[:, 0] <= 6.0) and np.all(rel[:, 1] <= 3.0)
+    assert np.all(count >= 2)
+    # obstacles grow with the level: block_up at level 2 is higher than at level 0
+    assert ct.params[2, 1] > ct.params[0, 1]
+    h = ct.terrain.height_at(o[1::6, 0] + 4.0, o[1::6, 1] + 1.5)  # on the block_up tiles, past the step
+    assert np.all(np.diff(h) > 0)

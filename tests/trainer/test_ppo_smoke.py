@@ -1,0 +1,51 @@
+"""rsl-rl PPO on the env: 2 iterations with tiny nets, checkpoint round-trip, export runs in the sim executor."""
+
+import json
+
+import numpy as np
+import torch
+from s3d_shared import maps
+from s3d_shared.executor import ExecConfig, execute_plan
+from s3d_shared.policy import MLPPolicy
+from s3d_trainer.train import Trainer
+
+
+def test_two_ppo_iterations_checkpoint_roundtrip_and_export(tiny_stage, tmp_path):
+    out, run = tmp_path / "policy", tmp_path / "run"
+    lines = []
+    tr = Trainer(tiny_stage, run_dir=run, out_dir=out, log=lines.append, command="test")
+    try:
+        w0 = {k: v.clone() for k, v in tr.runner.alg.actor.state_dict().items()}
+        prog = tr.train(budget_minutes=5.0, max_iterations=2, chunk_iters=1)
+        assert prog["iterations"] == 2 and prog["total_steps"] == 2 * 16 * 8
+        assert any("steps/s" in s and "ETA" in s for s in lines)
+        w1 = tr.runner.alg.actor.state_dict()
+        assert any(not torch.equal(w0[k], w1[k]) for k in w0 if k.startswith("mlp."))  # PPO updated the actor
+        ckpt = out / "checkpoints" / "stage1.pt"
+        card = json.loads((out / "card.json").read_text())
+        assert card["stages"]["1"]["total_steps"] == 2 * 16 * 8
+        obs = tr.env.get_observations()
+        tr.runner.alg.actor.eval()
+        with torch.no_grad():
+            ref = tr.runner.alg.actor(obs).numpy()
+    finally:
+        tr.close()
+
+    # a fresh trainer resumes the checkpoint exactly (weights_only load)
+    tr2 = Trainer(tiny_stage, run_dir=run, out_dir=out, log=lines.append, command="test")
+    try:
+        tr2.load_checkpoint(ckpt, full=True)
+        assert tr2.progress["iterations"] == 2
+        for k, v in tr2.runner.alg.actor.state_dict().items():
+            assert torch.equal(v, w1[k])
+    finally:
+        tr2.close()
+
+    # the exported plain policy equals the torch actor and runs in the shared executor
+    pol = MLPPolicy.load(out / "policy.npz")
+    assert np.allclose(np.clip(ref, -5, 5), pol.act(obs["policy"].numpy()), atol=1e-5)
+    plan = np.array([[1.0, 1.0, 0.0], [2.0, 1.0, 0.0]])
+    res = execute_plan(maps.flat(3.0, 2.0), plan, pol, ExecConfig(trials=2, approach=False, edge_timeout_base_s=0.5,
+                                                                   edge_timeout_per_m_s=0.1))
+    assert res.n_trials == 2 and len(res.trials) == 2
+    assert all(t.status in ("finished", "fell", "timeout") for t in res.trials)
