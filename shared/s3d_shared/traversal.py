@@ -1,16 +1,17 @@
 """What a straight segment of terrain asks of the robot, and whether the capability spec allows it.
 
-A segment is sampled along three parallel lines (its centre line and ±``HALF_WIDTH_M`` beside it, the robot's
-footprint) every map cell. From the height profile we read, per directed segment (start → end):
+A segment is sampled every map cell along its centre line, reading the highest and lowest terrain within the
+robot's footprint half-width ``HALF_WIDTH_M`` of each sample; gaps are also looked for along the footprint's
+two edge lines where the segment passes near an obstacle edge. From the height profile we read, per directed segment (start → end):
 
 - ``climb_up_m``   = max(0, z_end − z_start)          (stepping up onto a block)
 - ``climb_down_m`` = max(0, z_start − z_end)          (stepping down)
-- ``hurdle_m``     = max(0, max(profile) − max(z_start, z_end))   (something to cross and come down from)
+- ``hurdle_m``     = max(0, max(footprint max) − max(z_start, z_end))   (something to cross and come down from)
 - ``gap_m``        = longest run along the line lower than min(z_start, z_end) − gap_depth (a pit to jump)
-- ``deviation_m``  = max |profile − z_start|          (how far from flat; the obstacle-avoidance baseline's test)
-- ``deviation_end_m`` = max |profile − z_end|         (the same seen from the other end, for ``reversed``)
+- ``deviation_m``  = max |footprint height − z_start| (how far from flat; the obstacle-avoidance baseline's test)
+- ``deviation_end_m`` = the same from z_end            (for ``reversed``)
 
-``z_start``/``z_end`` are the heights under the endpoints. Features are maxima over the three lines.
+``z_start``/``z_end`` are the heights under the endpoints.
 """
 
 from __future__ import annotations
@@ -88,20 +89,41 @@ def near_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
     return terrain.cache[key]
 
 
+def footprint_extrema(terrain: TerrainMap) -> tuple[np.ndarray, np.ndarray]:
+    """Flat arrays over ``terrain.padded()``: the max and min height within ``HALF_WIDTH_M`` of each cell (cached)."""
+    if "fp_max" not in terrain.cache:
+        h = terrain.heights
+        r = int(np.ceil(HALF_WIDTH_M / terrain.resolution))
+        rows, cols = h.shape
+        pad = np.pad(h, r, mode="edge")
+        hi = np.full_like(h, -np.inf)
+        lo = np.full_like(h, np.inf)
+        for dr in range(-r, r + 1):
+            for dc in range(-r, r + 1):
+                if dr * dr + dc * dc <= r * r:
+                    win = pad[r + dr:r + dr + rows, r + dc:r + dc + cols]
+                    hi = np.maximum(hi, win)
+                    lo = np.minimum(lo, win)
+        terrain.cache["fp_max"] = np.pad(hi, 1, mode="constant", constant_values=np.nan).ravel()
+        terrain.cache["fp_min"] = np.pad(lo, 1, mode="constant", constant_values=np.nan).ravel()
+    return terrain.cache["fp_max"], terrain.cache["fp_min"]
+
+
 def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray,
                      gap_depth_m: float, step_tol_m: float = 0.05, chunk: int = 16384) -> SegmentFeatures:
     """Features of the directed segments (x0, y0) → (x1, y1); arrays of N, metres.
 
-    Speed: segments are processed in chunks sorted by length (each chunk samples only as far as its longest
-    segment), and the two side lines are sampled only for segments whose centre line passes within the
-    footprint half-width of an obstacle edge; elsewhere the footprint is free of height steps and the centre
-    line stands for it.
+    Hurdle and deviation read the footprint extrema (max/min height within ``HALF_WIDTH_M``) along the centre
+    line, so nothing under the robot's width escapes them. Gaps are runs along the centre line and, for segments
+    passing within the footprint (+1 cell) of an obstacle edge, along the two footprint edge lines.
+    Speed: segments go in chunks sorted by length (each chunk samples only as far as its longest segment).
     """
     x0, y0, x1, y1 = (np.asarray(a, dtype=np.float64) for a in (x0, y0, x1, y1))
     n = x0.shape[0]
     outs = [np.zeros(n, np.float32) for _ in range(6)]
     res = terrain.resolution
     flat_h = terrain.padded().ravel()
+    fp_max, fp_min = footprint_extrema(terrain)
     near_flat = near_edges(terrain, step_tol_m)
     length_all = np.hypot(x1 - x0, y1 - y0)
     order = np.argsort(length_all, kind="stable")
@@ -117,43 +139,34 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
         dy = (b1 - b0).astype(np.float32)[:, None]
         z_start = z_start_all[sel]
         z_end = z_end_all[sel]
-        zhi = np.maximum(z_start, z_end)
-        zlo = np.minimum(z_start, z_end)
+        zs = z_start[:, None]
+        ze = z_end[:, None]
+        zlo = (np.minimum(z_start, z_end) - gap_depth_m)[:, None]
         step = (length / (m - 1)).astype(np.float32)
         px = a0.astype(np.float32)[:, None] + dx * t
         py = b0.astype(np.float32)[:, None] + dy * t
         idx = terrain.lookup_index(px, py)
+        hmax = fp_max[idx]
+        hmin = fp_min[idx]
+        hmax = np.where(np.isnan(hmax), zs, hmax)  # off the map reads as the start's ground
+        hmin = np.where(np.isnan(hmin), zs, hmin)
+        outs[3][sel] = np.maximum(0.0, hmax.max(axis=1) - np.maximum(z_start, z_end))
+        outs[4][sel] = np.maximum(hmax - zs, zs - hmin).max(axis=1)
+        outs[5][sel] = np.maximum(hmax - ze, ze - hmin).max(axis=1)
+        prof = flat_h[idx]
+        gap = _longest_run(np.where(np.isnan(prof), zs, prof) < zlo) * step
         near = near_flat[idx].any(axis=1)
-        hurdle, dev, dev_end, gap = _profile_stats(flat_h[idx], z_start, z_end, zhi, zlo, gap_depth_m, step)
         if near.any():
             ln = np.maximum(length[near], 1e-9).astype(np.float32)[:, None]
             ux, uy = dx[near] / ln, dy[near] / ln
             for side in (-HALF_WIDTH_M, HALF_WIDTH_M):
-                sidx = terrain.lookup_index(px[near] - uy * side, py[near] + ux * side)
-                st = _profile_stats(flat_h[sidx], z_start[near], z_end[near], zhi[near], zlo[near], gap_depth_m,
-                                    step[near])
-                hurdle[near] = np.maximum(hurdle[near], st[0])
-                dev[near] = np.maximum(dev[near], st[1])
-                dev_end[near] = np.maximum(dev_end[near], st[2])
-                gap[near] = np.maximum(gap[near], st[3])
+                sp = flat_h[terrain.lookup_index(px[near] - uy * side, py[near] + ux * side)]
+                sp = np.where(np.isnan(sp), zs[near], sp)
+                gap[near] = np.maximum(gap[near], _longest_run(sp < zlo[near]) * step[near])
         outs[0][sel] = np.maximum(0.0, z_end - z_start)
         outs[1][sel] = np.maximum(0.0, z_start - z_end)
-        outs[2][sel] = gap
-        outs[3][sel] = np.maximum(0.0, hurdle)
-        outs[4][sel] = dev
-        outs[5][sel] = dev_end
+        outs[2][sel] = gap.astype(np.float32)
     return SegmentFeatures(*outs)
-
-
-def _profile_stats(prof: np.ndarray, z_start: np.ndarray, z_end: np.ndarray, zhi: np.ndarray, zlo: np.ndarray,
-                   gap_depth_m: float, step: np.ndarray) -> tuple[np.ndarray, ...]:
-    """(hurdle, deviation from start, deviation from end, gap length) of height profiles (N, M); off-map = start."""
-    prof = np.where(np.isnan(prof), z_start[:, None], prof)
-    hurdle = prof.max(axis=1) - zhi
-    dev = np.abs(prof - z_start[:, None]).max(axis=1)
-    dev_end = np.abs(prof - z_end[:, None]).max(axis=1)
-    gap = _longest_run(prof < (zlo - gap_depth_m)[:, None]) * step
-    return hurdle, dev, dev_end, gap.astype(np.float32)
 
 
 def _longest_run(mask: np.ndarray) -> np.ndarray:

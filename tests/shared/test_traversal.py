@@ -1,0 +1,101 @@
+"""Segment obstacle features and the traversability test against the capability spec."""
+
+import numpy as np
+import pytest
+
+from s3d_shared.capability import PROVISIONAL
+from s3d_shared.maps import MapCanvas
+from s3d_shared.traversal import HALF_WIDTH_M, segment_features, traversable
+
+
+def features(m, a, b):
+    f = segment_features(m, np.array([a[0]]), np.array([a[1]]), np.array([b[0]]), np.array([b[1]]), 0.15)
+    return {k: float(getattr(f, k)[0]) for k in ("climb_up_m", "climb_down_m", "gap_m", "hurdle_m", "deviation_m")}
+
+
+def test_block_gap_hurdle_features():
+    blk = MapCanvas(6, 4).rect(3.0, 6.0, 0, 4, 0.15).build("b")
+    up = features(blk, (2.0, 2.0), (4.0, 2.0))
+    assert up["climb_up_m"] == pytest.approx(0.15) and up["climb_down_m"] == 0 and up["gap_m"] == 0
+    down = features(blk, (4.0, 2.0), (2.0, 2.0))
+    assert down["climb_down_m"] == pytest.approx(0.15) and down["climb_up_m"] == 0
+    gap = MapCanvas(6, 4).rect(3.0, 3.3, 0, 4, -1.0).build("g")
+    g = features(gap, (2.0, 2.0), (4.5, 2.0))
+    assert g["gap_m"] == pytest.approx(0.3, abs=0.06) and g["climb_up_m"] == 0
+    hur = MapCanvas(6, 4).rect(3.0, 3.1, 0, 4, 0.12).build("h")
+    h = features(hur, (2.0, 2.0), (4.0, 2.0))
+    assert h["hurdle_m"] == pytest.approx(0.12) and h["climb_up_m"] == 0
+
+
+def test_footprint_side_lines_see_a_post_beside_the_centre_line():
+    post = MapCanvas(6, 4).rect(3.0, 3.1, 2.05, 2.1, 1.0).build("post")  # 0.05..0.1 m left of the line y=2
+    f = features(post, (2.0, 2.0), (4.0, 2.0))
+    assert f["hurdle_m"] == pytest.approx(1.0)
+    far = features(post, (2.0, 1.5), (4.0, 1.5))  # 0.55 m away: outside the footprint
+    assert far["hurdle_m"] == 0.0 and HALF_WIDTH_M < 0.55
+
+
+def test_fast_features_match_brute_force_reference():
+    """Against a slow reference: every footprint cell along the segment for hurdles, three lines for gaps."""
+    rng = np.random.default_rng(3)
+    c = MapCanvas(8, 8)
+    for _ in range(12):
+        x, y = rng.uniform(0, 7, 2)
+        c.rect(x, x + rng.uniform(0.1, 1.0), y, y + rng.uniform(0.1, 1.0), rng.choice([-1.0, 0.1, 0.2, 0.5]))
+    m = c.build("rnd")
+    n = 200
+    p0 = rng.uniform(0.2, 7.8, (n, 2))
+    ang = rng.uniform(-np.pi, np.pi, n)
+    d = rng.uniform(0.5, 2.5, n)
+    p1 = np.clip(p0 + d[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1), 0.01, 7.99)
+    f = segment_features(m, p0[:, 0], p0[:, 1], p1[:, 0], p1[:, 1], 0.15, chunk=64)
+    rr, cc = np.mgrid[0:m.shape[0], 0:m.shape[1]]
+    r_cells = int(np.ceil(HALF_WIDTH_M / m.resolution))
+    for i in range(n):
+        a, b = p0[i], p1[i]
+        L = np.hypot(*(b - a))
+        k = int(np.ceil(L / m.resolution)) + 1
+        t = np.linspace(0, 1, k)
+        u = (b - a) / L
+        zs, ze = float(m.height_at(*a)), float(m.height_at(*b))
+        # hurdle: highest cell within the footprint disc (in cells) of any sampled centre-line cell
+        sr, sc = m.world_to_cell(a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t)
+        near = np.zeros(m.shape, bool)
+        for r_, c_ in zip(sr, sc):
+            near |= (rr - r_) ** 2 + (cc - c_) ** 2 <= r_cells**2
+        hur = m.heights[near].max() - max(zs, ze)
+        gap = 0.0
+        for side in (-HALF_WIDTH_M, 0.0, HALF_WIDTH_M):
+            px = a[0] + (b[0] - a[0]) * t - u[1] * side
+            py = a[1] + (b[1] - a[1]) * t + u[0] * side
+            prof = m.height_at(px, py, outside=zs)
+            run = best = 0
+            for v in prof < min(zs, ze) - 0.15:
+                run = run + 1 if v else 0
+                best = max(best, run)
+            gap = max(gap, best * L / (k - 1))
+        assert f.climb_up_m[i] == pytest.approx(max(0.0, ze - zs), abs=1e-6)
+        assert f.hurdle_m[i] == pytest.approx(max(0.0, hur), abs=1e-5)
+        # side lines are searched for gaps only near obstacle edges, where gaps can be; run lengths are counted
+        # on a different sample spacing (the chunk's), so they agree to within a cell or two
+        assert f.gap_m[i] == pytest.approx(gap, abs=2 * m.resolution + 1e-6)
+
+
+def test_traversable_and_baseline_subset():
+    cap = PROVISIONAL
+    blk = MapCanvas(6, 4).rect(3.0, 6.0, 0, 4, 0.15).build("b")
+    wall = MapCanvas(6, 4).rect(3.0, 6.0, 0, 4, 0.6).build("w")
+    args = (np.array([2.0]), np.array([2.0]), np.array([4.0]), np.array([2.0]), 0.15)
+    fb = segment_features(blk, *args)
+    fw = segment_features(wall, *args)
+    assert traversable(fb, cap)[0] and not traversable(fb, cap, baseline=True)[0]
+    assert not traversable(fw, cap)[0]
+    rng = np.random.default_rng(0)
+    c = MapCanvas(6, 6)
+    for _ in range(8):
+        x, y = rng.uniform(0, 5, 2)
+        c.rect(x, x + 0.8, y, y + 0.8, rng.choice([-1.0, 0.03, 0.1, 0.4]))
+    m = c.build("r")
+    p = rng.uniform(0.1, 5.9, (2000, 4))
+    f = segment_features(m, p[:, 0], p[:, 1], p[:, 2], p[:, 3], 0.15)
+    assert np.all(traversable(f, cap, baseline=True) <= traversable(f, cap))
