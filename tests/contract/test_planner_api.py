@@ -1,0 +1,213 @@
+"""Contract tests: every endpoint and error code of the planner API v1 over real HTTP to a real uvicorn."""
+
+import base64
+import io
+import json
+from concurrent.futures import ThreadPoolExecutor
+
+import httpx
+import numpy as np
+import pytest
+from PIL import Image
+
+from tests.helpers import planner_server
+
+PROBLEM = "application/problem+json"
+BODY_LIMIT = 3_000_000
+
+
+@pytest.fixture(scope="module")
+def url():
+    with planner_server({"S3D_ZENOH_ENABLED": "0", "S3D_MAX_BODY_BYTES": str(BODY_LIMIT),
+                         "S3D_MAX_CONCURRENT_PLANS": "2"}) as u:
+        yield u
+
+
+@pytest.fixture(scope="module")
+def client(url):
+    with httpx.Client(base_url=url, timeout=60.0) as c:
+        yield c
+
+
+def assert_problem(r: httpx.Response, status: int, code: str) -> dict:
+    assert r.status_code == status, r.text
+    assert r.headers["content-type"].startswith(PROBLEM)
+    body = r.json()
+    assert body["code"] == code and body["status"] == status and body["detail"] and body["title"]
+    return body
+
+
+def plan_body(**kw):
+    body = {"map_id": "min_energy", "start": {"x": 1, "y": 5, "heading": 0}, "goal": {"x": 9, "y": 5},
+            "objective": "energy", "samples": 300, "seed": 0}
+    body.update(kw)
+    return body
+
+
+def test_health_and_models(client):
+    h = client.get("/health").json()
+    assert h["status"] == "ok" and h["zenoh"] is False
+    m = client.get("/v1/models").json()
+    assert set(m["cost_models"]) == {"analytical", "predicted"}
+    assert m["cost_models"]["predicted"]["lb_energy_per_m"] > 0
+    assert "max_climb_up_m" in m["capability"] and "provisional" in m["capability"]
+    assert "present" in m["policy"]
+
+
+def test_builtin_maps_listed_and_fetched(client):
+    maps = {m["map_id"]: m for m in client.get("/v1/maps").json()}
+    assert {"min_energy", "min_time", "long_horizon"} <= set(maps)
+    assert maps["long_horizon"]["extent"] == [0.0, 15.0, 0.0, 20.0] and maps["min_energy"]["builtin"]
+    d = client.get("/v1/maps/min_time").json()
+    assert len(d["heights"]) == d["shape"][0] and min(min(r) for r in d["heights"]) < -0.5
+    assert_problem(client.get("/v1/maps/nope"), 404, "map_not_found")
+
+
+def test_register_json_and_png_maps(client):
+    heights = np.zeros((60, 80))
+    heights[:, 40:44] = 1.0
+    heights[25:35, 40:44] = 0.1
+    r = client.post("/v1/maps", json={"name": "mine", "resolution": 0.1, "origin": [0, 0],
+                                      "heights": heights.tolist()})
+    assert r.status_code == 201, r.text
+    mid = r.json()["map_id"]
+    assert r.json()["summary"]["extent"] == [0.0, 8.0, 0.0, 6.0]
+    assert mid in {m["map_id"] for m in client.get("/v1/maps").json()}
+    buf = io.BytesIO()
+    Image.fromarray((heights * 255).astype(np.uint8)).save(buf, format="PNG")
+    r = client.post("/v1/maps?resolution=0.1&z_min=0&z_max=1&name=png", content=buf.getvalue(),
+                    headers={"content-type": "image/png"})
+    assert r.status_code == 201, r.text
+    got = client.get(f"/v1/maps/{r.json()['map_id']}").json()
+    assert np.allclose(np.array(got["heights"]), heights, atol=0.005)
+    r = client.post("/v1/maps", json={"resolution": 0.1, "png_base64": base64.b64encode(buf.getvalue()).decode(),
+                                      "z_min": 0, "z_max": 1})
+    assert r.status_code == 201
+    p = client.post("/v1/plans", json=plan_body(map_id=mid, start={"x": 1, "y": 3}, goal={"x": 7, "y": 3}))
+    assert p.status_code == 201, p.text
+
+
+@pytest.mark.parametrize("body,status,code", [
+    ({"resolution": 0.1, "heights": [[0, 0], [0]]}, 422, "invalid_map"),
+    ({"resolution": 0.1, "heights": [[0, 0], [0, 0]], "png_base64": "AAAA", "z_min": 0, "z_max": 1}, 422,
+     "validation_error"),
+    ({"resolution": -1, "heights": [[0, 0], [0, 0]]}, 422, "validation_error"),
+    ({"resolution": 0.1, "png_base64": "!!notbase64", "z_min": 0, "z_max": 1}, 422, "invalid_map"),
+])
+def test_bad_maps(client, body, status, code):
+    assert_problem(client.post("/v1/maps", json=body), status, code)
+
+
+def test_bad_json_and_missing_png_params(client):
+    assert_problem(client.post("/v1/maps", content=b"{nope", headers={"content-type": "application/json"}), 422,
+                   "validation_error")
+    assert_problem(client.post("/v1/maps", content=b"\x89PNG", headers={"content-type": "image/png"}), 422,
+                   "validation_error")
+
+
+def test_map_too_large_and_body_too_large(client):
+    big = Image.fromarray(np.zeros((1100, 1000), np.uint8))
+    buf = io.BytesIO()
+    big.save(buf, format="PNG")
+    assert len(buf.getvalue()) < BODY_LIMIT
+    assert_problem(client.post("/v1/maps?resolution=0.05&z_min=0&z_max=1", content=buf.getvalue(),
+                               headers={"content-type": "image/png"}), 413, "map_too_large")
+    assert_problem(client.post("/v1/maps", content=b"0" * (BODY_LIMIT + 10),
+                               headers={"content-type": "application/json"}), 413, "body_too_large")
+
+
+def test_plan_round_trip_and_fields(client):
+    r = client.post("/v1/plans", json=plan_body())
+    assert r.status_code == 201, r.text
+    p = r.json()
+    assert p["waypoints"][0] == {"x": 1.0, "y": 5.0, "heading": 0.0}
+    last = p["waypoints"][-1]
+    assert (last["x"], last["y"]) == (9.0, 5.0)
+    n = len(p["waypoints"]) - 1
+    assert len(p["energy_j"]) == len(p["time_s"]) == len(p["success_p"]) == len(p["edges"]) == n
+    assert p["totals"]["energy_j"] == pytest.approx(sum(p["energy_j"]))
+    for k in ("sampling_s", "node_generation_s", "cost_evaluation_s", "search_s", "nodes", "states", "expansions"):
+        assert k in p["stats"]
+    assert p["cost_model"]["name"] == "predicted"
+    assert client.get(f"/v1/plans/{p['plan_id']}").json()["waypoints"] == p["waypoints"]
+    assert_problem(client.get("/v1/plans/plan-nope"), 404, "plan_not_found")
+
+
+def test_inline_map_plan(client):
+    heights = np.zeros((40, 40)).tolist()
+    r = client.post("/v1/plans", json={"map": {"resolution": 0.1, "heights": heights},
+                                       "start": {"x": 0.5, "y": 0.5}, "goal": {"x": 3.5, "y": 3.5},
+                                       "cost_model": "analytical", "samples": 100})
+    assert r.status_code == 201, r.text
+    assert client.get(f"/v1/maps/{r.json()['map_id']}").status_code == 200
+
+
+@pytest.mark.parametrize("kw,status,code", [
+    ({"start": {"x": 50, "y": 5}}, 422, "start_outside_map"),
+    ({"goal": {"x": 9, "y": -3}}, 422, "goal_outside_map"),
+    ({"start": {"x": 5, "y": 8}}, 422, "start_occupied"),
+    ({"goal": {"x": 5, "y": 3}}, 422, "goal_occupied"),
+    ({"map_id": "nope"}, 404, "map_not_found"),
+    ({"objective": "fun"}, 422, "validation_error"),
+    ({"samples": 2}, 422, "validation_error"),
+    ({"start": {"x": "a", "y": 1}}, 422, "validation_error"),
+    ({"success_threshold": 1.5}, 422, "validation_error"),
+    ({"extra_field": 1}, 422, "validation_error"),
+])
+def test_plan_errors(client, kw, status, code):
+    assert_problem(client.post("/v1/plans", json=plan_body(**kw)), status, code)
+
+
+def test_no_map_or_both(client):
+    b = plan_body()
+    del b["map_id"]
+    assert_problem(client.post("/v1/plans", json=b), 422, "validation_error")
+
+
+def test_no_valid_path_and_timeout(client):
+    h = np.zeros((60, 60))
+    h[20:50, 20:50] = 1.0
+    h[26:44, 26:44] = 0.0  # an enclosed courtyard
+    mid = client.post("/v1/maps", json={"resolution": 0.1, "heights": h.tolist()}).json()["map_id"]
+    assert_problem(client.post("/v1/plans", json=plan_body(map_id=mid, start={"x": 0.5, "y": 0.5},
+                                                           goal={"x": 3.5, "y": 2.5})), 422, "no_valid_path")
+    r = client.post("/v1/plans", json=plan_body(map_id="long_horizon", start={"x": 7.5, "y": 1, "heading": 1.57},
+                                                goal={"x": 7.5, "y": 19}, planner="obstacle_avoidance",
+                                                cost_model="analytical", objective="time", samples=1400,
+                                                time_budget_s=0.02))
+    assert_problem(r, 504, "timeout")
+
+
+def test_unknown_route_and_method(client):
+    assert_problem(client.get("/v1/nothing"), 404, "not_found")
+    assert_problem(client.delete("/v1/maps"), 405, "method_not_allowed")
+
+
+def test_execution_without_zenoh_is_503(client):
+    pid = client.post("/v1/plans", json=plan_body()).json()["plan_id"]
+    assert_problem(client.post(f"/v1/plans/{pid}/executions", json={"robot_id": "go1-0"}), 503,
+                   "execution_unavailable")
+    assert_problem(client.post("/v1/plans/plan-nope/executions", json={}), 404, "plan_not_found")
+    assert_problem(client.post(f"/v1/plans/{pid}/executions", json={"robot_id": "bad id!"}), 422,
+                   "validation_error")
+    assert_problem(client.get("/v1/executions/exec-nope"), 404, "execution_not_found")
+
+
+def test_concurrent_burst_is_consistent(url):
+    """12 concurrent plans (4 distinct requests x 3): all succeed and identical requests give identical plans."""
+    bodies = [plan_body(seed=s % 4, cost_model=("analytical", "predicted")[s % 2]) for s in range(12)]
+
+    def post(b):
+        with httpx.Client(base_url=url, timeout=120.0) as c:
+            return c.post("/v1/plans", json=b)
+
+    with ThreadPoolExecutor(12) as ex:
+        rs = list(ex.map(post, bodies))
+    assert all(r.status_code == 201 for r in rs), [r.text for r in rs if r.status_code != 201]
+    by_req = {}
+    for b, r in zip(bodies, rs):
+        key = json.dumps(b, sort_keys=True)
+        by_req.setdefault(key, []).append(r.json()["waypoints"])
+    for wps in by_req.values():
+        assert all(w == wps[0] for w in wps)
+    assert len({r.json()["plan_id"] for r in rs}) == 12
