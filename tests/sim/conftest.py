@@ -1,25 +1,9 @@
-"""Fixtures: a free TCP port on 127.0.0.1 and zenoh settings for a listening / connecting pair (no multicast)."""
-
-import socket
-import time
+"""Fixtures: zenoh on 127.0.0.1 (no multicast): a listening test peer (``client``) and its ``endpoint``."""
 
 import pytest
 from s3d_shared.zenoh_io import ZenohSettings, open_session
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(pred, timeout_s: float = 10.0, period_s: float = 0.02) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(period_s)
-    return pred()
+from .zhelpers import free_port
 
 
 @pytest.fixture

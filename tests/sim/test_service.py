@@ -11,7 +11,6 @@ import threading
 
 import pytest
 import zenoh
-from conftest import wait_for
 from s3d_shared import maps
 from s3d_shared.messages import PlanMessage, RobotEvent, RobotState
 from s3d_shared.zenoh_io import (
@@ -24,6 +23,8 @@ from s3d_shared.zenoh_io import (
 )
 from s3d_sim.service import SimService
 from s3d_sim.settings import SimSettings
+
+from .zhelpers import wait_for
 
 FLAT = maps.flat(4, 4, 0.1).to_json()
 

@@ -2,7 +2,6 @@
 
 import threading
 
-from conftest import wait_for
 from s3d_shared import maps
 from s3d_shared.messages import PlanMessage, RobotEvent, RobotState
 from s3d_shared.zenoh_io import (
@@ -15,6 +14,8 @@ from s3d_shared.zenoh_io import (
 )
 from s3d_sim.service import SimService
 from s3d_sim.settings import SimSettings
+
+from .zhelpers import wait_for
 
 
 def test_ten_robots_50hz_no_dropped_state(client, endpoint):
@@ -61,5 +62,6 @@ def test_ten_robots_50hz_no_dropped_state(client, endpoint):
             # every control step of the execution: approach step + timeout after sim_s
             assert len(lst) == round(finals[rid].time_s / 0.02), rid
             assert [round(s.sim_time_s / 0.02) for s in lst] == list(range(1, len(lst) + 1))
-            # paced at real time: 1 s of sim time took about 1 s of wall time
-            assert 0.8 < lst[-1].stamp - lst[0].stamp < 1.6
+            # paced at real time: never faster than the wall clock (slower only if the machine lags)
+            sim_span = lst[-1].sim_time_s - lst[0].sim_time_s
+            assert sim_span - 0.01 < lst[-1].stamp - lst[0].stamp < sim_span + 1.0

@@ -214,18 +214,22 @@ class RobotWorker(threading.Thread):
         held: list[RobotEvent] = []
         steps = 0
 
+        pace0: tuple[float, float] | None = None
+
         def on_step(s: StepInfo) -> None:
-            nonlocal steps
+            nonlocal steps, pace0
             steps += 1
             self._last_q, self._last_v, self._last_tau = s.qpos[0], s.qvel[0], s.tau[0]
+            if rt > 0:  # never ahead of wall clock × rt, measured from the first step (catches up after lags)
+                if pace0 is None:
+                    pace0 = (time.monotonic(), s.time_s)
+                delay = pace0[0] + (s.time_s - pace0[1]) / rt - time.monotonic()
+                if delay > 0:
+                    time.sleep(delay)
             if steps % every == 0:
                 self.publish_state(_state_from(self.robot_id, self.state_seq, msg.execution_id, "executing",
                                                s.time_s, s.qpos[0], s.qvel[0], s.tau[0], int(s.waypoint_index[0]),
                                                s.energy_j[0], s.energy_signed_j[0]))
-            if rt > 0:
-                delay = wall0 + s.time_s / rt - time.monotonic()
-                if delay > 0:
-                    time.sleep(delay)
 
         def on_event(e: ExecEvent) -> None:
             ev = RobotEvent(robot_id=self.robot_id, execution_id=msg.execution_id, plan_id=msg.plan_id, kind=e.kind,
