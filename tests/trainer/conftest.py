@@ -3,6 +3,7 @@
 from dataclasses import replace
 
 import pytest
+
 from s3d_trainer.env.go1_env import EnvConfig
 from s3d_trainer.env.terrains import TerrainConfig
 from s3d_trainer.stages import StageConfig, stage_config

@@ -1,6 +1,7 @@
 """The batched Go1 env: shapes, finiteness, resets, curriculum, and the shared observation code."""
 
 import numpy as np
+
 from s3d_shared import executor, observation
 from s3d_trainer.env import go1_env
 from s3d_trainer.env.go1_env import CRITIC_DIM, Go1WaypointEnv

@@ -4,6 +4,7 @@ import json
 
 import numpy as np
 import torch
+
 from s3d_shared import maps
 from s3d_shared.executor import ExecConfig, execute_plan
 from s3d_shared.policy import MLPPolicy

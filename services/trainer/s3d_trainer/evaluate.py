@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from s3d_shared.capability import models_dir
 from s3d_shared.executor import ExecConfig, ExecEvent, StepInfo, execute_plan
 from s3d_shared.maps import MapCanvas
@@ -33,12 +34,20 @@ START_OFFSET_M = 0.3
 GAP_DEPTH_M = -1.0
 
 SIZES: dict[str, list[float]] = {
-    "block_up": [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5],
-    "block_down": [0.05, 0.1, 0.15, 0.2, 0.25, 0.3, 0.4, 0.5],
-    "gap": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.8],
-    "hurdle": [0.05, 0.1, 0.15, 0.2, 0.3, 0.4],
-    "turn_deg": [0.0, 30.0, 60.0, 90.0, 120.0, 150.0],
+    "block_up": [0.05, 0.1, 0.15, 0.2, 0.3, 0.4, 0.5, 0.6],
+    "block_down": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
+    "gap": [0.1, 0.2, 0.3, 0.4, 0.5, 0.7, 0.9],
+    "hurdle": [0.05, 0.1, 0.2, 0.3, 0.4],
+    "turn_deg": [0.0, 45.0, 90.0, 135.0],
 }
+HEADING_RULE_TURNS_DEG = [0.0, 90.0]
+#: A curve stops after this many consecutive sizes below ``STOP_BELOW`` success (larger ones are not run).
+STOP_AFTER = 2
+STOP_BELOW = 0.05
+#: Trials run together in one MuJoCo model (several batches make a cell).
+BATCH = 50
+EDGE_TIMEOUT_BASE_S = 3.0
+EDGE_TIMEOUT_PER_M_S = 2.0
 QUICK_SIZES: dict[str, list[float]] = {
     "block_up": [0.1, 0.3],
     "block_down": [0.1],
@@ -46,6 +55,7 @@ QUICK_SIZES: dict[str, list[float]] = {
     "hurdle": [0.1],
     "turn_deg": [0.0, 90.0],
 }
+QUICK_HEADING_TURNS_DEG = [0.0]
 
 
 def cell_map_and_plan(kind: str, size: float) -> tuple[TerrainMap, np.ndarray]:
@@ -81,8 +91,6 @@ def cell_map_and_plan(kind: str, size: float) -> tuple[TerrainMap, np.ndarray]:
 def run_cell(policy: Any, kind: str, size: float, trials: int, seed: int, require_heading: bool) -> dict[str, Any]:
     """One cell: success rate, energy/time means, and heading errors (rad) at reached waypoints."""
     tmap, plan = cell_map_and_plan(kind, size)
-    cfg = ExecConfig(trials=trials, start_offset_m=START_OFFSET_M, seed=seed, approach=False,
-                     require_heading=require_heading)
     pending: list[tuple[int, int]] = []
     head_err: list[float] = []
 
@@ -98,18 +106,30 @@ def run_cell(policy: Any, kind: str, size: float, trials: int, seed: int, requir
             pending.clear()
 
     t0 = time.time()
-    res = execute_plan(tmap, plan, policy, cfg, on_step=on_step, on_event=on_event)
+    trials_out = []
+    done = 0
+    b = 0
+    while done < trials:
+        k = min(BATCH, trials - done)
+        cfg = ExecConfig(trials=k, start_offset_m=START_OFFSET_M, seed=seed * 1000 + b, approach=False,
+                         require_heading=require_heading, edge_timeout_base_s=EDGE_TIMEOUT_BASE_S,
+                         edge_timeout_per_m_s=EDGE_TIMEOUT_PER_M_S)
+        res = execute_plan(tmap, plan, policy, cfg, on_step=on_step, on_event=on_event)
+        trials_out.extend(res.trials)
+        done += k
+        b += 1
     reasons: dict[str, int] = {}
-    for tr in res.trials:
+    for tr in trials_out:
         if not tr.success:
             key = tr.fall_reason or tr.status
             reasons[key] = reasons.get(key, 0) + 1
+    ok = [t for t in trials_out if t.success]
     return {
         "size": size,
-        "trials": res.n_trials,
-        "success_rate": res.success_rate,
-        "energy_j_mean": res.energy_j_mean,
-        "time_s_mean": res.time_s_mean,
+        "trials": len(trials_out),
+        "success_rate": len(ok) / max(len(trials_out), 1),
+        "energy_j_mean": float(np.mean([t.energy_j for t in ok])) if ok else None,
+        "time_s_mean": float(np.mean([t.time_s for t in ok])) if ok else None,
         "heading_error_deg_mean": float(np.rad2deg(np.mean(head_err))) if head_err else None,
         "heading_error_deg_p90": float(np.rad2deg(np.percentile(head_err, 90))) if head_err else None,
         "within_5deg_rate": float(np.mean(np.asarray(head_err) <= np.deg2rad(5.0))) if head_err else None,
@@ -187,14 +207,19 @@ def run_eval(
     seed = 0
     for kind, vals in sizes.items():
         curves[kind] = []
+        low = 0
         for v in vals:
             seed += 1
+            if low >= STOP_AFTER:
+                log(f"[eval] {kind} {v:g}: not run (curve stopped after {STOP_AFTER} sizes below {STOP_BELOW})")
+                continue
             c = run_cell(policy, kind, v, trials, seed, require_heading=False)
             curves[kind].append(c)
+            low = low + 1 if c["success_rate"] < STOP_BELOW else 0
             log(f"[eval] {kind} {v:g}: success {c['success_rate']:.2f} energy {c['energy_j_mean']} "
                 f"time {c['time_s_mean']} ({c['wall_s']} s) {time.time() - t0:.0f} s total")
     curves["turn_deg_heading_rule"] = []
-    for v in sizes["turn_deg"]:
+    for v in QUICK_HEADING_TURNS_DEG if quick else HEADING_RULE_TURNS_DEG:
         seed += 1
         c = run_cell(policy, "turn_deg", v, trials, seed, require_heading=True)
         curves["turn_deg_heading_rule"].append(c)
@@ -214,7 +239,9 @@ def run_eval(
         "curves": curves,
         "policy": {k: policy.meta.get(k) for k in ("stage", "stage_name", "iterations", "total_steps",
                                                     "exported_utc", "obs_version")},
-        "executor": {"start_offset_m": START_OFFSET_M, "approach": False, "gap_depth_m": -GAP_DEPTH_M},
+        "executor": {"start_offset_m": START_OFFSET_M, "approach": False, "gap_depth_m": -GAP_DEPTH_M,
+                     "edge_timeout_base_s": EDGE_TIMEOUT_BASE_S, "edge_timeout_per_m_s": EDGE_TIMEOUT_PER_M_S,
+                     "curve_stop": f"after {STOP_AFTER} consecutive sizes below {STOP_BELOW} success"},
         "created_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "wall_s": round(time.time() - t0, 1),
     }

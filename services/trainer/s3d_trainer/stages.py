@@ -17,21 +17,21 @@ from .env.terrains import TerrainConfig
 from .rewards import RewardConfig
 
 BASE_WEIGHTS: dict[str, float] = {
-    "tracking_goal_vel": 1.5,
+    "tracking_goal_vel": 2.0,
     "tracking_yaw": 0.5,
     "heading_alignment": 0.3,
     "waypoint": 2.0,
     "termination": -3.0,
     "lin_vel_z": -0.5,
-    "ang_vel_xy": -0.05,
+    "ang_vel_xy": -0.02,
     "orientation": -1.0,
     "torques": -1e-5,
-    "energy": -2e-4,
-    "dof_acc": -2.5e-7,
-    "action_rate": -0.01,
+    "energy": -1e-4,
+    "dof_acc": -1e-7,
+    "action_rate": -0.005,
     "collision": -1.0,
     "stumble": -0.5,
-    "hip_pos": -0.5,
+    "hip_pos": -0.2,
     "dof_pos_limits": -5.0,
     "feet_air_time": 0.5,
 }
@@ -53,10 +53,10 @@ class StageConfig:
     actor_hidden: tuple[int, ...] = (256, 128, 64)
     critic_hidden: tuple[int, ...] = (256, 128, 64)
     learning_rate: float = 1e-3
-    entropy_coef: float = 0.01
+    entropy_coef: float = 0.005
     num_learning_epochs: int = 5
     num_mini_batches: int = 4
-    init_std: float = 1.0
+    init_std: float = 0.6
     extra: dict[str, Any] = field(default_factory=dict)
 
     def runner_cfg(self) -> dict[str, Any]:
@@ -118,7 +118,7 @@ def _stage2(num_envs: int) -> StageConfig:
         rewards=RewardConfig(weights=w, params={"tracking_yaw": {"edge_scale": 0.5}}),
         init_max_level=3,
     )
-    return StageConfig(2, "edges", env, budget_minutes=40.0, learning_rate=5e-4, init_std=0.5)
+    return StageConfig(2, "edges", env, budget_minutes=40.0, learning_rate=5e-4, init_std=0.4)
 
 
 def _stage3(num_envs: int) -> StageConfig:

@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import torch
 from rsl_rl.runners import OnPolicyRunner
+
 from s3d_shared.capability import REPO_ROOT, models_dir
 from s3d_shared.go1 import constants as C
 from s3d_shared.observation import OBS_DIM, OBS_VERSION

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import mujoco
 import numpy as np
 from mujoco import rollout
+
 from s3d_shared.go1 import constants as C
 from s3d_shared.go1.model import DEFAULT_OPTIONS, PhysicsOptions
 from s3d_shared.go1.state import DEFAULT_FALL, FallLimits, local_min_ground, roll_pitch

@@ -21,6 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+
 from s3d_shared.maps import MapCanvas
 from s3d_shared.terrain import TerrainMap
 
