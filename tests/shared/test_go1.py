@@ -134,3 +134,21 @@ def test_fall_detection_upside_down():
     fell, why = fallen(sc, d)
     assert fell.tolist() == [False, True]
     assert why[1] in ("roll", "trunk_contact", "height")
+
+
+def test_drop_from_60cm_is_stable():
+    """Impact: dropped 0.6 m onto flat ground with the stand targets, the robot lands, no NaN/warnings, bounded
+    penetration, and ends standing at rest."""
+    sc = build_scene(maps.flat(4, 4), 1)
+    d = sc.make_data()
+    sc.place(d, [0], [2.0], [2.0], [0.3], z_clear=0.6)
+    max_pen = 0.0
+    for _ in range(int(3.0 / C.SIM_DT)):
+        mujoco.mj_step(sc.model, d)
+        if d.ncon:
+            max_pen = max(max_pen, float(-d.contact.dist[: d.ncon].min()))
+    assert all(w.number == 0 for w in d.warning) and np.all(np.isfinite(d.qpos))
+    assert 0.0 < max_pen < 0.05
+    q = d.qpos[sc.qpos_idx[0]]
+    assert 0.22 < q[2] < 0.27 and np.abs(d.qvel).max() < 0.02
+    assert not fallen(sc, d)[0][0]
