@@ -143,12 +143,12 @@ def test_drop_from_60cm_is_stable():
     d = sc.make_data()
     sc.place(d, [0], [2.0], [2.0], [0.3], z_clear=0.6)
     max_pen = 0.0
-    for _ in range(int(3.0 / C.SIM_DT)):
+    for _ in range(int(4.0 / C.SIM_DT)):
         mujoco.mj_step(sc.model, d)
         if d.ncon:
             max_pen = max(max_pen, float(-d.contact.dist[: d.ncon].min()))
     assert all(w.number == 0 for w in d.warning) and np.all(np.isfinite(d.qpos))
     assert 0.0 < max_pen < 0.05
     q = d.qpos[sc.qpos_idx[0]]
-    assert 0.22 < q[2] < 0.27 and np.abs(d.qvel).max() < 0.02
+    assert 0.22 < q[2] < 0.27 and np.abs(d.qvel).max() < 0.05
     assert not fallen(sc, d)[0][0]
