@@ -1,8 +1,9 @@
 """What a straight segment of terrain asks of the robot, and whether the capability spec allows it.
 
-A segment is sampled every map cell along its centre line, reading the highest and lowest terrain within the
-robot's footprint half-width ``HALF_WIDTH_M`` of each sample; gaps are also looked for along the footprint's
-two edge lines where the segment passes near an obstacle edge. From the height profile we read, per directed segment (start → end):
+A segment is sampled every ``COARSE_CELLS`` map cells along its centre line, reading the highest and lowest
+terrain within ``footprint_radius_cells`` of each sample (a disc that covers the robot's footprint half-width
+``HALF_WIDTH_M`` between samples); where that shows a pit, gaps are measured cell by cell along the centre line
+and the two footprint edge lines. From the height profile we read, per directed segment (start → end):
 
 - ``climb_up_m``   = max(0, z_end − z_start)          (stepping up onto a block)
 - ``climb_down_m`` = max(0, z_start − z_end)          (stepping down)
@@ -89,11 +90,20 @@ def near_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
     return terrain.cache[key]
 
 
+#: Centre-line sample spacing (map cells) for the footprint extrema.
+COARSE_CELLS = 2
+
+
+def footprint_radius_cells(res: float) -> int:
+    """Disc radius (cells) of the footprint extrema: covers ±HALF_WIDTH_M between samples COARSE_CELLS apart."""
+    return int(np.ceil(np.hypot(HALF_WIDTH_M, 0.5 * COARSE_CELLS * res) / res - 1e-9))
+
+
 def footprint_extrema(terrain: TerrainMap) -> tuple[np.ndarray, np.ndarray]:
-    """Flat arrays over ``terrain.padded()``: the max and min height within ``HALF_WIDTH_M`` of each cell (cached)."""
+    """Flat arrays over ``terrain.padded()``: max and min height within ``footprint_radius_cells`` (cached)."""
     if "fp_max" not in terrain.cache:
         h = terrain.heights
-        r = int(np.ceil(HALF_WIDTH_M / terrain.resolution))
+        r = footprint_radius_cells(terrain.resolution)
         rows, cols = h.shape
         pad = np.pad(h, r, mode="edge")
         hi = np.full_like(h, -np.inf)
@@ -109,14 +119,20 @@ def footprint_extrema(terrain: TerrainMap) -> tuple[np.ndarray, np.ndarray]:
     return terrain.cache["fp_max"], terrain.cache["fp_min"]
 
 
+def _samples(a0: np.ndarray, b0: np.ndarray, dx: np.ndarray, dy: np.ndarray, m: int) -> tuple[np.ndarray, ...]:
+    t = np.linspace(0.0, 1.0, m, dtype=np.float32)[None, :]
+    return a0.astype(np.float32)[:, None] + dx * t, b0.astype(np.float32)[:, None] + dy * t
+
+
 def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray,
                      gap_depth_m: float, step_tol_m: float = 0.05, chunk: int = 16384) -> SegmentFeatures:
     """Features of the directed segments (x0, y0) → (x1, y1); arrays of N, metres.
 
-    Hurdle and deviation read the footprint extrema (max/min height within ``HALF_WIDTH_M``) along the centre
-    line, so nothing under the robot's width escapes them. Gaps are runs along the centre line and, for segments
-    passing within the footprint (+1 cell) of an obstacle edge, along the two footprint edge lines.
+    Hurdle and deviation read the footprint extrema along the centre line, so nothing under the robot's width
+    escapes them. Gap lengths are runs below the lower end's ground, counted every cell along the centre line and
+    the footprint's two edge lines, for the segments whose footprint reaches that low at all.
     Speed: segments go in chunks sorted by length (each chunk samples only as far as its longest segment).
+    ``step_tol_m`` is unused (kept for callers).
     """
     x0, y0, x1, y1 = (np.asarray(a, dtype=np.float64) for a in (x0, y0, x1, y1))
     n = x0.shape[0]
@@ -124,28 +140,23 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
     res = terrain.resolution
     flat_h = terrain.padded().ravel()
     fp_max, fp_min = footprint_extrema(terrain)
-    near_flat = near_edges(terrain, step_tol_m)
     length_all = np.hypot(x1 - x0, y1 - y0)
     order = np.argsort(length_all, kind="stable")
     z_start_all = terrain.height_at(x0, y0)
     z_end_all = terrain.height_at(x1, y1)
     for lo in range(0, n, chunk):
         sel = order[lo:lo + chunk]
-        a0, b0, a1, b1 = x0[sel], y0[sel], x1[sel], y1[sel]
+        a0, b0 = x0[sel], y0[sel]
         length = length_all[sel]
-        m = max(2, int(np.ceil(length.max() / res)) + 1)
-        t = np.linspace(0.0, 1.0, m, dtype=np.float32)[None, :]
-        dx = (a1 - a0).astype(np.float32)[:, None]
-        dy = (b1 - b0).astype(np.float32)[:, None]
+        dx = (x1[sel] - a0).astype(np.float32)[:, None]
+        dy = (y1[sel] - b0).astype(np.float32)[:, None]
         z_start = z_start_all[sel]
         z_end = z_end_all[sel]
         zs = z_start[:, None]
         ze = z_end[:, None]
         zlo = (np.minimum(z_start, z_end) - gap_depth_m)[:, None]
-        step = (length / (m - 1)).astype(np.float32)
-        px = a0.astype(np.float32)[:, None] + dx * t
-        py = b0.astype(np.float32)[:, None] + dy * t
-        idx = terrain.lookup_index(px, py)
+        mc = max(2, int(np.ceil(length.max() / (COARSE_CELLS * res))) + 1)
+        idx = terrain.lookup_index(*_samples(a0, b0, dx, dy, mc))
         hmax = fp_max[idx]
         hmin = fp_min[idx]
         hmax = np.where(np.isnan(hmax), zs, hmax)  # off the map reads as the start's ground
@@ -153,19 +164,21 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
         outs[3][sel] = np.maximum(0.0, hmax.max(axis=1) - np.maximum(z_start, z_end))
         outs[4][sel] = np.maximum(hmax - zs, zs - hmin).max(axis=1)
         outs[5][sel] = np.maximum(hmax - ze, ze - hmin).max(axis=1)
-        prof = flat_h[idx]
-        gap = _longest_run(np.where(np.isnan(prof), zs, prof) < zlo) * step
-        near = near_flat[idx].any(axis=1)
-        if near.any():
-            ln = np.maximum(length[near], 1e-9).astype(np.float32)[:, None]
-            ux, uy = dx[near] / ln, dy[near] / ln
-            for side in (-HALF_WIDTH_M, HALF_WIDTH_M):
-                sp = flat_h[terrain.lookup_index(px[near] - uy * side, py[near] + ux * side)]
-                sp = np.where(np.isnan(sp), zs[near], sp)
-                gap[near] = np.maximum(gap[near], _longest_run(sp < zlo[near]) * step[near])
         outs[0][sel] = np.maximum(0.0, z_end - z_start)
         outs[1][sel] = np.maximum(0.0, z_start - z_end)
-        outs[2][sel] = gap.astype(np.float32)
+        pit = (hmin < zlo).any(axis=1)
+        if pit.any():
+            k = np.flatnonzero(pit)
+            mf = max(2, int(np.ceil(length[k].max() / res)) + 1)
+            px, py = _samples(a0[k], b0[k], dx[k], dy[k], mf)
+            ln = np.maximum(length[k], 1e-9).astype(np.float32)[:, None]
+            ux, uy = dx[k] / ln, dy[k] / ln
+            gap = np.zeros(len(k), np.float32)
+            for side in (-HALF_WIDTH_M, 0.0, HALF_WIDTH_M):
+                prof = flat_h[terrain.lookup_index(px - uy * side, py + ux * side)]
+                prof = np.where(np.isnan(prof), zs[k], prof)
+                gap = np.maximum(gap, _longest_run(prof < zlo[k]))
+            outs[2][sel[k]] = gap * (length[k] / (mf - 1))
     return SegmentFeatures(*outs)
 
 

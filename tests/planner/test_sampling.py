@@ -2,9 +2,9 @@
 
 import numpy as np
 
+from s3d_planner.core.sampling import EDGE_CLEARANCE_M, sample_nodes
 from s3d_shared.maps import min_energy, min_time
 from s3d_shared.traversal import step_edges
-from s3d_planner.core.sampling import EDGE_CLEARANCE_M, sample_nodes
 
 
 def test_samples_respect_free_space_and_clearance(cap):

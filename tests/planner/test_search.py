@@ -5,13 +5,13 @@ import heapq
 import numpy as np
 import pytest
 
-from s3d_shared.geometry import to_local, wrap_angle
-from s3d_shared.maps import MapCanvas, min_energy, min_time
-from s3d_shared.patch import in_patch
 from s3d_planner.core.planner import PlanError, PlanQuery, plan
 from s3d_planner.core.roadmap import build_roadmap
 from s3d_planner.core.sampling import sample_nodes
-from s3d_planner.core.search import MAX_TURN_RAD, astar, backward_dijkstra
+from s3d_planner.core.search import MAX_TURN_RAD, NoPath, astar, backward_dijkstra
+from s3d_shared.geometry import to_local, wrap_angle
+from s3d_shared.maps import MapCanvas, min_energy, min_time
+from s3d_shared.patch import in_patch
 
 
 def random_map(seed: int):
@@ -98,7 +98,7 @@ def test_astar_agrees_with_brute_force_on_tiny_graphs(seed, cap):
     h = backward_dijkstra(rm, goal, 1.0)  # w >= 1: a lower bound
     for weight in (0.0, 1.0):
         if not np.isfinite(ref):
-            with pytest.raises(Exception):
+            with pytest.raises(NoPath):
                 astar(rm, start, 0.0, goal, h, weight, evaluate)
             continue
         res = astar(rm, start, 0.0, goal, h, weight, evaluate)

@@ -5,7 +5,7 @@ import pytest
 
 from s3d_shared.capability import PROVISIONAL
 from s3d_shared.maps import MapCanvas
-from s3d_shared.traversal import HALF_WIDTH_M, segment_features, traversable
+from s3d_shared.traversal import HALF_WIDTH_M, footprint_radius_cells, segment_features, traversable
 
 
 def features(m, a, b):
@@ -35,8 +35,15 @@ def test_footprint_side_lines_see_a_post_beside_the_centre_line():
     assert far["hurdle_m"] == 0.0 and HALF_WIDTH_M < 0.55
 
 
+def _seg_dist(cx, cy, a, b):
+    """Distance of points (cx, cy) to segment a-b."""
+    ab = b - a
+    t = np.clip(((cx - a[0]) * ab[0] + (cy - a[1]) * ab[1]) / (ab @ ab), 0.0, 1.0)
+    return np.hypot(cx - (a[0] + t * ab[0]), cy - (a[1] + t * ab[1]))
+
+
 def test_fast_features_match_brute_force_reference():
-    """Against a slow reference: every footprint cell along the segment for hurdles, three lines for gaps."""
+    """Against a slow reference: hurdles over every cell under the footprint, gaps along three lines."""
     rng = np.random.default_rng(3)
     c = MapCanvas(8, 8)
     for _ in range(12):
@@ -50,20 +57,21 @@ def test_fast_features_match_brute_force_reference():
     p1 = np.clip(p0 + d[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1), 0.01, 7.99)
     f = segment_features(m, p0[:, 0], p0[:, 1], p1[:, 0], p1[:, 1], 0.15, chunk=64)
     rr, cc = np.mgrid[0:m.shape[0], 0:m.shape[1]]
-    r_cells = int(np.ceil(HALF_WIDTH_M / m.resolution))
+    cx, cy = m.cell_centre(rr, cc)
+    res = m.resolution
+    outer = footprint_radius_cells(res) * res + res  # the farthest a footprint-extrema cell can lie from the line
     for i in range(n):
         a, b = p0[i], p1[i]
         L = np.hypot(*(b - a))
-        k = int(np.ceil(L / m.resolution)) + 1
+        k = int(np.ceil(L / res)) + 1
         t = np.linspace(0, 1, k)
         u = (b - a) / L
         zs, ze = float(m.height_at(*a)), float(m.height_at(*b))
-        # hurdle: highest cell within the footprint disc (in cells) of any sampled centre-line cell
-        sr, sc = m.world_to_cell(a[0] + (b[0] - a[0]) * t, a[1] + (b[1] - a[1]) * t)
-        near = np.zeros(m.shape, bool)
-        for r_, c_ in zip(sr, sc):
-            near |= (rr - r_) ** 2 + (cc - c_) ** 2 <= r_cells**2
-        hur = m.heights[near].max() - max(zs, ze)
+        dist = _seg_dist(cx, cy, a, b)
+        # every cell under the footprint counts; nothing beyond the extrema disc may
+        hur_lo = m.heights[dist <= HALF_WIDTH_M - res].max() - max(zs, ze)
+        hur_hi = m.heights[dist <= outer].max() - max(zs, ze)
+        assert max(0.0, hur_lo) - 1e-6 <= f.hurdle_m[i] <= max(0.0, hur_hi) + 1e-6
         gap = 0.0
         for side in (-HALF_WIDTH_M, 0.0, HALF_WIDTH_M):
             px = a[0] + (b[0] - a[0]) * t - u[1] * side
@@ -75,10 +83,8 @@ def test_fast_features_match_brute_force_reference():
                 best = max(best, run)
             gap = max(gap, best * L / (k - 1))
         assert f.climb_up_m[i] == pytest.approx(max(0.0, ze - zs), abs=1e-6)
-        assert f.hurdle_m[i] == pytest.approx(max(0.0, hur), abs=1e-5)
-        # side lines are searched for gaps only near obstacle edges, where gaps can be; run lengths are counted
-        # on a different sample spacing (the chunk's), so they agree to within a cell or two
-        assert f.gap_m[i] == pytest.approx(gap, abs=2 * m.resolution + 1e-6)
+        # run lengths are counted on the chunk's sample spacing: they agree to within a cell or two
+        assert f.gap_m[i] == pytest.approx(gap, abs=2 * res + 1e-6)
 
 
 def test_traversable_and_baseline_subset():

@@ -10,12 +10,12 @@ from pathlib import Path
 
 import torch
 
+from s3d_planner.core.planner import PlanError, PlanQuery, plan
+from s3d_planner.plot import plot_plans
 from s3d_shared.capability import load_capability
 from s3d_shared.costs.analytical import AnalyticalCostModel
 from s3d_shared.costs.predicted import PredictedCostModel
 from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
-from s3d_planner.core.planner import PlanError, PlanQuery, plan
-from s3d_planner.plot import plot_plans
 
 MAPS = {"min_energy": ("energy", 1000), "min_time": ("time", 1000), "long_horizon": ("time", 1400)}
 VARIANTS = [("s3d predicted w=1", "s3d", "predicted", 1.0), ("s3d predicted w=2", "s3d", "predicted", 2.0),

@@ -3,19 +3,18 @@
 from __future__ import annotations
 
 import asyncio
+import json
 import time
 from dataclasses import dataclass
 from typing import Any
 
-import json
-
+from s3d_planner.executions import ExecutionManager
+from s3d_planner.settings import PlannerSettings
+from s3d_planner.store import MapStore, PlanStore
 from s3d_shared.capability import CapabilitySpec, load_capability, models_dir
 from s3d_shared.costs.analytical import AnalyticalCostModel
 from s3d_shared.costs.predicted import PredictedCostModel
 from s3d_shared.zenoh_io import ZenohSettings
-from s3d_planner.executions import ExecutionManager
-from s3d_planner.settings import PlannerSettings
-from s3d_planner.store import MapStore, PlanStore
 
 
 def policy_info() -> dict[str, Any]:

@@ -10,8 +10,8 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
-from s3d_shared.terrain import MapError
 from s3d_planner.core.planner import PlanError
+from s3d_shared.terrain import MapError
 
 log = logging.getLogger("s3d.planner")
 PROBLEM = "application/problem+json"

@@ -3,8 +3,9 @@
 Cost evaluation design: costs are computed lazily, only for the successors of states A* expands. The learned
 model is factored (``PredictedCostModel.encode`` / ``transition_costs``): the CNN runs once per patch context,
 a (node, quantised heading) pair, in batches of up to ``ENCODE_BATCH`` contexts (the popped state's plus the
-not-yet-encoded contexts of pushed states with the lowest f, the ones A* will expand next), and the small per-transition MLP runs in numpy for each
-expansion's successors. ``heading_bins = 0`` uses each state's exact heading (the exact reference).
+not-yet-encoded contexts of pushed states with the lowest f, the ones A* will expand next), and the small
+per-transition MLP runs in numpy for each expansion's successors. ``heading_bins = 0`` uses each state's exact
+heading (the exact reference).
 """
 
 from __future__ import annotations
@@ -15,14 +16,14 @@ from typing import Any
 
 import numpy as np
 
+from s3d_planner.core.roadmap import Roadmap, build_roadmap
+from s3d_planner.core.sampling import free_mask, in_mask, occupancy, sample_nodes
+from s3d_planner.core.search import NoPath, SearchTimeout, astar, backward_dijkstra
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.costs.base import edge_features
 from s3d_shared.geometry import wrap_angle
 from s3d_shared.patch import extract_patches
 from s3d_shared.terrain import TerrainMap
-from s3d_planner.core.roadmap import Roadmap, build_roadmap
-from s3d_planner.core.sampling import free_mask, in_mask, occupancy, sample_nodes
-from s3d_planner.core.search import NoPath, SearchTimeout, astar, backward_dijkstra
 
 ENCODE_BATCH = 384
 OBJECTIVE_OUTPUT = {"energy": "energy_j", "time": "time_s", "success": "success_p"}

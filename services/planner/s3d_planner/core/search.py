@@ -17,9 +17,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from s3d_shared.patch import BACK_M, LENGTH_M, WIDTH_M
-from s3d_shared.geometry import wrap_angle
 from s3d_planner.core.roadmap import Roadmap
+from s3d_shared.geometry import wrap_angle
+from s3d_shared.patch import BACK_M, LENGTH_M, WIDTH_M
 
 MAX_TURN_RAD = np.deg2rad(120.0)
 
