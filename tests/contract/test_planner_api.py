@@ -153,6 +153,7 @@ def test_inline_map_plan(client):
     ({"start": {"x": "a", "y": 1}}, 422, "validation_error"),
     ({"success_threshold": 1.5}, 422, "validation_error"),
     ({"extra_field": 1}, 422, "validation_error"),
+    ({"samples": 5000, "seed": 1}, 422, "roadmap_too_large"),
 ])
 def test_plan_errors(client, kw, status, code):
     assert_problem(client.post("/v1/plans", json=plan_body(**kw)), status, code)

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from s3d_planner.core.roadmap import Roadmap, build_roadmap
+from s3d_planner.core.roadmap import Roadmap, RoadmapTooLarge, build_roadmap
 from s3d_planner.core.sampling import free_mask, in_mask, occupancy, sample_nodes
 from s3d_planner.core.search import NoPath, SearchTimeout, astar, backward_dijkstra
 from s3d_shared.capability import CapabilitySpec
@@ -207,10 +207,15 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: Any, q: PlanQuery) -> 
     t0 = time.perf_counter()
     xy = np.concatenate([samples, [[sx, sy], [gx, gy]]])
     start, goal = len(xy) - 2, len(xy) - 1
-    rm = build_roadmap(terrain, xy, cap, baseline=(q.planner == "obstacle_avoidance"))
+    try:
+        rm = build_roadmap(terrain, xy, cap, baseline=(q.planner == "obstacle_avoidance"))
+    except RoadmapTooLarge as exc:
+        raise PlanError("roadmap_too_large", f"{exc}: use fewer samples for this map") from None
     lb = {"energy": model.lb_energy_per_m, "time": model.lb_time_per_m, "success": 0.0}[q.objective]
     h = backward_dijkstra(rm, goal, lb)
     t_nodegen = time.perf_counter() - t0
+    if time.perf_counter() > deadline:
+        raise PlanError("timeout", f"node generation exceeded the time budget of {q.time_budget_s:.1f} s", status=504)
     if not np.isfinite(h[start]):
         raise PlanError("no_valid_path", "the goal is not connected to the start on the roadmap "
                         "(walls, untraversable obstacles, or too few samples)")

@@ -16,6 +16,12 @@ from s3d_shared.traversal import segment_features, traversable
 
 MIN_EDGE_M = 0.5
 MAX_EDGE_M = 2.5
+#: Most node pairs one roadmap may check (bounds node-generation time and memory: ~1 s and ~0.5 GB here).
+MAX_CANDIDATE_PAIRS = 1_500_000
+
+
+class RoadmapTooLarge(Exception):
+    """More candidate node pairs than ``MAX_CANDIDATE_PAIRS``."""
 
 
 @dataclass(frozen=True)
@@ -50,6 +56,9 @@ def build_roadmap(terrain: TerrainMap, xy: np.ndarray, cap: CapabilitySpec, base
     d2 += np.square(y[:, None] - y[None, :])
     pair = (d2 >= MIN_EDGE_M**2) & (d2 <= MAX_EDGE_M**2)
     pair &= np.tri(m, k=-1, dtype=bool).T  # i < j
+    n_pairs = int(np.count_nonzero(pair))
+    if n_pairs > MAX_CANDIDATE_PAIRS:
+        raise RoadmapTooLarge(f"{n_pairs} node pairs within {MAX_EDGE_M} m (limit {MAX_CANDIDATE_PAIRS})")
     iu, ju = np.nonzero(pair)
     f = segment_features(terrain, xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1], cap.gap_depth_m,
                          cap.step_tolerance_m)
