@@ -19,9 +19,13 @@ import numpy as np
 
 def edge_features(d: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """(N, 4) float32 edge features [Δd (m), δ (rad), sin δ, cos δ]."""
-    d = np.asarray(d, dtype=np.float32)
-    delta = np.asarray(delta, dtype=np.float32)
-    return np.stack([d, delta, np.sin(delta), np.cos(delta)], axis=-1).astype(np.float32)
+    delta = np.asarray(delta)
+    out = np.empty(delta.shape + (4,), np.float32)
+    out[..., 0] = d
+    out[..., 1] = delta
+    np.sin(delta, out=out[..., 2], casting="same_kind")
+    np.cos(delta, out=out[..., 3], casting="same_kind")
+    return out
 
 
 @dataclass(frozen=True)

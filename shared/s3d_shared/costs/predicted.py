@@ -75,15 +75,17 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
 
 
 class _NumpyHead:
-    """The per-transition part of one CostNet, in numpy (float32)."""
+    """The per-transition part of one CostNet, in numpy (float32), with the feature normalisation folded into
+    the first feature layer: ``relu(((x − mean)/std) W + b) = relu(x (W/std) + (b − (mean/std) W))``."""
 
-    def __init__(self, net: CostNet) -> None:
+    def __init__(self, net: CostNet, feat_mean: np.ndarray, feat_std: np.ndarray) -> None:
         sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in net.state_dict().items()}
         self.wp = sd["head1.weight"][:, :EMBED].T.copy()  # (EMBED, H)
         self.wf = sd["head1.weight"][:, EMBED:].T.copy()  # (FEAT_HIDDEN, H)
         self.b1 = sd["head1.bias"]
-        self.wfeat = sd["feat_fc.weight"].T.copy()
-        self.bfeat = sd["feat_fc.bias"]
+        w = sd["feat_fc.weight"].T  # (4, FEAT_HIDDEN)
+        self.wfeat = (w / feat_std[:, None]).astype(np.float32)
+        self.bfeat = (sd["feat_fc.bias"] - (feat_mean / feat_std) @ w).astype(np.float32)
         self.w2 = sd["head2.weight"].T.copy()
         self.b2 = sd["head2.bias"]
         self.w3 = sd["out.weight"].T.copy()[:, 0]
@@ -115,7 +117,7 @@ class PredictedCostModel:
         self.scale = {k: float(outs[k].get("scale", 1.0)) for k in OUTPUTS}
         self.lb_energy_per_m = self.lb["energy_j"]
         self.lb_time_per_m = self.lb["time_s"]
-        self._heads = {k: _NumpyHead(n) for k, n in self.nets.items()}
+        self._heads = {k: _NumpyHead(n, self.feat_mean, self.feat_std) for k, n in self.nets.items()}
 
     # ---- artifacts -----------------------------------------------------------------------------------------
     @classmethod
@@ -166,7 +168,7 @@ class PredictedCostModel:
     def transition_costs(self, ctx: np.ndarray, features: np.ndarray, obstacles: np.ndarray | None = None,
                          which: tuple[str, ...] = OUTPUTS) -> dict[str, np.ndarray]:
         """Requested outputs for N transitions from their patch context rows ``ctx`` ((N or 1), 3·HEAD_HIDDEN)."""
-        fn = self.normalise_features(features)
+        fn = np.asarray(features, np.float32)  # normalisation is folded into the heads
         d = features[:, 0].astype(np.float64)
         out: dict[str, np.ndarray] = {}
         for i, k in enumerate(OUTPUTS):
