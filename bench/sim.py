@@ -18,6 +18,7 @@ import time
 
 import mujoco
 import numpy as np
+
 from s3d_shared import maps
 from s3d_shared.executor import ExecConfig, execute_plan
 from s3d_shared.go1 import constants as C
@@ -53,7 +54,8 @@ def table_steps(quick: bool) -> None:
     flat, block = maps.flat(10, 10), maps.with_block(0.3, 10, 10, (4.0, 5.0))
     secs = 0.6 if quick else 2.0
     print("\n### µs per mj_step (1 robot standing; dt = 5 ms)\n")
-    print("| map | terrain | collision | cone / impratio | µs/step | real-time × (physics only) | trunk z min | warnings |")
+    print("| map | terrain | collision | cone / impratio | µs/step | real-time × (physics only) | trunk z min "
+          "| warnings |")
     print("|---|---|---|---|---|---|---|---|")
     rows = [
         ("flat", flat, "boxes", "legs", None),

@@ -244,7 +244,8 @@ def scene_xml(
     spawn = np.asarray(spawn, dtype=np.float64).reshape(n_robots, 2)
     gz = terrain.height_at(spawn[:, 0], spawn[:, 1], outside=0.0)
     robots = "".join(
-        robot_xml(robot_prefix(i, n_robots), (spawn[i, 0], spawn[i, 1], float(gz[i]) + C.STAND_HEIGHT)) for i in range(n_robots)
+        robot_xml(robot_prefix(i, n_robots), (spawn[i, 0], spawn[i, 1], float(gz[i]) + C.STAND_HEIGHT))
+        for i in range(n_robots)
     )
     acts = "\n".join(actuator_xml(robot_prefix(i, n_robots)) for i in range(n_robots))
     key_q = " ".join(

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from s3d_shared import maps
 from s3d_shared.executor import ExecConfig, execute_plan, start_poses
 from s3d_shared.go1 import constants as C

@@ -3,6 +3,7 @@
 import mujoco
 import numpy as np
 import pytest
+
 from s3d_shared import maps
 from s3d_shared.go1 import constants as C
 from s3d_shared.go1 import standalone_xml
@@ -26,7 +27,7 @@ def test_masses_match_facts(model):
 
 
 def test_joint_limits_and_actuators(model):
-    for i, name in enumerate(C.JOINT_NAMES):
+    for name in C.JOINT_NAMES:
         j = model.joint(name)
         kind = name.split("_")[1]
         lo, hi = {"hip": (-0.863, 0.863), "thigh": (-0.686, 4.501), "calf": (-2.818, -0.888)}[kind]

@@ -4,6 +4,7 @@ import json
 
 import pytest
 from pydantic import ValidationError
+
 from s3d_shared.messages import PLAN_SCHEMA, PlanMessage, RobotEvent, RobotState
 from s3d_shared.zenoh_io import (
     ZenohSettings,

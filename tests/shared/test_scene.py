@@ -3,6 +3,7 @@
 import mujoco
 import numpy as np
 import pytest
+
 from s3d_shared import maps
 from s3d_shared.go1 import constants as C
 from s3d_shared.scene import build_scene, finish_scene, scene_xml, terrain_rectangles

@@ -1,6 +1,7 @@
 """Fixtures: zenoh on 127.0.0.1 (no multicast): a listening test peer (``client``) and its ``endpoint``."""
 
 import pytest
+
 from s3d_shared.zenoh_io import ZenohSettings, open_session
 
 from .zhelpers import free_port

@@ -6,6 +6,7 @@ import subprocess
 import sys
 
 import pytest
+
 from s3d_shared import maps
 
 PLAN = json.dumps([[1.0, 1.0, 0.0], [1.1, 1.0, 0.0], [2.0, 1.5, 0.5]])
@@ -43,7 +44,8 @@ def _gl_available(backend: str) -> bool:
     code = ("import mujoco; m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom size=\"1\"/></worldbody>"
             "</mujoco>'); r = mujoco.Renderer(m, 8, 8)")
     env = dict(os.environ, MUJOCO_GL=backend)
-    return subprocess.run([sys.executable, "-c", code], check=False, env=env, capture_output=True, timeout=60).returncode == 0
+    proc = subprocess.run([sys.executable, "-c", code], check=False, env=env, capture_output=True, timeout=60)
+    return proc.returncode == 0
 
 
 @pytest.mark.parametrize("ext", ["png", "mp4"])

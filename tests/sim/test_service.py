@@ -11,6 +11,7 @@ import threading
 
 import pytest
 import zenoh
+
 from s3d_shared import maps
 from s3d_shared.messages import PlanMessage, RobotEvent, RobotState
 from s3d_shared.zenoh_io import (

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from s3d_shared.observation import OBS_DIM
 from s3d_shared.policy import MLPPolicy
 from s3d_sim.policies import PolicyError, StandPolicy, resolve_policy

@@ -55,6 +55,7 @@ def load_plan(spec: str) -> list[Any]:
 
 def cmd_run(a: argparse.Namespace) -> int:
     import numpy as np
+
     from s3d_shared.executor import ExecConfig, _waypoints_array, execute_plan
     from s3d_shared.scene import build_scene
 

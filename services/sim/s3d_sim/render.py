@@ -12,6 +12,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+
 from s3d_shared.executor import StepInfo
 from s3d_shared.scene import Scene
 

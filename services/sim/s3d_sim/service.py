@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 import zenoh
 from pydantic import ValidationError
+
 from s3d_shared.executor import (
     ExecConfig,
     ExecEvent,

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
 from s3d_shared.zenoh_io import ZenohSettings
 
 
