@@ -18,6 +18,7 @@ Payloads: ``put_json(publisher_or_session, model, key=None)`` publishes a pydant
 from __future__ import annotations
 
 import os
+import time
 from dataclasses import dataclass, field
 from typing import Any, TypeVar
 
@@ -100,9 +101,19 @@ class ZenohSettings:
         return c
 
 
-def open_session(settings: ZenohSettings | None = None) -> zenoh.Session:
-    """Open a zenoh session (settings from the environment when None)."""
-    return zenoh.open((settings or ZenohSettings.from_env()).config())
+def open_session(settings: ZenohSettings | None = None, wait_s: float = 0.0) -> zenoh.Session:
+    """Open a zenoh session (settings from the environment when None). ``wait_s`` > 0: keep retrying every 0.5 s
+    for that long while the endpoints to connect to are not up yet (e.g. a router starting in parallel); then the
+    last ``zenoh.ZError`` is raised."""
+    cfg_settings = settings or ZenohSettings.from_env()
+    deadline = time.monotonic() + wait_s
+    while True:
+        try:
+            return zenoh.open(cfg_settings.config())
+        except zenoh.ZError:
+            if time.monotonic() >= deadline:
+                raise
+            time.sleep(0.5)
 
 
 def put_json(target: Any, msg: BaseModel, key: str | None = None) -> None:

@@ -8,6 +8,7 @@ import signal
 import subprocess
 import sys
 import threading
+import time
 
 import pytest
 import zenoh
@@ -18,7 +19,9 @@ from s3d_shared.zenoh_io import (
     ALL_ALIVE,
     ALL_EVENTS,
     ALL_STATES,
+    ZenohSettings,
     decode,
+    open_session,
     plan_key,
     put_json,
 )
@@ -174,3 +177,26 @@ def test_liveliness_disappears_on_stop(client, endpoint):
     svc.stop()
     assert wait_for(lambda: {k for k, v in col.alive if v == "DELETE"} == {"s3d/robots/dog-0/alive",
                                                                             "s3d/robots/dog-1/alive"})
+
+
+def test_process_waits_for_a_late_endpoint(endpoint):
+    """The sim starts before the zenoh endpoint it connects to (a router still starting) and joins once it is up."""
+    env = dict(os.environ, S3D_ZENOH_MODE="peer", S3D_ZENOH_CONNECT=endpoint, S3D_SIM_POLICY="stand",
+               S3D_ZENOH_OPEN_WAIT_S="30")
+    proc = subprocess.Popen([sys.executable, "-m", "s3d_sim", "serve"], env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        time.sleep(2.0)
+        assert proc.poll() is None
+        late = open_session(ZenohSettings(mode="peer", listen=[endpoint]))
+        try:
+            col = Collector(late)
+            assert wait_for(lambda: ("s3d/robots/go1-0/alive", "PUT") in col.alive, timeout_s=30)
+        finally:
+            proc.send_signal(signal.SIGTERM)
+            assert proc.wait(timeout=20) == 0
+            late.close()
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()

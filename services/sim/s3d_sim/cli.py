@@ -103,7 +103,15 @@ def cmd_serve(a: argparse.Namespace) -> int:
     if a.policy is not None:
         over["sim_policy"] = a.policy
     settings = SimSettings(**over)
-    SimService(settings).serve_forever()
+    import zenoh
+
+    try:
+        service = SimService(settings)
+    except zenoh.ZError as exc:
+        print(f"sim: cannot join zenoh ({settings.zenoh_mode}, connect={settings.zenoh_connect or '-'}, "
+              f"listen={settings.zenoh_listen or '-'}): {exc}", file=sys.stderr)
+        return 2
+    service.serve_forever()
     return 0
 
 
@@ -133,4 +141,5 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s",
                         stream=sys.stderr)
+    logging.getLogger("OpenGL").setLevel(logging.WARNING)
     return int(a.func(a))

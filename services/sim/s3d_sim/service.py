@@ -280,7 +280,7 @@ class SimService:
         self.settings = settings
         self.shutdown = threading.Event()
         self._own_session = session is None
-        self.session = session or open_session(settings.zenoh())
+        self.session = session or open_session(settings.zenoh(), wait_s=settings.zenoh_open_wait_s)
         settled_stand()  # warm the cache before the workers start
         self.workers = [RobotWorker(rid, self.session, settings, self.shutdown) for rid in settings.robot_ids()]
 

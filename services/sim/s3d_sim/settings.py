@@ -4,7 +4,7 @@
 ``S3D_SIM_REALTIME`` (pace factor: 1 = real time, 0 = as fast as possible), ``S3D_SIM_POLICY`` (``default`` |
 ``stand`` | path to a policy ``.npz``), ``S3D_SIM_IDLE_STATE_HZ``, ``S3D_SIM_STATE_EVERY`` (publish every n-th control
 step while executing; 1 = 50 Hz), and zenoh: ``S3D_ZENOH_MODE``, ``S3D_ZENOH_CONNECT``, ``S3D_ZENOH_LISTEN``
-(comma-separated), ``S3D_ZENOH_MULTICAST``.
+(comma-separated), ``S3D_ZENOH_MULTICAST``, ``S3D_ZENOH_OPEN_WAIT_S`` (keep retrying to connect at start-up).
 """
 
 from __future__ import annotations
@@ -30,6 +30,7 @@ class SimSettings(BaseSettings):
     zenoh_connect: str = ""
     zenoh_listen: str = ""
     zenoh_multicast: bool = False
+    zenoh_open_wait_s: float = Field(30.0, ge=0.0, description="retry connecting this long at start-up")
 
     def robot_ids(self) -> list[str]:
         """``["go1-0", "go1-1", ...]``."""
