@@ -44,10 +44,13 @@ def robot_prefix(i: int, n_robots: int = 2) -> str:
     return "" if n_robots == 1 else f"r{i}/"
 
 
-def terrain_rectangles(heights: np.ndarray, quantum_m: float = 1e-3) -> list[tuple[int, int, int, int, float]]:
+def terrain_rectangles(
+    heights: np.ndarray, quantum_m: float = 1e-3, limit: int | None = None
+) -> list[tuple[int, int, int, int, float]] | None:
     """Greedy split of a height grid into rectangles of equal (quantised) height.
 
-    Returns ``(r0, c0, r1, c1, z)`` with rows r0..r1-1 and columns c0..c1-1 (image convention, row 0 = top), z in m.
+    Returns ``(r0, c0, r1, c1, z)`` with rows r0..r1-1 and columns c0..c1-1 (image convention, row 0 = top), z in m;
+    or None as soon as more than ``limit`` rectangles would be needed.
     """
     q = np.round(np.asarray(heights, dtype=np.float64) / quantum_m).astype(np.int64)
     rows, cols = q.shape
@@ -68,6 +71,8 @@ def terrain_rectangles(heights: np.ndarray, quantum_m: float = 1e-3) -> list[tup
                 r1 += 1
             used[r:r1, c:c1] = True
             rects.append((r, c, r1, c1, float(v * quantum_m)))
+            if limit is not None and len(rects) > limit:
+                return None
             c = c1
     return rects
 
@@ -81,10 +86,13 @@ def _height_rgba(z: float) -> str:
     return " ".join(f"{v:.3f}" for v in (1 - a) * g + a * b) + " 1"
 
 
-def _terrain_boxes_xml(t: TerrainMap, base_z: float) -> tuple[str, int]:
+def _terrain_boxes_xml(t: TerrainMap, base_z: float, limit: int | None = None) -> tuple[str, int] | None:
     res, (ox, oy), rows = t.resolution, t.origin, t.shape[0]
+    rects = terrain_rectangles(t.heights, limit=limit)
+    if rects is None:
+        return None
     parts = []
-    for k, (r0, c0, r1, c1, z) in enumerate(terrain_rectangles(t.heights)):
+    for k, (r0, c0, r1, c1, z) in enumerate(rects):
         x0, x1 = ox + c0 * res, ox + c1 * res
         y1, y0 = oy + (rows - r0) * res, oy + (rows - r1) * res
         hz = max((z - base_z) / 2, 1e-3)
@@ -220,11 +228,12 @@ def scene_xml(
     base_z = min(zmin, 0.0) - 0.5
     asset = ""
     if mode != "hfield":
-        boxes, nbox = _terrain_boxes_xml(terrain, base_z)
-        if mode == "auto" and nbox > max_boxes:
+        built = _terrain_boxes_xml(terrain, base_z, limit=max_boxes if mode == "auto" else None)
+        if built is None:
             mode = "hfield"
         else:
-            mode, terrain_geoms, n_tg = "boxes", boxes, nbox
+            mode = "boxes"
+            terrain_geoms, n_tg = built
     if mode == "hfield":
         rows, cols = terrain.shape
         res, (ox, oy) = terrain.resolution, terrain.origin
