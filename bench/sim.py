@@ -8,9 +8,12 @@ Prints markdown tables. Numbers depend on the machine; the report quotes this ma
 
 from __future__ import annotations
 
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # as the sim CLI does (small-batch MLPs; see s3d_sim.cli)
+
 import argparse
 import itertools
-import os
 import platform
 import socket
 import threading

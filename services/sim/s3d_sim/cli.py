@@ -15,6 +15,9 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("MUJOCO_GL", "egl")  # before mujoco is imported (rendering is headless)
+# Policy MLPs run on small batches: OpenBLAS threads make a (10, 181) @ (181, 512) product ~20x SLOWER on a busy
+# 2-core machine (measured 4.9 ms vs 0.21 ms); one thread per process is faster. Set before numpy is imported.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse
 import json
