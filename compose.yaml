@@ -1,0 +1,98 @@
+# S3D-OWNS stack: the eclipse/zenoh router, the planner (HTTP :8080) and the sim (MuJoCo Go1); the trainer is
+# a batch job under the `trainer` profile.
+#
+#   docker compose up --build                      # zenoh + planner + sim
+#   curl http://127.0.0.1:8080/health
+#   docker compose --profile trainer run --rm trainer python -m s3d_trainer eval-policy --quick
+#
+# The services run as zenoh clients of the router (multicast scouting off: Docker networks drop UDP multicast).
+# Models: the named volume `models` is mounted at /app/models in every service (S3D_MODELS_DIR). Docker seeds
+# it from the image's copy of the repo's models/ when it is first created; the trainer writes into it and the
+# planner and sim read it. After pulling new committed models, recreate it: `docker compose down -v`.
+# tests/test_compose_static.py checks this file and the Dockerfiles statically (no Docker engine needed).
+name: s3d-owns
+
+services:
+  zenoh:
+    # Same release as the eclipse-zenoh Python package the services use (requirements.txt).
+    image: eclipse/zenoh:1.10.2
+    command: ["--listen", "tcp/0.0.0.0:7447", "--rest-http-port", "8000", "--no-multicast-scouting"]
+    init: true
+    ports:
+      - "7447:7447"   # zenoh protocol (TCP)
+      - "8000:8000"   # REST admin / API, e.g. curl 'http://127.0.0.1:8000/s3d/robots/*/alive'
+    restart: unless-stopped
+
+  planner:
+    build:
+      context: .
+      dockerfile: docker/planner.Dockerfile
+    image: s3d-owns/planner:latest
+    command: ["python", "-m", "s3d_planner", "serve"]
+    environment:
+      S3D_PLANNER_HOST: 0.0.0.0
+      S3D_PLANNER_PORT: "8080"
+      S3D_MODELS_DIR: /app/models
+      S3D_ZENOH_MODE: client
+      S3D_ZENOH_CONNECT: tcp/zenoh:7447
+      S3D_ZENOH_MULTICAST: "0"
+    ports:
+      - "8080:8080"
+    volumes:
+      - models:/app/models
+    depends_on:
+      zenoh:
+        condition: service_started
+    healthcheck:
+      # python:3.11-slim has no curl; the standard library probes /health.
+      test: ["CMD", "python", "-c", "import sys, urllib.request; sys.exit(0 if urllib.request.urlopen('http://127.0.0.1:8080/health', timeout=4).status == 200 else 1)"]
+      interval: 15s
+      timeout: 5s
+      retries: 3
+      start_period: 30s
+    # The zenoh session opens at start-up; if the router is not listening yet the process exits and restarts.
+    restart: unless-stopped
+
+  sim:
+    build:
+      context: .
+      dockerfile: docker/sim.Dockerfile
+    image: s3d-owns/sim:latest
+    command: ["python", "-m", "s3d_sim", "serve", "--robots", "1"]
+    environment:
+      MUJOCO_GL: egl
+      S3D_MODELS_DIR: /app/models
+      S3D_ZENOH_MODE: client
+      S3D_ZENOH_CONNECT: tcp/zenoh:7447
+      S3D_ZENOH_MULTICAST: "0"
+    volumes:
+      - models:/app/models
+    depends_on:
+      zenoh:
+        condition: service_started
+    healthcheck:
+      # Healthy when the robot's liveliness token is visible through the router (the path a planner uses).
+      test: ["CMD", "python", "/app/docker/healthcheck_sim.py", "--min-robots", "1"]
+      interval: 20s
+      timeout: 10s
+      retries: 3
+      start_period: 60s
+    restart: unless-stopped
+
+  trainer:
+    profiles: [trainer]
+    build:
+      context: .
+      dockerfile: docker/trainer.Dockerfile
+    image: s3d-owns/trainer:latest
+    command: ["python", "-m", "s3d_trainer", "policy", "--stage", "1"]
+    environment:
+      MUJOCO_GL: egl
+      S3D_MODELS_DIR: /app/models
+    volumes:
+      - models:/app/models
+      - runs:/app/runs
+
+volumes:
+  models: {}
+  runs: {}
