@@ -48,8 +48,11 @@ def trunk_contacts(scene, d: mujoco.MjData) -> np.ndarray:
     if d.ncon == 0:
         return out
     g = d.contact.geom[: d.ncon]  # (ncon, 2)
-    is_trunk = np.zeros(scene.model.ngeom, dtype=bool)
-    is_trunk[scene.trunk_geom] = True
+    is_trunk = getattr(scene, "_is_trunk", None)
+    if is_trunk is None:
+        is_trunk = np.zeros(scene.model.ngeom, dtype=bool)
+        is_trunk[scene.trunk_geom] = True
+        scene._is_trunk = is_trunk
     hit = is_trunk[g[:, 0]] | is_trunk[g[:, 1]]
     if np.any(hit):
         gg = np.where(is_trunk[g[hit, 0]], g[hit, 0], g[hit, 1])
@@ -59,11 +62,12 @@ def trunk_contacts(scene, d: mujoco.MjData) -> np.ndarray:
 
 def local_min_ground(terrain, x: np.ndarray, y: np.ndarray, window_m: float) -> np.ndarray:
     """Lowest terrain height (m) at the 9 points of a ±``window_m`` square around each (x, y) (0 off the map)."""
-    o = np.array([-window_m, 0.0, window_m])
-    ox, oy = np.meshgrid(o, o)
-    hx = np.asarray(x, dtype=np.float64)[:, None] + ox.ravel()[None]
-    hy = np.asarray(y, dtype=np.float64)[:, None] + oy.ravel()[None]
+    hx = np.asarray(x, dtype=np.float64)[:, None] + window_m * _WINDOW[None, :, 0]
+    hy = np.asarray(y, dtype=np.float64)[:, None] + window_m * _WINDOW[None, :, 1]
     return terrain.height_at(hx, hy, outside=0.0).min(axis=1).astype(np.float64)
+
+
+_WINDOW = np.array([(i, j) for i in (-1.0, 0.0, 1.0) for j in (-1.0, 0.0, 1.0)])  # (9, 2) unit offsets
 
 
 def fallen(scene, d: mujoco.MjData, limits: FallLimits = DEFAULT_FALL) -> tuple[np.ndarray, list[str]]:
@@ -71,7 +75,13 @@ def fallen(scene, d: mujoco.MjData, limits: FallLimits = DEFAULT_FALL) -> tuple[
     """
     q = d.qpos[scene.qpos_idx]
     roll, pitch = roll_pitch(q[:, 3:7])
-    ground = local_min_ground(scene.terrain, q[:, 0], q[:, 1], limits.ground_window_m)
+    top = getattr(scene, "_terrain_top", None)
+    if top is None:
+        top = scene._terrain_top = max(float(scene.terrain.heights.max()), 0.0)
+    if np.all(q[:, 2] - top >= limits.min_height_m):  # above every cell: no lookup needed
+        ground = np.full(scene.n_robots, -np.inf)
+    else:
+        ground = local_min_ground(scene.terrain, q[:, 0], q[:, 1], limits.ground_window_m)
     checks = [
         ("trunk_contact", trunk_contacts(scene, d) if limits.trunk_contact else np.zeros(scene.n_robots, bool)),
         ("roll", np.abs(roll) > limits.max_roll_rad),
@@ -111,6 +121,21 @@ class EnergyMeter:
         implicit = m.opt.integrator in (mujoco.mjtIntegrator.mjINT_IMPLICIT, mujoco.mjtIntegrator.mjINT_IMPLICITFAST)
         self._kv = -m.actuator_biasprm[self._act, 2] if implicit else np.zeros(self._act.shape)  # (N, 12)
         self._fmax = m.actuator_forcerange[self._act, 1]  # (N, 12) N·m
+        n = scene.n_robots
+        # fast path: robots laid out back to back (as s3d_shared.scene builds them) -> reshaped views, no gathers
+        self._contiguous = (
+            m.nv == 18 * n and m.nu == 12 * n
+            and np.array_equal(scene.qvel_idx.ravel(), np.arange(18 * n))
+            and np.array_equal(self._act.ravel(), np.arange(12 * n))
+        )
+
+    def _omega(self, d: mujoco.MjData) -> np.ndarray:
+        if self._contiguous:
+            return d.qvel.reshape(-1, 18)[:, 6:].copy()
+        return d.qvel[self._dof]
+
+    def _tau(self, d: mujoco.MjData) -> np.ndarray:
+        return d.actuator_force.reshape(-1, 12) if self._contiguous else d.actuator_force[self._act]
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """Zero the accumulators of robots in ``mask`` (N,) bool (all when None)."""
@@ -122,10 +147,10 @@ class EnergyMeter:
         """Advance ``nstep`` physics steps; only robots in ``active`` (N,) bool (all when None) accumulate."""
         m = self.scene.model
         for _ in range(nstep):
-            omega0 = d.qvel[self._dof]
+            omega0 = self._omega(d)
             mujoco.mj_step(m, d)
-            omega1 = d.qvel[self._dof]
-            tau = d.actuator_force[self._act]
+            omega1 = self._omega(d)
+            tau = self._tau(d)
             tau = np.where(np.abs(tau) >= self._fmax - 1e-9, tau, tau - self._kv * (omega1 - omega0))
             e_abs, e_sig = energy_increment(tau, 0.5 * (omega0 + omega1), self.dt)
             if active is not None:
