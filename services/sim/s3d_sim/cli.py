@@ -1,6 +1,6 @@
 """``sim`` command line: ``sim serve`` (the zenoh service) and ``sim run`` (an offline execution).
 
-    sim serve [--robots N] [--realtime F] [--policy default|stand|PATH]
+    sim serve [--robots N] [--realtime F] [--policy default|stand|trot|PATH]
     sim run --map M --plan P [--trials K] [--policy stand] [--start-offset 0.5] [--seed 0]
             [--render out.png|out.mp4] [--json result.json]
 
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     s = sub.add_parser("serve", help="join zenoh and execute plans (settings: S3D_* environment)")
     s.add_argument("--robots", type=int, help="robots in this process (S3D_SIM_ROBOTS)")
     s.add_argument("--realtime", type=float, help="pace factor, 1 = real time, 0 = max speed (S3D_SIM_REALTIME)")
-    s.add_argument("--policy", help="default | stand | path to policy .npz (S3D_SIM_POLICY)")
+    s.add_argument("--policy", help="default | stand | trot | path to policy .npz (S3D_SIM_POLICY)")
     s.set_defaults(func=cmd_serve)
     r = sub.add_parser("run", help="execute a plan offline and print the measured costs")
     r.add_argument("--map", required=True)
