@@ -59,7 +59,8 @@ class PlanMessage(_Msg):
     needs no map store; ``map_id`` is a label for logs. ``waypoints[0]`` is the start pose (the robot is placed
     there); edges run between consecutive waypoints. ``policy``: ``"default"`` (the committed trained policy),
     ``"stand"`` (hold the standing pose; for tests of the machinery), ``"trot"`` (a scripted flat-ground walker for
-    demos) or a path to a policy ``.npz``; None = the service's configured default. The remaining fields override executor settings (None = defaults).
+    demos) or a path to a policy ``.npz``; None = the service's configured default. The remaining fields override
+    executor settings (None = defaults).
     """
 
     schema_: Literal["s3d.plan/1"] = Field(PLAN_SCHEMA, alias="schema")
@@ -79,9 +80,10 @@ class PlanMessage(_Msg):
 
 
 class RobotState(_Msg):
-    """One robot's state (with K > 1 trials: trial 0's robot). Pose in the world frame; ``twist_linear`` world (m/s), ``twist_angular`` body (rad/s);
-    joints in ``s3d_shared.go1.constants.JOINT_NAMES`` order (rad, rad/s, N·m). ``energy_j`` / ``energy_signed_j``
-    cumulative since the execution started (J). ``seq`` increases by 1 per message of this robot (gaps = drops)."""
+    """One robot's state (with K > 1 trials: trial 0's robot). Pose in the world frame; ``twist_linear`` world
+    (m/s), ``twist_angular`` body (rad/s); joints in ``s3d_shared.go1.constants.JOINT_NAMES`` order (rad, rad/s,
+    N·m). ``energy_j`` / ``energy_signed_j`` cumulative since the execution started (J). ``seq`` increases by 1 per
+    message of this robot (gaps = drops)."""
 
     schema_: Literal["s3d.state/1"] = Field(STATE_SCHEMA, alias="schema")
     robot_id: str
