@@ -162,7 +162,7 @@ class ExecEvent:
     totals: dict[str, float] = field(default_factory=dict)
 
 
-def _waypoints_array(waypoints: Sequence[Any] | np.ndarray) -> np.ndarray:
+def waypoints_array(waypoints: Sequence[Any] | np.ndarray) -> np.ndarray:
     """(M, 3) float array from an array or a list of (x, y, heading) tuples / dicts / objects with x, y, heading.
 
     A missing heading (None/NaN) becomes the direction from the previous waypoint (the next one for the first)."""
@@ -223,7 +223,7 @@ def execute_plan(
     ``s3d_shared.policy.Policy``: ``act(obs (K, 181)) -> (K, 12)``, ``reset(mask)``; optional ``meta`` with
     ``action_scale`` / ``action_clip``. Returns an ``ExecutionResult``.
     """
-    wp = _waypoints_array(waypoints)
+    wp = waypoints_array(waypoints)
     k = config.trials
     if k < 1:
         raise ValueError("trials must be >= 1")

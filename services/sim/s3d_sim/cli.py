@@ -59,13 +59,13 @@ def load_plan(spec: str) -> list[Any]:
 def cmd_run(a: argparse.Namespace) -> int:
     import numpy as np
 
-    from s3d_shared.executor import ExecConfig, _waypoints_array, execute_plan
+    from s3d_shared.executor import ExecConfig, execute_plan, waypoints_array
     from s3d_shared.scene import build_scene
 
     from .policies import PolicyError, resolve_policy
 
     tmap = load_map(a.map, a.resolution, a.z_min, a.z_max)
-    wps = _waypoints_array(load_plan(a.plan))
+    wps = waypoints_array(load_plan(a.plan))
     try:
         policy = resolve_policy(a.policy)
     except PolicyError as exc:
