@@ -110,3 +110,14 @@ def test_should_stop_cancels():
 def test_bad_plans_raise():
     with pytest.raises(ValueError):
         execute_plan(maps.flat(5, 4), [(1.0, 2.0, 0.0)], ZeroPolicy())
+
+
+def test_waypoints_array_accepts_dicts_tuples_and_fills_headings():
+    from s3d_shared.executor import waypoints_array
+    from s3d_shared.messages import Waypoint
+
+    a = waypoints_array([{"x": 0.0, "y": 0.0}, (1.0, 1.0), Waypoint(x=1.0, y=2.0, heading=0.3)])
+    assert a.shape == (3, 3)
+    assert a[0, 2] == pytest.approx(np.pi / 4)  # start: towards the next waypoint
+    assert a[1, 2] == pytest.approx(np.pi / 4)  # from the previous waypoint (thesis eq. 3.2)
+    assert a[2, 2] == pytest.approx(0.3)  # given
