@@ -84,6 +84,47 @@ def table_steps(quick: bool) -> None:
         print(f"| {n} | {us:.1f} | {us / n:.1f} |")
 
 
+def table_batching(quick: bool) -> None:
+    """N robots in ONE model (one mj_step call) vs N MjData of a 1-robot model through mujoco.rollout."""
+    from mujoco import rollout
+
+    print("\n### Batching 10 robots: one model with 10 robots vs 10 MjData via mujoco.rollout (block map)\n")
+    print("| layout | threads | µs per control step (4 physics steps, all 10 robots) | µs per robot-control-step |")
+    print("|---|---|---|---|")
+    t = maps.with_block(0.3, 10, 10, (4.0, 5.0))
+    n, reps = 10, (100 if quick else 300)
+    sc = build_scene(t, n)
+    d = sc.make_data()
+    sc.place(d, np.arange(n), 1.0 + 0.6 * np.arange(n), 5.0, 0.0)
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        d.ctrl[sc.ctrl_idx] = C.Q_STAND
+        mujoco.mj_step(sc.model, d, nstep=C.DECIMATION)
+    us = (time.perf_counter() - t0) / reps * 1e6
+    print(f"| one model, {n} robots | 1 | {us:.0f} | {us / n:.0f} |")
+    one = build_scene(t, 1)
+    m = one.model
+    datas = [one.make_data() for _ in range(n)]
+    for i, di in enumerate(datas):
+        one.place(di, [0], [1.0 + 0.6 * i], [5.0], [0.0])
+        mujoco.mj_forward(m, di)
+    spec = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    x0 = np.zeros((n, mujoco.mj_stateSize(m, spec)))
+    for i, di in enumerate(datas):
+        mujoco.mj_getState(m, di, x0[i], spec)
+    ctrl = np.tile(C.Q_STAND, (n, C.DECIMATION, 1))
+    for nthread in (1, 2):
+        with rollout.Rollout(nthread=nthread) as pool:
+            ds = datas[: max(nthread, 1)]
+            state = x0.copy()
+            t0 = time.perf_counter()
+            for _ in range(reps):
+                out, _ = pool.rollout([m] * n, ds, state, ctrl, nstep=C.DECIMATION)
+                state = out[:, -1]
+            us = (time.perf_counter() - t0) / reps * 1e6
+        print(f"| {n} MjData, rollout | {nthread} | {us:.0f} | {us / n:.0f} |")
+
+
 def table_executor(quick: bool) -> None:
     print("\n### Executor (policy in the loop, 50 Hz control, energy + fall checks), 1 core\n")
     print("| policy | trials in one model | sim s | wall s | control steps/s (all trials) | real-time × |")
@@ -186,12 +227,14 @@ def table_zenoh(quick: bool) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--only", choices=["steps", "executor", "zenoh"])
+    ap.add_argument("--only", choices=["steps", "batching", "executor", "zenoh"])
     a = ap.parse_args()
     print(f"## Sim benchmark — mujoco {mujoco.__version__}, {platform.processor() or platform.machine()}, "
           f"{os.cpu_count()} CPUs")
     if a.only in (None, "steps"):
         table_steps(a.quick)
+    if a.only in (None, "batching"):
+        table_batching(a.quick)
     if a.only in (None, "executor"):
         table_executor(a.quick)
     if a.only in (None, "zenoh"):
