@@ -139,6 +139,32 @@ def exact_path_cost(terrain: TerrainMap, cap: CapabilitySpec, model: Any, waypoi
     return float(np.sum(c.energy_j if objective == "energy" else c.time_s))
 
 
+def heading_sensitivity(terrain: TerrainMap, cap: CapabilitySpec, model: Any, n_nodes: int = 200,
+                        bins: int = 32, seed: int = 0) -> tuple[float, float]:
+    """How much the model's energy of a fixed 1 m straight step changes with the patch heading.
+
+    Over ``n_nodes`` random free points: (median over points of (max − min) / mean across 128 headings,
+    median of the largest relative change between a heading and the heading half a bin (π / bins) away).
+    Near 0 means the patch hardly matters to the model, so quantising headings cannot change much.
+    """
+    rng = np.random.default_rng(seed)
+    free = free_mask(terrain, cap)
+    rr, cc = np.nonzero(free)
+    pick = rng.choice(len(rr), size=min(n_nodes, len(rr)), replace=False)
+    x, y = terrain.cell_centre(rr[pick], cc[pick])
+    k = 128
+    heads = -np.pi + np.arange(k) * (2 * np.pi / k)
+    half = np.pi / bins
+    hx = np.concatenate([np.repeat(heads, len(x)), np.repeat(heads + half, len(x))])
+    px, py = np.tile(x, 2 * k), np.tile(y, 2 * k)
+    feats = edge_features(np.ones(len(hx)), np.zeros(len(hx)))
+    e = model.costs(extract_patches(terrain, px, py, hx), feats, np.zeros((len(hx), 4), np.float32)).energy_j
+    e = e.reshape(2, k, len(x))
+    spread = (e[0].max(axis=0) - e[0].min(axis=0)) / e[0].mean(axis=0)
+    step = (np.abs(e[1] - e[0]) / e[0]).max(axis=0)
+    return float(np.median(spread)), float(np.median(step))
+
+
 # ---- OMPL PRM* --------------------------------------------------------------------------------------------------
 def ompl_available() -> str | None:
     """None when the ompl wheel imports, else the reason it does not."""
@@ -394,6 +420,11 @@ def main(argv: list[str] | None = None) -> int:
     if diffs:
         q_rows.append(f"\nMedian: quantised path costs {med(diffs):+.2f} % vs the exact optimum (max "
                       f"{max(diffs):+.2f} %); median total {med(t32):.3f} s with 32 bins vs {med(t0s):.3f} s exact.")
+    spread, step = heading_sensitivity(terrain, cap, model)
+    q_rows.append(f"Patch sensitivity of this predictor (energy of a 1 m straight step at 200 random free points): "
+                  f"median spread over headings {100 * spread:.2f} % of its mean, median largest change across "
+                  f"half a bin (π/32) {100 * step:.3f} %. A small spread means the comparison cannot show much: "
+                  "rerun it once the trained predictor is in models/.")
     print("\n".join(q_rows), flush=True)
     lines += q_rows
 
