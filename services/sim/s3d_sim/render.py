@@ -54,6 +54,7 @@ class Recorder:
         self.frames: list[np.ndarray] = []
         self.trace: list[np.ndarray] = []
         self._n = 0
+        self._yaw: float | None = None
         self.cam = mujoco.MjvCamera()
         self.cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         self.opt = mujoco.MjvOption()
@@ -94,10 +95,15 @@ class Recorder:
 
     def _frame(self, follow: bool) -> np.ndarray:
         mujoco.mj_forward(self.scene.model, self.d)
-        if follow:
+        if follow:  # behind robot 0 and a little to its left, yaw smoothed
             q = self.d.qpos[self.scene.qpos_idx[0]]
+            yaw = float(np.arctan2(2 * (q[3] * q[6] + q[4] * q[5]), 1 - 2 * (q[5] ** 2 + q[6] ** 2)))
+            if self._yaw is None:
+                self._yaw = yaw
+            self._yaw += 0.1 * float(np.angle(np.exp(1j * (yaw - self._yaw))))
             self.cam.lookat[:] = q[:3]
-            self.cam.distance, self.cam.elevation, self.cam.azimuth = 2.8, -25.0, 215.0
+            self.cam.distance, self.cam.elevation = 2.8, -22.0
+            self.cam.azimuth = float(np.degrees(self._yaw)) + 35.0
         else:
             x0, x1, y0, y1 = self.scene.terrain.extent
             self.cam.lookat[:] = [(x0 + x1) / 2, y0 + 0.42 * (y1 - y0), 0.0]

@@ -84,7 +84,7 @@ def defaults_xml(opt: PhysicsOptions = DEFAULT_OPTIONS, collision: str = "legs")
               rgba="0.8 0.3 0.3 0.4"/>
       </default>
       <default class="go1_leg">
-        <geom contype="0" conaffinity="{leg_aff}" group="{3 if leg_aff else 4}" friction="0.8 0.005 0.0001"
+        <geom contype="0" conaffinity="{leg_aff}" group="2" friction="0.8 0.005 0.0001"
               {contact} rgba="0.25 0.25 0.3 1"/>
       </default>
       <default class="go1_vis">
