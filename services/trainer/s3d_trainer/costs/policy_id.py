@@ -1,0 +1,37 @@
+"""Which policy an artifact was measured with: file hash plus the policy card's stage and steps."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+from typing import Any
+
+from s3d_shared.capability import REPO_ROOT, models_dir
+
+
+def policy_identity(path: str | Path | None) -> dict[str, Any]:
+    """``{"id", "file", "sha256", "stage", "steps", "card_updated_utc"}`` of a policy ``.npz``; ``path`` None or
+    ``"zero"`` → the zero-action baseline. ``id`` is a short stable string (stage, steps, hash prefix)."""
+    if path is None or str(path) == "zero":
+        return {"id": "zero-policy", "file": None, "sha256": None, "stage": None, "steps": 0, "card_updated_utc": None}
+    p = Path(path).resolve()
+    sha = hashlib.sha256(p.read_bytes()).hexdigest()
+    card: dict[str, Any] = {}
+    card_path = p.parent / "card.json"
+    if card_path.is_file():
+        card = json.loads(card_path.read_text())
+    stage = card.get("latest_stage")
+    steps = card.get("total_steps_all_stages")
+    try:
+        rel = str(p.relative_to(REPO_ROOT))
+    except ValueError:
+        rel = str(p)
+    return {"id": f"stage{stage}-{steps}steps-sha256:{sha[:12]}", "file": rel, "sha256": sha, "stage": stage,
+            "steps": steps, "card_updated_utc": card.get("updated_utc")}
+
+
+def default_policy_path() -> Path | None:
+    """``models/policy/policy.npz`` when it exists."""
+    p = models_dir() / "policy" / "policy.npz"
+    return p if p.is_file() else None
