@@ -2,8 +2,14 @@
 
 from __future__ import annotations
 
-import argparse
-import logging
+import os
+
+# Before numpy loads: BLAS threads only add overhead to the planner's small per-expansion matmuls (measured
+# 0.88 s -> 0.61 s CPU for min_energy, predicted, w=1); concurrency comes from serving plans in parallel.
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import argparse  # noqa: E402
+import logging  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> None:
