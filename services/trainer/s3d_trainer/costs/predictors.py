@@ -168,7 +168,7 @@ def train_net(train: _Task, val: _Task | None, seconds: float, max_epochs: int =
             opt.zero_grad()
             loss.backward()
             opt.step()
-            tot += float(loss) * len(idx)
+            tot += float(loss.detach()) * len(idx)
         net.eval()
         with torch.no_grad():
             vl = float(val.loss(net(val.p, val.f), val.y, val.w)) if val is not None and len(val.y) else tot / n
