@@ -81,11 +81,13 @@ class CollectConfig:
 
 
 def world_and_tasks(cfg: CollectConfig, layout: int, cap: CapabilitySpec) -> tuple[World, Tasks]:
-    """The layout's world and its (deterministic) task list."""
+    """The layout's world and its (deterministic, shuffled) task list."""
     world = make_world(cfg.world, layout, cap, sizes=cfg.sizes, seed=cfg.seed)
     tasks = generate_tasks(world, cfg.tasks_per_arena, cap, seed=cfg.seed * 1000 + layout,
                            cross_fraction=cfg.cross_fraction)
-    return world, tasks
+    # a seeded shuffle: shards (and a run cut short) mix all arenas / obstacle sizes of the layout
+    order = np.random.default_rng(cfg.seed * 1000 + layout + 7).permutation(len(tasks))
+    return world, tasks.take(order)
 
 
 def sample_inputs(world: World, tasks: Tasks, cap: CapabilitySpec) -> dict[str, np.ndarray]:

@@ -186,13 +186,18 @@ def fit_logistic_limit(sizes: np.ndarray, rates: np.ndarray, weights: np.ndarray
     return float(limits[i]), float(widths[j]), "least squares"
 
 
-def series_rates(data: dict[str, np.ndarray], series: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(values, success rates over robots that started the edge, attempts) of one series."""
+def series_rates(data: dict[str, np.ndarray], series: str,
+                 measured: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(values, success rates over robots that started the edge, attempts) of one series. ``measured``: for an
+    obstacle series, the obstacle feature as the planner measures it on the map instead of the nominal size."""
     m = data["series"] == series
     st = data["trial_status"][m]
     att = (st != STATUS_CODES["not_started"]).sum(axis=1)
     ok = (st == STATUS_CODES["reached"]).sum(axis=1)
-    return data["value"][m], ok / np.maximum(att, 1), att
+    vals = data["value"][m]
+    if measured and series in SERIES_FEATURE:
+        vals = data["obstacles"][m, OBSTACLE_FEATURES.index(SERIES_FEATURE[series])].astype(np.float64)
+    return vals, ok / np.maximum(att, 1), att
 
 
 def fit_spec(data: dict[str, np.ndarray], cap: CapabilitySpec, policy_id: str | None,
@@ -228,7 +233,7 @@ def fit_spec(data: dict[str, np.ndarray], cap: CapabilitySpec, policy_id: str | 
     metrics["success_turn"] = {"note": note, "rates": dict(zip([f"{v:g}" for v in vals], rates.round(3).tolist(),
                                                                strict=True))}
     for series, feat in SERIES_FEATURE.items():
-        vals, rates, att = series_rates(data, series)
+        vals, rates, att = series_rates(data, series, measured=True)
         use = att > 0
         lim, wid, note = fit_logistic_limit(vals[use], rates[use], att[use])
         succ["obstacles"][feat] = {"limit": lim, "width": wid}
@@ -285,7 +290,7 @@ def plot_experiments(data: dict[str, np.ndarray], spec: dict[str, Any], out_dir:
         names.append(name)
     fig, axs = plt.subplots(1, 5, figsize=(17, 3.4))
     for ax, series in zip(axs, ["turn", "climb_up", "climb_down", "gap", "hurdle"], strict=True):
-        vals, rates, _ = series_rates(data, series)
+        vals, rates, _ = series_rates(data, series, measured=True)
         x = np.abs(np.deg2rad(vals)) if series == "turn" else vals
         ax.plot(x, rates, "o", label="measured")
         xs = np.linspace(0, max(float(x.max()) * 1.2, 0.1), 200)
@@ -297,7 +302,7 @@ def plot_experiments(data: dict[str, np.ndarray], spec: dict[str, Any], out_dir:
         ax.plot(xs, p, "-", label="logistic fit")
         ax.set_ylim(-0.05, 1.05)
         ax.set_title(series)
-        ax.set_xlabel("|δ| (rad)" if series == "turn" else "size (m)")
+        ax.set_xlabel("|δ| (rad)" if series == "turn" else "measured obstacle feature (m)")
         ax.legend(fontsize=7)
     axs[0].set_ylabel("success rate")
     fig.tight_layout()

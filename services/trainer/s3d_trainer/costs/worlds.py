@@ -85,11 +85,14 @@ def capability_limit(kind: str, cap: CapabilitySpec) -> float:
 def obstacle_sizes(kind: str, cap: CapabilitySpec, n: int = N_SIZES) -> list[float]:
     """Obstacle sizes (m) of a world: 0 (flat) then ``n`` sizes evenly up to the capability limit and beyond.
 
-    The top size is ``max(BEYOND_FACTOR · limit, limit + BEYOND_M)`` (at least 0.2 m), rounded to centimetres.
+    The top size is ``max(BEYOND_FACTOR · limit, limit + BEYOND_M)`` (at least 0.2 m); heights are rounded to
+    centimetres, gap widths to whole map cells.
     """
     lim = capability_limit(kind, cap)
     top = max(BEYOND_FACTOR * lim, lim + BEYOND_M, 0.2)
-    sizes = np.round(np.linspace(top / n, top, n), 2)
+    sizes = np.linspace(top / n, top, n)
+    quantum = RESOLUTION_M if kind == "gap" else 0.01  # gap widths are whole map cells (no aliasing)
+    sizes = np.round(np.round(sizes / quantum) * quantum, 4)
     return [0.0] + sorted({float(s) for s in sizes if s > 0})
 
 
@@ -102,7 +105,7 @@ def make_world(kind: str, layout: int, cap: CapabilitySpec, sizes: list[float] |
     """Draw layout ``layout`` of a world ``kind`` (deterministic in ``kind``, ``layout``, ``seed``).
 
     ``sizes`` (m) default to ``obstacle_sizes(kind, cap)``; each layout shuffles their arena order and jitters
-    non-zero sizes by up to ±0.01 m (layout 0 keeps them exact).
+    non-zero heights by up to ±0.01 m (layout 0 keeps them exact; gap widths stay whole cells).
     """
     if kind not in WORLD_KINDS:
         raise ValueError(f"unknown world kind {kind!r} (expected one of {WORLD_KINDS})")
@@ -116,7 +119,7 @@ def make_world(kind: str, layout: int, cap: CapabilitySpec, sizes: list[float] |
     arenas = []
     for i, si in enumerate(order.tolist()):
         size = float(sizes[si])
-        if size > 0 and layout > 0:
+        if size > 0 and layout > 0 and kind != "gap":
             size = float(max(0.01, size + rng.uniform(-0.01, 0.01)))
         gx, gy = i % ncols, i // ncols
         ax0, ay0 = gx * arena_m, gy * arena_m
