@@ -62,6 +62,7 @@ class ExecutionManager:
         rec = ExecutionOut(execution_id=f"exec-{uuid.uuid4().hex[:12]}", plan_id=plan["plan_id"],
                            robot_id=req.robot_id, status="pending", created_at=now, updated_at=now,
                            predicted_totals=plan["totals"])
+        accepted = rec.model_copy(deep=True)  # the 202 answer: events may update the live record at once
         with self._lock:
             self._records[rec.execution_id] = rec
             while len(self._records) > self.max_records:
@@ -71,7 +72,7 @@ class ExecutionManager:
                           waypoints=[Waypoint(**w) for w in plan["waypoints"]], policy=req.policy,
                           trials=req.trials, start_offset_m=req.start_offset_m, seed=req.seed)
         put_json(self.session, msg, plan_key(req.robot_id))
-        return rec
+        return accepted
 
     def get(self, execution_id: str) -> ExecutionOut | None:
         with self._lock:
