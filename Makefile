@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 PKGS := -e shared -e services/planner -e services/sim -e services/trainer
 
-.PHONY: venv test demo serve bench lint clean
+.PHONY: venv test demo serve bench lint clean gl-deps render
 
 $(STAMP): requirements.txt shared/pyproject.toml services/planner/pyproject.toml services/sim/pyproject.toml services/trainer/pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -32,6 +32,18 @@ bench: venv
 	$(BIN)/python bench/planner.py --quick
 	@test ! -f bench/sim.py || $(BIN)/python bench/sim.py --quick
 	@test ! -f bench/trainer_env.py || $(BIN)/python bench/trainer_env.py --quick
+
+## make gl-deps: the Debian GL libraries headless rendering needs (EGL, OSMesa), installed only when missing
+gl-deps:
+	@if ldconfig -p | grep -q 'libEGL.so.1' && ldconfig -p | grep -q 'libOSMesa'; then echo "GL libraries present"; \
+	else (apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri libosmesa6) || \
+	echo "could not install GL libraries: rendering will be unavailable"; fi
+
+## make render: execute the built-in min_energy plan in the sim with the committed policy and render it (PNG)
+render: venv gl-deps
+	$(BIN)/python -m s3d_planner demo --out out/demo --samples 600 > /dev/null
+	MUJOCO_GL=egl $(BIN)/python -m s3d_sim run --map min_energy --plan out/demo/min_energy.plan.json --trials 1 \
+		--render out/demo/min_energy_sim.png
 
 lint: venv
 	$(BIN)/python -m ruff check shared services tests bench

@@ -1,11 +1,12 @@
 """``make demo``: plan the three built-in maps with S3D (predicted and analytical costs) and the baseline.
 
 Prints the thesis-style table (planner, sampling / node-gen / cost-eval / search seconds, total predicted cost)
-and writes one PNG per map with the paths.
+and writes one PNG per map with the paths, plus the skilled plan as ``{map}.plan.json`` for ``sim run --plan``.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import torch
@@ -58,6 +59,11 @@ def run_demo(out_dir: str | Path = "out/demo", samples: int | None = None) -> li
             rows.append({"map": name, "planner": label, **s, "objective": objective, "cost": r.objective_cost,
                          **t})
             paths[f"{label} ({objective} {r.objective_cost:.1f})"] = r.waypoints
+            if label == VARIANTS[0][0]:  # the skilled plan, for `sim run --plan` (see `make render`)
+                out.mkdir(parents=True, exist_ok=True)
+                (out / f"{name}.plan.json").write_text(json.dumps(
+                    {"map_id": name, "planner": label, "totals": t,
+                     "waypoints": [{"x": x, "y": y, "heading": h} for x, y, h in r.waypoints]}, indent=1))
         png = plot_plans(maps[name], paths, out / f"{name}.png", f"{name}: minimise {objective}")
         print(f"  -> {png}")
     return rows
