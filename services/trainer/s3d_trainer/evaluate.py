@@ -249,4 +249,33 @@ def run_eval(
     out.write_text(json.dumps(report, indent=2) + "\n")
     png = plot(report, out.with_suffix(".png"))
     log(f"[eval] wrote {out} and {png}")
+    if policy_path is None:
+        _update_card(report, out)
     return report
+
+
+def _update_card(report: dict[str, Any], cap_path: Path) -> None:
+    """Copy the headline numbers into models/policy/card.json (the card says what the policy can do, measured)."""
+    card_p = models_dir() / "policy" / "card.json"
+    if not card_p.is_file():
+        return
+    card = json.loads(card_p.read_text())
+    turns = {c["size"]: c["success_rate"] for c in report["curves"].get("turn_deg", [])}
+    rule = {c["size"]: c["success_rate"] for c in report["curves"].get("turn_deg_heading_rule", [])}
+    card["evaluation"] = {
+        "report": str(cap_path.name),
+        "command": report["source"],
+        "created_utc": report["created_utc"],
+        "trials_per_cell": report["trials_per_cell"],
+        "policy_stage": report["policy"].get("stage"),
+        "flat_success_rate": report["flat_success_rate"],
+        "turn_success_rate_by_deg": turns,
+        "turn_success_rate_with_5deg_rule_by_deg": rule,
+        "heading_within_5deg_rate_flat": report["heading_within_5deg_rate_flat"],
+        "max_climb_up_m": report["max_climb_up_m"],
+        "max_climb_down_m": report["max_climb_down_m"],
+        "max_gap_m": report["max_gap_m"],
+        "max_hurdle_m": report["max_hurdle_m"],
+        "success_threshold": report["success_threshold"],
+    }
+    card_p.write_text(json.dumps(card, indent=2, sort_keys=True) + "\n")
