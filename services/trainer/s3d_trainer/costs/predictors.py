@@ -6,7 +6,8 @@ Data (``collect.load_dataset``): samples whose edge was started by at least ``mi
   ``y = lb_per_m·Δd + scale·softplus(raw)``: ``lb_per_m`` is a TRUE lower bound of the data per metre
   (``LB_MARGIN`` × min(y/Δd) over every sample used, and never above the analytical model's per-metre coefficient),
   so the planner's heuristic stays admissible; ``scale`` = std of the residual ``y − lb·Δd`` on the training split
-  (z-normalisation), and the loss is the squared error of ``softplus(raw)`` against the residual / scale.
+  (z-normalisation), and the loss is the squared error of ``softplus(raw)`` against the residual / scale, each
+  sample weighted by its number of successful robots (its mean's variance ∝ 1/n).
 - success_p: a binary classifier of success rate ≥ 0.5, class-balanced (per-class weights N / (2·n_class)).
 
 Training uses left/right mirror augmentation (patch columns flipped, δ and sin δ negated: the Go1 is symmetric),
@@ -137,8 +138,9 @@ class _Task:
 
 def train_net(train: _Task, val: _Task | None, seconds: float, max_epochs: int = 400, batch: int = 128,
               lr: float = 1e-3, seed: int = 0, init_bias: float = 0.0, augment: bool = True,
-              log: Any = None) -> tuple[CostNet, dict[str, Any]]:
-    """Train one CostNet within ``seconds`` / ``max_epochs``; returns the best-validation net and a history."""
+              log: Any = None, patience: int = 80) -> tuple[CostNet, dict[str, Any]]:
+    """Train one CostNet within ``seconds`` / ``max_epochs`` (or ``patience`` epochs without a better validation
+    loss); returns the best-validation net and a summary."""
     torch.manual_seed(seed)
     net = CostNet()
     with torch.no_grad():
@@ -177,7 +179,7 @@ def train_net(train: _Task, val: _Task | None, seconds: float, max_epochs: int =
             best = (vl, {k: v.clone() for k, v in net.state_dict().items()}, epoch)
         if log and (epoch % 10 == 0):
             log(f"  epoch {epoch:4d} train {tot / n:.4f} val {vl:.4f} ({time.time() - t0:.0f}s)")
-        if time.time() - t0 > seconds:
+        if time.time() - t0 > seconds or epoch - best[2] > patience:
             break
     if best[1] is not None:
         net.load_state_dict(best[1])
@@ -245,7 +247,8 @@ def train_predictors(data: dict[str, np.ndarray], out_dir: Path, minutes: float 
         z = resid / scale
         log(f"{k}: {int(tr.sum())} train / {int(va.sum())} val / {int(te.sum())} test, lb {lb:.4g}/m "
             f"(min ratio {ratio_min:.4g}), scale {scale:.4g}")
-        w1 = np.ones(len(y))
+        # a mean over n successful robots has variance ∝ 1/n: weight samples by n_success (weighted least squares)
+        w1 = np.maximum(data["n_success"].astype(np.float64), 1.0) if "n_success" in data else np.ones(len(y))
         task_tr = _Task("regression", patches[tr], feats[tr], z[tr], w1[tr])
         task_va = _Task("regression", patches[va], feats[va], z[va], w1[va]) if va.any() else None
         net, hist = train_net(task_tr, task_va, budget / 3, max_epochs=max_epochs, seed=seed,
