@@ -12,7 +12,8 @@ from s3d_shared.capability import REPO_ROOT, models_dir
 
 def policy_identity(path: str | Path | None) -> dict[str, Any]:
     """``{"id", "file", "sha256", "stage", "steps", "card_updated_utc"}`` of a policy ``.npz``; ``path`` None or
-    ``"zero"`` → the zero-action baseline. ``id`` is a short stable string (stage, steps, hash prefix)."""
+    ``"zero"`` → the zero-action baseline. ``id`` is a short stable string (stage, steps, hash prefix). A copy with
+    the same bytes as ``models/policy/policy.npz`` is reported under that name."""
     if path is None or str(path) == "zero":
         return {"id": "zero-policy", "file": None, "sha256": None, "stage": None, "steps": 0, "card_updated_utc": None}
     p = Path(path).resolve()
@@ -27,6 +28,9 @@ def policy_identity(path: str | Path | None) -> dict[str, Any]:
         rel = str(p.relative_to(REPO_ROOT))
     except ValueError:
         rel = str(p)
+    committed = models_dir() / "policy" / "policy.npz"
+    if committed.is_file() and hashlib.sha256(committed.read_bytes()).hexdigest() == sha:
+        rel = "models/policy/policy.npz"  # a snapshot of the committed file (same bytes)
     return {"id": f"stage{stage}-{steps}steps-sha256:{sha[:12]}", "file": rel, "sha256": sha, "stage": stage,
             "steps": steps, "card_updated_utc": card.get("updated_utc")}
 
