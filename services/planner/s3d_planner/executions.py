@@ -30,9 +30,12 @@ class ExecutionError(Exception):
 
 
 class ExecutionManager:
-    def __init__(self, settings: ZenohSettings | None, alive_timeout_s: float, max_records: int = 1000) -> None:
+    def __init__(self, settings: ZenohSettings | None, alive_timeout_s: float, max_records: int = 1000,
+                 open_wait_s: float = 30.0) -> None:
         self.alive_timeout_s = alive_timeout_s
-        self.session: zenoh.Session | None = open_session(settings) if settings is not None else None
+        # a router starting beside us (compose, make serve) may not listen yet: retry for a while
+        self.session: zenoh.Session | None = (open_session(settings, wait_s=open_wait_s)
+                                              if settings is not None else None)
         self._lock = threading.Lock()
         self._records: OrderedDict[str, ExecutionOut] = OrderedDict()
         self._subs: dict[str, Any] = {}
