@@ -58,7 +58,9 @@ class Trainer:
         out_dir: Path | None = None,
         command: str | None = None,
     ) -> None:
-        torch.set_num_threads(max(1, sc.env.nthread))
+        # one torch thread: on this shared 2-core machine a second OpenMP thread made PPO updates ~15x slower
+        # whenever another process held a core (measured 21 s vs 1.4 s per update); physics keeps 2 threads
+        torch.set_num_threads(int(os.environ.get("S3D_TORCH_THREADS", "1")))
         self.sc = sc
         stdout = sys.stdout  # learn() runs with stdout redirected; our lines go to the real one
 
