@@ -215,6 +215,7 @@ def run_eval(
                 continue
             c = run_cell(policy, kind, v, trials, seed, require_heading=False)
             curves[kind].append(c)
+            _write_partial(curves, policy, trials, quick, t0, out)
             low = low + 1 if c["success_rate"] < STOP_BELOW else 0
             log(f"[eval] {kind} {v:g}: success {c['success_rate']:.2f} energy {c['energy_j_mean']} "
                 f"time {c['time_s_mean']} ({c['wall_s']} s) {time.time() - t0:.0f} s total")
@@ -224,6 +225,23 @@ def run_eval(
         c = run_cell(policy, "turn_deg", v, trials, seed, require_heading=True)
         curves["turn_deg_heading_rule"].append(c)
         log(f"[eval] turn {v:g} with ±5° rule: success {c['success_rate']:.2f}")
+    report = _report(curves, policy, trials, quick, t0, complete=True)
+    out.with_name(out.stem + ".partial.json").unlink(missing_ok=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps(report, indent=2) + "\n")
+    png = plot(report, out.with_suffix(".png"))
+    log(f"[eval] wrote {out} and {png}")
+    if policy_path is None:
+        _update_card(report, out)
+    return report
+
+
+def _report(curves: dict[str, list[dict[str, Any]]], policy: Any, trials: int, quick: bool, t0: float,
+            complete: bool) -> dict[str, Any]:
+    """The capability report from the curves measured so far (``complete`` False while eval is running)."""
+    curves.setdefault("turn_deg", [])
+    for k in ("block_up", "block_down", "gap", "hurdle"):
+        curves.setdefault(k, [])
     flat = curves["turn_deg"][0] if curves["turn_deg"] and curves["turn_deg"][0]["size"] == 0.0 else None
     report = {
         "max_climb_up_m": max_passing(curves["block_up"]),
@@ -245,13 +263,15 @@ def run_eval(
         "created_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "wall_s": round(time.time() - t0, 1),
     }
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps(report, indent=2) + "\n")
-    png = plot(report, out.with_suffix(".png"))
-    log(f"[eval] wrote {out} and {png}")
-    if policy_path is None:
-        _update_card(report, out)
+    report["complete"] = complete
     return report
+
+
+def _write_partial(curves, policy, trials, quick, t0, out: Path) -> None:
+    rep = _report({k: list(v) for k, v in curves.items()}, policy, trials, quick, t0, complete=False)
+    p = out.with_name(out.stem + ".partial.json")  # the planner reads only the complete file
+    p.parent.mkdir(parents=True, exist_ok=True)
+    p.write_text(json.dumps(rep, indent=2) + "\n")
 
 
 def _update_card(report: dict[str, Any], cap_path: Path) -> None:
