@@ -91,18 +91,19 @@ def test_astar_agrees_with_brute_force_on_tiny_graphs(seed, cap):
     def cost_fn(e, delta):
         return w[e] * rm.length[e] + 0.7 * abs(delta)
 
-    def evaluate(s, node, psi, es, delta):
+    def evaluate(states, es, delta):
         return w[es] * rm.length[es] + 0.7 * np.abs(delta), np.ones(len(es), bool)
 
     ref = brute_force_cost(rm, start, 0.0, goal, cost_fn)
     h = backward_dijkstra(rm, goal, 1.0)  # w >= 1: a lower bound
-    for weight in (0.0, 1.0):
+    for weight, batch in ((0.0, 1), (1.0, 1), (1.0, 16), (0.0, 64)):
         if not np.isfinite(ref):
             with pytest.raises(NoPath):
-                astar(rm, start, 0.0, goal, h, weight, evaluate)
+                astar(rm, start, 0.0, goal, h, weight, evaluate, batch=batch)
             continue
-        res = astar(rm, start, 0.0, goal, h, weight, evaluate)
+        res = astar(rm, start, 0.0, goal, h, weight, evaluate, batch=batch, lb_per_m=1.0)
         assert res.total_cost == pytest.approx(ref, rel=1e-9)
+        assert res.total_cost == pytest.approx(sum(res.step_costs), rel=1e-12)
         assert h[start] <= ref + 1e-9  # admissible
 
 

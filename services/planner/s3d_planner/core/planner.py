@@ -130,20 +130,20 @@ class _CostEvaluator:
         self.n_ctx = need
         self.encode_s += time.perf_counter() - t0
 
-    def context(self, state: int) -> np.ndarray:
-        """(1, C) patch context of ``state``'s robot pose (encoding a batch when it is missing)."""
+    def contexts(self, states: np.ndarray) -> np.ndarray:
+        """(n, C) patch contexts of the robot poses of ``states`` (encoding a batch for any that are missing)."""
         if not self.model.needs_patches:
             return np.zeros((1, 0), np.float32)
-        key = int(self.edge_key[state])
-        if self.row[key] < 0:
-            self.pending_f[key] = np.inf
+        keys = self.edge_key[states]
+        missing = np.unique(keys[self.row[keys] < 0])
+        if len(missing):
+            self.pending_f[missing] = np.inf
             cand = np.flatnonzero(np.isfinite(self.pending_f))
-            take = min(len(cand), ENCODE_BATCH - 1)
-            if 0 < take < len(cand):
-                cand = cand[np.argpartition(self.pending_f[cand], take - 1)[:take]]
-            self._encode(np.concatenate([[key], cand]).astype(np.int64))
-        r = self.row[key]
-        return self.ctx[r:r + 1]
+            take = min(len(cand), max(0, ENCODE_BATCH - len(missing)))
+            if take < len(cand):
+                cand = cand[np.argpartition(self.pending_f[cand], take - 1)[:take]] if take > 0 else cand[:0]
+            self._encode(np.concatenate([missing, cand]).astype(np.int64))
+        return self.ctx[self.row[keys]]
 
     def on_push(self, states: np.ndarray, f: np.ndarray) -> None:
         """Remember the lowest f per not-yet-encoded context so the next encoding batch takes the likeliest."""
@@ -152,11 +152,11 @@ class _CostEvaluator:
             fresh = self.row[keys] < 0
             np.minimum.at(self.pending_f, keys[fresh], f[fresh])
 
-    def outputs(self, state: int, es: np.ndarray, delta: np.ndarray,
+    def outputs(self, states: np.ndarray, es: np.ndarray, delta: np.ndarray,
                 which: tuple[str, ...]) -> dict[str, np.ndarray]:
-        ctx = self.context(state)  # (1, C): broadcasts over the successors
+        """Requested outputs of transitions leaving ``states`` (n,) along edges ``es`` (n,) with turns ``delta``."""
         feats = edge_features(self.rm.length[es], delta)
-        return self.model.transition_costs(ctx, feats, self.rm.obstacles[es], which)
+        return self.model.transition_costs(self.contexts(states), feats, self.rm.obstacles[es], which)
 
     def report(self, states: list[int], start_heading: float) -> dict[str, list[float]]:
         """All three predicted costs of a path's transitions (patches re-encoded with every net)."""
@@ -179,9 +179,8 @@ class _CostEvaluator:
         o = self.model.transition_costs(ctx, feats, rm.obstacles[nxt], tuple(out))
         return {k: [float(v) for v in o[k]] for k in out}
 
-    def __call__(self, state: int, node: int, heading: float, es: np.ndarray,
-                 delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        o = self.outputs(state, es, delta, self.which)
+    def __call__(self, states: np.ndarray, es: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        o = self.outputs(states, es, delta, self.which)
         keep = np.ones(len(es), bool)
         if self.threshold is not None:
             keep = o["success_p"] >= self.threshold
@@ -225,7 +224,7 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: Any, q: PlanQuery) -> 
     t0 = time.perf_counter()
     try:
         res = astar(rm, start, sh, goal, h, q.heuristic_weight, evaluator,
-                    goal_heading=q.goal_heading, deadline=deadline, on_push=evaluator.on_push)
+                    goal_heading=q.goal_heading, deadline=deadline, on_push=evaluator.on_push, lb_per_m=lb)
     except SearchTimeout:
         raise PlanError("timeout", f"planning exceeded its time budget of {q.time_budget_s:.1f} s",
                         status=504) from None

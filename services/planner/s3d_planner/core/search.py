@@ -78,81 +78,121 @@ def backward_dijkstra(rm: Roadmap, goal: int, lb_per_m: float) -> np.ndarray:
     return h
 
 
-#: ``evaluate(state, node, heading, edge_ids, delta) -> (cost (n,), keep mask (n,))`` for candidate transitions.
-Evaluator = Callable[[int, int, float, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+#: ``evaluate(src_states, edge_ids, delta) -> (cost (n,), keep mask (n,))`` for n candidate transitions, row r
+#: leaving state ``src_states[r]`` along edge ``edge_ids[r]`` with turn ``delta[r]`` (rad).
+Evaluator = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+def _ranges(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Concatenated ``arange(lo[i], hi[i])`` and the owner index i of each element."""
+    counts = hi - lo
+    owner = np.repeat(np.arange(len(lo)), counts)
+    starts = np.cumsum(counts) - counts
+    return lo[owner] + (np.arange(int(counts.sum())) - starts[owner]), owner
 
 
 def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarray, weight: float,
           evaluate: Evaluator, goal_heading: float | None = None, goal_tol_rad: float = np.deg2rad(15.0),
-          deadline: float | None = None,
-          on_push: Callable[[np.ndarray, np.ndarray], None] | None = None) -> SearchResult:
-    """Weighted A* from the virtual start state; raises ``NoPath`` or ``SearchTimeout``.
+          deadline: float | None = None, on_push: Callable[[np.ndarray, np.ndarray], None] | None = None,
+          batch: int = 16, lb_per_m: float = 0.0) -> SearchResult:
+    """Weighted A* from the virtual start state, expanding up to ``batch`` lowest-f states per step.
 
-    ``on_push(states, f)`` is told about every push (the lazy cost evaluator prefetches patch contexts with it).
+    Batched expansion keeps A*'s guarantee: a state is re-opened whenever a cheaper g reaches it, a goal state
+    found at push time becomes the incumbent, and the search stops once the lowest f left is no better than the
+    incumbent, so with an admissible h and w = 1 the result is optimal (w = 0: Dijkstra; w > 1: within w× of it).
+    Raises ``NoPath`` or ``SearchTimeout``. ``on_push(states, f)`` is told about every push (the lazy cost
+    evaluator prefetches patch contexts with it). ``lb_per_m``: the cost model's lower bound per metre; a
+    transition that could not improve its successor's g (or beat the incumbent) even at that bound is never
+    evaluated, which changes no result.
     """
     n_states = rm.n_edges + 1
     start_state = rm.n_edges  # index of the virtual start state
     g = np.full(n_states, np.inf)
+    expanded_g = np.full(n_states, np.inf)
     parent = np.full(n_states, -2, np.int64)
     step = np.zeros(n_states)
-    closed = np.zeros(n_states, bool)
     g[start_state] = 0.0
-    heap = [(weight * h[start], start_state)]
+    heap: list[tuple[float, int]] = [(weight * float(h[start]), start_state)]
     stats = SearchStats()
     half_w = WIDTH_M / 2
     cos_max_turn = float(np.cos(MAX_TURN_RAD))
     front = LENGTH_M - BACK_M
     heading_of_state = np.append(rm.heading, start_heading)
     node_of_state = np.append(rm.dst, start)
-    while heap:
-        _, s = heapq.heappop(heap)
-        if closed[s]:
+    goal_ok = rm.dst == goal
+    if goal_heading is not None:
+        goal_ok &= np.abs(wrap_angle(rm.heading - goal_heading)) <= goal_tol_rad
+    goal_ok = np.append(goal_ok, False)
+    best, best_state = np.inf, -1
+    while heap and heap[0][0] < best:
+        popped: list[int] = []
+        while heap and len(popped) < batch and heap[0][0] < best:
+            f, s = heapq.heappop(heap)
+            if g[s] >= expanded_g[s] or f > g[s] + weight * h[node_of_state[s]] + 1e-9:
+                continue  # stale entry, or already expanded with this g
+            expanded_g[s] = g[s]
+            popped.append(s)
+        if not popped:
             continue
-        closed[s] = True
-        node = int(node_of_state[s])
-        psi = float(heading_of_state[s])
-        if node == goal and s != start_state and (
-                goal_heading is None or abs(float(wrap_angle(psi - goal_heading))) <= goal_tol_rad):
-            return _unwind(s, parent, step, g, start_state, stats)
-        stats.expansions += 1
-        if deadline is not None and (stats.expansions & 127) == 0 and time.perf_counter() > deadline:
+        stats.expansions += len(popped)
+        if deadline is not None and time.perf_counter() > deadline:
             raise SearchTimeout
-        lo, hi = int(rm.out_ptr[node]), int(rm.out_ptr[node + 1])
-        if lo == hi:
+        src = np.asarray(popped, np.int64)
+        nodes = node_of_state[src]
+        es, owner = _ranges(rm.out_ptr[nodes], rm.out_ptr[nodes + 1])
+        if len(es) == 0:
             continue
-        # successor k in the robot frame at j: forward = d cos δ, lateral = d sin δ (no trig per expansion)
-        c, sn = np.cos(psi), np.sin(psi)
-        dx, dy = rm.dx[lo:hi], rm.dy[lo:hi]
-        fwd = dx * c + dy * sn
+        psi = heading_of_state[src]
+        c, sn = np.cos(psi)[owner], np.sin(psi)[owner]
+        dx, dy, length = rm.dx[es], rm.dy[es], rm.length[es]
+        fwd = dx * c + dy * sn  # successor k in the robot frame at j: forward = d cos δ, lateral = d sin δ
         lat = dy * c - dx * sn
-        ok = (fwd >= cos_max_turn * rm.length[lo:hi]) & (fwd >= -BACK_M) & (fwd < front) & (np.abs(lat) < half_w)
-        ok &= ~closed[lo:hi]
+        ok = (fwd >= cos_max_turn * length) & (fwd >= -BACK_M) & (fwd < front) & (np.abs(lat) < half_w)
         if not ok.any():
             continue
-        es = np.flatnonzero(ok) + lo
+        # exact prune: cost >= lb·d, so a transition whose lower bound cannot improve g (or the incumbent) is
+        # skipped before the (expensive) cost model sees it
+        g_lb = g[src][owner] + lb_per_m * length
+        ok &= (g_lb < g[es]) & (g_lb + weight * h[rm.dst[es]] < best)
+        if not ok.any():
+            continue
+        es, owner = es[ok], owner[ok]
         delta = np.arctan2(lat[ok], fwd[ok])
         t0 = time.perf_counter()
-        cost, keep = evaluate(s, node, psi, es, delta)
+        cost, keep = evaluate(src[owner], es, delta)
         stats.cost_eval_s += time.perf_counter() - t0
         stats.transitions += len(es)
-        es, cost = es[keep], cost[keep]
-        gn = g[s] + cost
+        es, owner, cost = es[keep], owner[keep], cost[keep]
+        gn = g[src][owner] + cost
+        # the same successor reached from two popped states: keep the cheaper (sort by state, then g)
+        order = np.lexsort((gn, es))
+        es, owner, cost, gn = es[order], owner[order], cost[order], gn[order]
+        first = np.ones(len(es), bool)
+        first[1:] = es[1:] != es[:-1]
+        es, owner, cost, gn = es[first], owner[first], cost[first], gn[first]
         better = gn < g[es]
         if not better.any():
             continue
-        es, gn, cost = es[better], gn[better], cost[better]
+        es, owner, cost, gn = es[better], owner[better], cost[better], gn[better]
         g[es] = gn
-        parent[es] = s
+        parent[es] = src[owner]
         step[es] = cost
+        at_goal = goal_ok[es]
+        if at_goal.any():
+            i = int(np.argmin(np.where(at_goal, gn, np.inf)))
+            if gn[i] < best:
+                best, best_state = float(gn[i]), int(es[i])
         hv = h[rm.dst[es]]
-        reach = np.isfinite(hv)  # states that cannot reach the goal are never pushed
-        fn = gn[reach] + weight * hv[reach]
-        es = es[reach]
+        push = np.isfinite(hv) & ~at_goal  # never push states that cannot reach the goal; goals are incumbents
+        fn = gn[push] + weight * hv[push]
+        es = es[push]
         for fv, ev in zip(fn.tolist(), es.tolist()):
             heapq.heappush(heap, (fv, ev))
-        if on_push is not None:
+        if on_push is not None and len(es):
             on_push(es, fn)
-    raise NoPath
+    if best_state < 0:
+        raise NoPath
+    return _unwind(best_state, parent, step, g, start_state, stats)
 
 
 def _unwind(s: int, parent: np.ndarray, step: np.ndarray, g: np.ndarray, start_state: int,
