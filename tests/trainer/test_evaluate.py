@@ -28,3 +28,23 @@ def test_one_cell_runs_in_the_executor():
     assert c["trials"] == 2 and 0.0 <= c["success_rate"] <= 1.0
     assert c["success_rate"] == 0.0  # a robot holding its pose never reaches a waypoint 1.5 m away
     assert sum(c["failures"].values()) == 2
+
+
+def test_run_eval_quick_writes_a_capability_file_the_planner_reads(tmp_path):
+    from s3d_shared.capability import load_capability
+    from s3d_shared.observation import OBS_DIM
+    from s3d_shared.policy import MLPPolicy
+    from s3d_trainer.evaluate import run_eval
+
+    rng = np.random.default_rng(0)
+    pol = MLPPolicy([rng.standard_normal((12, OBS_DIM)) * 0.01], [np.zeros(12)], np.zeros(OBS_DIM),
+                    np.ones(OBS_DIM), {"stage": 0})
+    p = pol.save(tmp_path / "p.npz")
+    out = tmp_path / "capability.json"
+    rep = run_eval(trials=1, policy_path=p, out_path=out, quick=True, log=lambda s: None)
+    cap = load_capability(out)
+    assert cap.provisional is False
+    for k in ("max_climb_up_m", "max_climb_down_m", "max_gap_m", "max_hurdle_m"):
+        assert getattr(cap, k) == rep[k] == 0.0  # a near-zero policy stands still: nothing is traversed
+    assert (tmp_path / "capability.png").stat().st_size > 1000
+    assert not (tmp_path / "capability.partial.json").exists() and rep["complete"]
