@@ -50,7 +50,7 @@ services:
       timeout: 5s
       retries: 3
       start_period: 30s
-    # The zenoh session opens at start-up; if the router is not listening yet the process exits and restarts.
+    # The zenoh session opens at start-up, retrying up to 30 s while the router starts; restart covers longer.
     restart: unless-stopped
 
   sim:
