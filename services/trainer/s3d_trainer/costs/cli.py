@@ -93,8 +93,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--data", default=None, help="dataset root (default models/datasets/costs)")
     p.add_argument("--out", default=None, help="default models/predictors")
     p.add_argument("--minutes", type=float, default=3.0, help="training budget for the three nets together")
-    p.add_argument("--max-epochs", type=int, default=400)
+    p.add_argument("--max-epochs", type=int, default=1000)
     p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--lr", type=float, default=3e-4)
+    p.add_argument("--patience", type=int, default=150, help="epochs without a better validation loss")
     p.add_argument("--min-attempts", type=int, default=3, help="robots that must have started the edge")
     p.add_argument("--analytical", default=None, help="analytical.json whose per-metre terms cap the lower bounds")
     p.add_argument("--seed", type=int, default=0)
@@ -197,7 +199,7 @@ def dispatch(args: argparse.Namespace) -> bool:
         pids = sorted({m.get("policy") for m in metas})
         cfg = train_predictors(data, out, minutes=args.minutes, analytical_lb=alb, policy_id=",".join(pids),
                                source=command, min_attempts=args.min_attempts, seed=args.seed, threads=args.threads,
-                               max_epochs=args.max_epochs)
+                               max_epochs=args.max_epochs, lr=args.lr, patience=args.patience)
         print(json.dumps({k: cfg["outputs"][k].get("metrics", {}).get("test", cfg["outputs"][k].get("metrics"))
                           for k in cfg["outputs"]}, indent=1))
         if not args.no_manifest:

@@ -197,7 +197,8 @@ def train_predictors(data: dict[str, np.ndarray], out_dir: Path, minutes: float 
                      cap: CapabilitySpec | None = None, analytical_lb: dict[str, float] | None = None,
                      policy_id: str | None = None,
                      source: str = "", min_attempts: int = 3, seed: int = 0, threads: int = 1,
-                     max_epochs: int = 400, log: Any = print, plots: bool = True) -> dict[str, Any]:
+                     max_epochs: int = 1000, log: Any = print, plots: bool = True, lr: float = 3e-4,
+                     patience: int = 150) -> dict[str, Any]:
     """Train the three predictors on ``data`` and save them (``PredictedCostModel.save``) to ``out_dir``.
 
     ``analytical_lb`` ({"energy_j": J/m, "time_s": s/m}) caps the lower bounds. Returns the config written.
@@ -251,8 +252,8 @@ def train_predictors(data: dict[str, np.ndarray], out_dir: Path, minutes: float 
         w1 = np.maximum(data["n_success"].astype(np.float64), 1.0) if "n_success" in data else np.ones(len(y))
         task_tr = _Task("regression", patches[tr], feats[tr], z[tr], w1[tr])
         task_va = _Task("regression", patches[va], feats[va], z[va], w1[va]) if va.any() else None
-        net, hist = train_net(task_tr, task_va, budget / 3, max_epochs=max_epochs, seed=seed,
-                              init_bias=_softplus_inv(float(np.mean(z[tr]))), log=log)
+        net, hist = train_net(task_tr, task_va, budget / 3, max_epochs=max_epochs, seed=seed, lr=lr,
+                              patience=patience, init_bias=_softplus_inv(float(np.mean(z[tr]))), log=log)
         nets[k] = net
         out.update(lb_per_m=lb, scale=scale)
         out["training"] = {**hist, "min_ratio_per_m": ratio_min, "lb_margin": LB_MARGIN,
@@ -285,7 +286,8 @@ def train_predictors(data: dict[str, np.ndarray], out_dir: Path, minutes: float 
         log(f"success_p: {int(tr.sum())} train ({int(n_pos)} positive) / {int(va.sum())} val / {int(te.sum())} test")
         task_tr = _Task("classification", patches[tr], feats[tr], lab[tr], wts[tr])
         task_va = _Task("classification", patches[va], feats[va], lab[va], wts[va]) if va.any() else None
-        net, hist = train_net(task_tr, task_va, budget / 3, max_epochs=max_epochs, seed=seed + 1, log=log)
+        net, hist = train_net(task_tr, task_va, budget / 3, max_epochs=max_epochs, seed=seed + 1, lr=lr,
+                              patience=patience, log=log)
         nets["success_p"] = net
         out["training"] = {**hist, "class_weights": {"positive": float(len(lab[tr]) / (2 * n_pos)),
                                                     "negative": float(len(lab[tr]) / (2 * n_neg))}}
@@ -302,6 +304,9 @@ def train_predictors(data: dict[str, np.ndarray], out_dir: Path, minutes: float 
         log(f"success_p: test {out['metrics']['test']}")
     cfg["provisional"] = provisional
     cfg["dataset"] = info
+    cfg["training"] = {"optimiser": "Adam", "lr": lr, "weight_decay": 1e-4, "batch": 128, "max_epochs": max_epochs,
+                       "patience": patience, "augmentation": "left/right mirror", "selection": "best validation loss",
+                       "budget_minutes": minutes, "seed": seed}
     model = PredictedCostModel(cfg, nets)
     out_dir.mkdir(parents=True, exist_ok=True)
     if plots:
