@@ -62,7 +62,7 @@ def trained(tmp_path_factory):
     out = tmp_path_factory.mktemp("pred")
     data = synthetic_dataset()
     cfg = train_predictors(data, out, minutes=0.5, analytical_lb={"energy_j": 50.0, "time_s": 0.7},
-                           policy_id="test-policy", source="test", max_epochs=25, log=lambda *_: None)
+                           policy_id="test-policy", source="test", max_epochs=25, lr=1e-3, log=lambda *_: None)
     return out, data, cfg
 
 
