@@ -13,6 +13,21 @@ from .collect import COLUMNS, STATUS_CODES, load_dataset
 from .worlds import WORLD_KINDS
 
 
+def nominal_sizes(meta: dict[str, Any]) -> list[float]:
+    """The world's nominal obstacle sizes (m): layout 0 has them exactly (other layouts jitter heights ±1 cm)."""
+    for li in meta.get("layouts", []):
+        if li.get("layout") == 0:
+            return sorted({round(float(a["size_m"]), 3) for a in li["arenas"]})
+    return []
+
+
+def _to_nominal(sizes: np.ndarray, nominal: list[float]) -> np.ndarray:
+    if not nominal:
+        return np.round(sizes, 2)
+    nom = np.asarray(nominal)
+    return nom[np.argmin(np.abs(sizes[:, None] - nom[None, :]), axis=1)]
+
+
 def dataset_summary(root: Path, min_attempts: int = 3) -> dict[str, Any]:
     """Counts per world (and the metadata of each world folder)."""
     out: dict[str, Any] = {}
@@ -36,7 +51,7 @@ def dataset_summary(root: Path, min_attempts: int = 3) -> dict[str, Any]:
             "samples_success_ge_0.5": int(np.sum(att & (rate >= 0.5))),
             "mean_success_rate": float(np.nanmean(np.where(att, rate, np.nan))) if att.any() else None,
             "trial_outcomes": {k: int(np.sum(st == v)) for k, v in STATUS_CODES.items()},
-            "sizes_m": sorted({round(float(s), 2) for s in d["size_m"]}),
+            "sizes_m": nominal_sizes(meta) or sorted({round(float(s), 2) for s in d["size_m"]}),
             "collection_wall_s": float(meta.get("collection_wall_s", 0.0)),
             "policy": meta.get("policy"), "cfg": meta.get("cfg"),
             "capability_provisional": meta.get("capability", {}).get("provisional"),
@@ -91,7 +106,7 @@ def write_datasheet(root: str | Path, min_attempts: int = 3) -> Path:
         for w in worlds:
             d = data[w]
             m = (d["n_attempts"] >= min_attempts) & (d["cross"] | (d["size_m"] == 0))
-            sizes = np.round(d["size_m"][m], 2)
+            sizes = _to_nominal(d["size_m"][m], summ[w]["sizes_m"])
             us = np.unique(sizes)
             ax.plot(us, [np.nanmean(d["success_rate"][m][sizes == s]) for s in us], "o-", label=w)
         ax.set_xlabel("obstacle size (m; 0 = flat arena)")
@@ -128,7 +143,8 @@ def write_datasheet(root: str | Path, min_attempts: int = 3) -> Path:
              "layout (the highest layout id of each world is test, the next validation).", "",
              "## Counts", "",
              "| world | samples | layouts | crossing tasks | trials | samples with ≥ "
-             f"{min_attempts} attempts | success ≥ 0.5 | mean success | sizes (m) | collection wall (s) | disk |",
+             f"{min_attempts} attempts | success ≥ 0.5 | mean success | nominal sizes (m) | collection wall (s) "
+             "| disk |",
              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for w in WORLD_KINDS:
         s = summ.get(w)
