@@ -28,6 +28,15 @@ def _to_nominal(sizes: np.ndarray, nominal: list[float]) -> np.ndarray:
     return nom[np.argmin(np.abs(sizes[:, None] - nom[None, :]), axis=1)]
 
 
+def _yaw_stats(yaw: np.ndarray) -> dict[str, float] | None:
+    """Median and 90th percentile of |robot yaw − ψ| (deg) when the robots reached S (how well they aligned)."""
+    v = np.abs(yaw[np.isfinite(yaw)])
+    if len(v) == 0:
+        return None
+    return {"median": round(float(np.rad2deg(np.median(v))), 1), "p90": round(float(np.rad2deg(np.percentile(v, 90))),
+                                                                             1)}
+
+
 def dataset_summary(root: Path, min_attempts: int = 3) -> dict[str, Any]:
     """Counts per world (and the metadata of each world folder)."""
     out: dict[str, Any] = {}
@@ -51,6 +60,7 @@ def dataset_summary(root: Path, min_attempts: int = 3) -> dict[str, Any]:
             "samples_success_ge_0.5": int(np.sum(att & (rate >= 0.5))),
             "mean_success_rate": float(np.nanmean(np.where(att, rate, np.nan))) if att.any() else None,
             "trial_outcomes": {k: int(np.sum(st == v)) for k, v in STATUS_CODES.items()},
+            "yaw_error_at_start_deg": _yaw_stats(d["trial_yaw_err_rad"]),
             "sizes_m": nominal_sizes(meta) or sorted({round(float(s), 2) for s in d["size_m"]}),
             "collection_wall_s": float(meta.get("collection_wall_s", 0.0)),
             "policy": meta.get("policy"), "cfg": meta.get("cfg"),
@@ -157,7 +167,8 @@ def write_datasheet(root: str | Path, min_attempts: int = 3) -> Path:
                      f"{s['disk_bytes'] / 1e6:.2f} MB |")
     lines += ["", "Trial outcomes on the measured edge (`not_started` = the robot never reached S):", ""]
     for w in worlds:
-        lines.append(f"- {w}: {summ[w]['trial_outcomes']}")
+        lines.append(f"- {w}: {summ[w]['trial_outcomes']}; |yaw − ψ| on reaching S (deg): "
+                     f"{summ[w]['yaw_error_at_start_deg']}")
     pol = sorted({str(s.get("policy")) for s in summ.values()})
     caps = sorted({str(s.get("capability_provisional")) for s in summ.values()})
     lines += ["", f"Policy: {', '.join(pol)}. Capability spec provisional: {', '.join(caps)}.", ""]
