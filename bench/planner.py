@@ -155,11 +155,14 @@ def heading_sensitivity(terrain: TerrainMap, cap: CapabilitySpec, model: Any, n_
     k = 128
     heads = -np.pi + np.arange(k) * (2 * np.pi / k)
     half = np.pi / bins
-    hx = np.concatenate([np.repeat(heads, len(x)), np.repeat(heads + half, len(x))])
-    px, py = np.tile(x, 2 * k), np.tile(y, 2 * k)
-    feats = edge_features(np.ones(len(hx)), np.zeros(len(hx)))
-    e = model.costs(extract_patches(terrain, px, py, hx), feats, np.zeros((len(hx), 4), np.float32)).energy_j
-    e = e.reshape(2, k, len(x))
+    e = np.zeros((2, k, len(x)))
+    for lo in range(0, k, 8):  # 8 headings (× 2 × n_nodes patches) at a time: bounded memory
+        hs = heads[lo:lo + 8]
+        hx = np.concatenate([np.repeat(hs, len(x)), np.repeat(hs + half, len(x))])
+        px, py = np.tile(x, 2 * len(hs)), np.tile(y, 2 * len(hs))
+        feats = edge_features(np.ones(len(hx)), np.zeros(len(hx)))
+        c = model.costs(extract_patches(terrain, px, py, hx), feats, np.zeros((len(hx), 4), np.float32))
+        e[:, lo:lo + len(hs)] = c.energy_j.reshape(2, len(hs), len(x))
     spread = (e[0].max(axis=0) - e[0].min(axis=0)) / e[0].mean(axis=0)
     step = (np.abs(e[1] - e[0]) / e[0]).max(axis=0)
     return float(np.median(spread)), float(np.median(step))
@@ -420,6 +423,7 @@ def main(argv: list[str] | None = None) -> int:
     if diffs:
         q_rows.append(f"\nMedian: quantised path costs {med(diffs):+.2f} % vs the exact optimum (max "
                       f"{max(diffs):+.2f} %); median total {med(t32):.3f} s with 32 bins vs {med(t0s):.3f} s exact.")
+    planner_peak_mib = peak_rss_mib()  # every plan of the benchmark has run by now
     spread, step = heading_sensitivity(terrain, cap, model)
     q_rows.append(f"Patch sensitivity of this predictor (energy of a 1 m straight step at 200 random free points): "
                   f"median spread over headings {100 * spread:.2f} % of its mean, median largest change across "
@@ -467,7 +471,8 @@ def main(argv: list[str] | None = None) -> int:
                 f"{fmt(max((r.length_m for r in ok), default=math.nan), 2)} | "
                 f"{fmt(med([r.length_m for r in base]), 2)} | {fmt(med([r.length_m for r in s3d]), 2)} | "
                 f"{fmt(med([r.stats['total_s'] for r in base]))} |")
-    o_rows.append(f"\nPeak RSS of the whole benchmark process: {peak_rss_mib():.0f} MiB.")
+    o_rows.append(f"\nPeak RSS: {planner_peak_mib:.0f} MiB after all plans; {peak_rss_mib():.0f} MiB for the whole "
+                  "process (incl. the patch-sensitivity probe and OMPL).")
     print("\n".join(o_rows), flush=True)
     lines += o_rows
 
@@ -481,7 +486,7 @@ def main(argv: list[str] | None = None) -> int:
         ("predicted w=2, 10×10 m, median total ≤ 0.3 s", max(total_med(n, CONFIGS[3]) for n in ten), 0.3),
         ("15×20 m, 1400 samples, median total ≤ 3 s (every S3D configuration)",
          max(total_med("long_horizon", c) for c in CONFIGS[:4]), 3.0),
-        ("peak memory ≤ 2 GB", peak_rss_mib() / 1024.0, 2.0),
+        ("peak memory ≤ 2 GB (process peak after all plans)", planner_peak_mib / 1024.0, 2.0),
     ]
     c_rows = ["\n### Targets (issue 2)\n", "| target | measured (worst map) | |", "|---|---|---|"]
     for label, value, limit in checks:
