@@ -73,3 +73,10 @@ def test_generated_tasks_obey_the_validity_rules(kind):
     np.testing.assert_allclose(np.cos(psi - tasks.start[:, 2]), 1.0, atol=1e-9)
     plans = tasks.plans()
     assert plans.shape == (len(tasks), 3, 3)
+
+
+def test_thesis_size_range_overrides_the_spec():
+    assert obstacle_sizes("gap", PROVISIONAL, n=10, top="thesis")[-1] == pytest.approx(1.2)
+    sizes = obstacle_sizes("block", PROVISIONAL, n=10, top="thesis")
+    assert len(sizes) == 11 and sizes[-1] == pytest.approx(1.0)
+    assert obstacle_sizes("hurdle", PROVISIONAL, n=4, top=0.4) == pytest.approx([0.0, 0.1, 0.2, 0.3, 0.4])

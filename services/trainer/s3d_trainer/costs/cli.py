@@ -62,6 +62,13 @@ def _require_heading(value: str, policy_path: str | None) -> bool:
     return stage is not None and int(stage) >= 4
 
 
+def _sizes(args: argparse.Namespace, cap: Any) -> dict[str, list[float]]:
+    from .worlds import WORLD_KINDS, obstacle_sizes
+
+    top = None if args.sizes == "capability" else ("thesis" if args.sizes == "thesis" else float(args.sizes))
+    return {k: obstacle_sizes(k, cap, n=args.n_sizes, top=top) for k in WORLD_KINDS}
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the cost subcommands to a subparsers object."""
     c = sub.add_parser("collect", help="cost dataset of the policy on a static block/gap/hurdle world")
@@ -79,6 +86,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the ±5° heading rule at waypoints (auto: yes for a stage-4 policy)")
     c.add_argument("--edge-timeout-base-s", type=float, default=3.0)
     c.add_argument("--edge-timeout-per-m-s", type=float, default=2.0)
+    c.add_argument("--sizes", default="capability", help="obstacle size range: 'capability' (the spec's limits and "
+                   "a bit beyond), 'thesis' (blocks/hurdles to 1.0 m, gaps to 1.2 m) or a top size in metres")
+    c.add_argument("--n-sizes", type=int, default=8, help="obstacle sizes per world (plus a flat arena)")
     c.add_argument("--overwrite", action="store_true", help="discard shards made with another policy/config")
     c.add_argument("--no-manifest", action="store_true")
     f = sub.add_parser("fit-analytical", help="controlled 3-waypoint experiments -> models/analytical.json")
@@ -88,6 +98,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--trials", type=int, default=10)
     f.add_argument("--seed", type=int, default=0)
     f.add_argument("--require-heading", choices=["auto", "yes", "no"], default="auto")
+    f.add_argument("--sizes", default="capability", help="obstacle size range: 'capability' (the spec's limits and "
+                   "a bit beyond), 'thesis' (blocks/hurdles to 1.0 m, gaps to 1.2 m) or a top size in metres")
+    f.add_argument("--n-sizes", type=int, default=8, help="obstacle sizes per world (plus a flat arena)")
     f.add_argument("--no-manifest", action="store_true")
     p = sub.add_parser("predictors", help="train the CNN+MLP energy/time/success predictors -> models/predictors/")
     p.add_argument("--data", default=None, help="dataset root (default models/datasets/costs)")
@@ -144,7 +157,8 @@ def dispatch(args: argparse.Namespace) -> bool:
             left = None if t_end is None else max(0.0, (t_end - time.time()) / 60)
             if t_end is not None and args.world == "all":  # share the budget over the remaining worlds
                 left = left / (len(worlds) - worlds.index(w))
-            cfg = CollectConfig(world=w, layouts=args.layouts, tasks_per_arena=args.tasks_per_arena,
+            cfg = CollectConfig(world=w, sizes=_sizes(args, cap)[w], layouts=args.layouts,
+                                tasks_per_arena=args.tasks_per_arena,
                                 trials=args.trials, seed=args.seed, require_heading=rh, shard_size=args.shard_size,
                                 edge_timeout_base_s=args.edge_timeout_base_s,
                                 edge_timeout_per_m_s=args.edge_timeout_per_m_s)
@@ -169,7 +183,8 @@ def dispatch(args: argparse.Namespace) -> bool:
         out = Path(args.out) if args.out else models_dir() / "analytical.json"
         data_dir = Path(args.data_dir) if args.data_dir else models_dir() / "datasets" / "analytical"
         res = fit_analytical(pol, out, data_dir, trials=args.trials, seed=args.seed, command=command,
-                             require_heading=_require_heading(args.require_heading, pol))
+                             require_heading=_require_heading(args.require_heading, pol),
+                             sizes=_sizes(args, load_capability()))
         print(json.dumps({k: res[k] for k in ("path", "policy", "wall_s", "provisional")}))
         m = res["metrics"]
         print(json.dumps({k: m.get(k) for k in ("energy_j", "time_s", "successful_trials", "trials")}))

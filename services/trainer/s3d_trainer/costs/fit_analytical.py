@@ -57,8 +57,10 @@ def _plan(r: tuple[float, float], s: tuple[float, float], g: tuple[float, float]
     return np.array([[r[0], r[1], psi], [s[0], s[1], psi], [g[0], g[1], hg]])
 
 
-def experiments(cap: CapabilitySpec) -> list[Experiment]:
-    """The controlled settings (thesis Fig 4.1), obstacle sizes from ``obstacle_sizes``."""
+def experiments(cap: CapabilitySpec, sizes: dict[str, list[float]] | None = None) -> list[Experiment]:
+    """The controlled settings (thesis Fig 4.1); obstacle sizes per world kind from ``sizes`` (default
+    ``obstacle_sizes(kind, cap)``)."""
+    sizes = {k: (sizes or {}).get(k) or obstacle_sizes(k, cap) for k in ("block", "gap", "hurdle")}
     out = []
     y = 2.0
     flat = MapCanvas(6.0, 4.0).build("exp_flat")
@@ -71,15 +73,15 @@ def experiments(cap: CapabilitySpec) -> list[Experiment]:
             s = (3.5, 4.0)
             out.append(Experiment("turn", deg, big, _plan((2.5, 4.0), s, (s[0] + d * np.cos(a), s[1] + d * np.sin(a))),
                                   turn_d_m=d))
-    for h in obstacle_sizes("block", cap)[1:]:
+    for h in [v for v in sizes["block"] if v > 0]:
         up = MapCanvas(6.0, 4.0).rect(3.0, 6.0, 0.0, 4.0, h).build(f"exp_up_{h:g}")
         out.append(Experiment("climb_up", h, up, _plan((1.2, y), (2.2, y), (3.8, y))))
         down = MapCanvas(6.0, 4.0).rect(0.0, 3.0, 0.0, 4.0, h).build(f"exp_down_{h:g}")
         out.append(Experiment("climb_down", h, down, _plan((1.2, y), (2.2, y), (3.8, y))))
-    for w in obstacle_sizes("gap", cap)[1:]:
+    for w in [v for v in sizes["gap"] if v > 0]:
         gap = MapCanvas(6.0, 4.0).rect(3.0, 3.0 + w, 0.0, 4.0, GAP_DEPTH_M).build(f"exp_gap_{w:g}")
         out.append(Experiment("gap", w, gap, _plan((1.4, y), (2.4, y), (3.0 + w + 0.6, y))))
-    for h in obstacle_sizes("hurdle", cap)[1:]:
+    for h in [v for v in sizes["hurdle"] if v > 0]:
         hur = MapCanvas(6.0, 4.0).rect(3.0, 3.0 + HURDLE_THICK_M, 0.0, 4.0, h).build(f"exp_hurdle_{h:g}")
         out.append(Experiment("hurdle", h, hur, _plan((1.2, y), (2.2, y), (3.95, y))))
     return out
@@ -97,14 +99,15 @@ def experiment_inputs(ex: Experiment, cap: CapabilitySpec) -> tuple[np.ndarray, 
 
 def run_experiments(policy_path: str | None, cap: CapabilitySpec, trials: int = 10, seed: int = 0,
                     cfg: CollectConfig | None = None, progress: bool = True,
-                    only: list[Experiment] | None = None) -> dict[str, np.ndarray]:
+                    only: list[Experiment] | None = None,
+                    sizes: dict[str, list[float]] | None = None) -> dict[str, np.ndarray]:
     """Run every experiment; returns columns (M settings): series, value, turn_d_m, features, obstacles and per-trial
     energy_j / energy_signed_j / time_s / status (M, K)."""
     from s3d_shared.scene import build_scene
 
     cfg = cfg or CollectConfig(world="block", trials=trials)
     policy = _load_policy(policy_path)
-    exps = only if only is not None else experiments(cap)
+    exps = only if only is not None else experiments(cap, sizes)
     bar = Progress(len(exps), "fit-analytical experiments") if progress else None
     cols: dict[str, list[Any]] = {k: [] for k in ("series", "value", "turn_d_m", "features", "obstacles", "e", "es",
                                                   "t", "st")}
@@ -321,13 +324,13 @@ def _rel(p: Path, base: Path) -> str:
 
 def fit_analytical(policy_path: str | None, out_path: Path, data_dir: Path, trials: int = 10, seed: int = 0,
                    cap: CapabilitySpec | None = None, command: str = "", require_heading: bool = False,
-                   progress: bool = True) -> dict[str, Any]:
+                   progress: bool = True, sizes: dict[str, list[float]] | None = None) -> dict[str, Any]:
     """Run the experiments, fit, write ``out_path`` (analytical.json) and ``data_dir`` (experiments + PNGs)."""
     cap = cap or load_capability()
     pid = policy_identity(policy_path)
     t0 = time.time()
     cfg = CollectConfig(world="block", trials=trials, require_heading=require_heading)
-    data = run_experiments(policy_path, cap, trials, seed, cfg, progress)
+    data = run_experiments(policy_path, cap, trials, seed, cfg, progress, sizes=sizes)
     wall = time.time() - t0
     spec = fit_spec(data, cap, pid["id"], command)
     spec["metrics"]["experiment_wall_s"] = round(wall, 1)

@@ -82,14 +82,21 @@ def capability_limit(kind: str, cap: CapabilitySpec) -> float:
     raise ValueError(f"unknown world kind {kind!r} (expected one of {WORLD_KINDS})")
 
 
-def obstacle_sizes(kind: str, cap: CapabilitySpec, n: int = N_SIZES) -> list[float]:
+#: The thesis's size ranges (4.0.2: blocks and hurdles up to 1.0 m, gaps up to 1.2 m), for ``top="thesis"``.
+THESIS_TOP_M = {"block": 1.0, "gap": 1.2, "hurdle": 1.0}
+
+
+def obstacle_sizes(kind: str, cap: CapabilitySpec, n: int = N_SIZES, top: float | str | None = None) -> list[float]:
     """Obstacle sizes (m) of a world: 0 (flat) then ``n`` sizes evenly up to the capability limit and beyond.
 
-    The top size is ``max(BEYOND_FACTOR · limit, limit + BEYOND_M)`` (at least 0.2 m); heights are rounded to
+    The top size is ``max(BEYOND_FACTOR · limit, limit + BEYOND_M)`` (at least 0.2 m), or ``top`` (m, or
+    ``"thesis"`` for ``THESIS_TOP_M``) when the spec is known to understate the policy; heights are rounded to
     centimetres, gap widths to whole map cells.
     """
     lim = capability_limit(kind, cap)
-    top = max(BEYOND_FACTOR * lim, lim + BEYOND_M, 0.2)
+    if top == "thesis":
+        top = THESIS_TOP_M[kind]
+    top = float(top) if top is not None else max(BEYOND_FACTOR * lim, lim + BEYOND_M, 0.2)
     sizes = np.linspace(top / n, top, n)
     quantum = RESOLUTION_M if kind == "gap" else 0.01  # gap widths are whole map cells (no aliasing)
     sizes = np.round(np.round(sizes / quantum) * quantum, 4)
