@@ -172,6 +172,9 @@ def write_datasheet(root: str | Path, min_attempts: int = 3) -> Path:
     pol = sorted({str(s.get("policy")) for s in summ.values()})
     caps = sorted({str(s.get("capability_provisional")) for s in summ.values()})
     lines += ["", f"Policy: {', '.join(pol)}. Capability spec provisional: {', '.join(caps)}.", ""]
+    if (root / "policy" / "policy.npz").is_file():
+        lines += ["A byte-identical copy of that policy (and its card) is kept in `policy/` so the data stay "
+                  "reproducible after `models/policy/` moves on.", ""]
     if worlds:
         c = summ[worlds[0]]["cfg"] or {}
         lines += [f"Execution: {c.get('trials')} robots per task, heading rule at waypoints: "
