@@ -1,7 +1,8 @@
 """Map generators and the built-in maps (modelled on thesis Figs 4.12–4.14).
 
-Obstacle sizes of the built-ins come from the capability spec, so a block is climbable and a gap jumpable by
-the policy the spec describes, while walls are not. All maps use 0.05 m cells with origin (0, 0).
+Obstacle sizes of the built-ins come from the capability spec (0.8 × its limits, with a floor of ``MIN_BLOCK_M``
+and ``MIN_GAP_M``), so a block is climbable and a gap jumpable by the policy the spec describes, while walls are
+not. All maps use 0.05 m cells with origin (0, 0).
 """
 
 from __future__ import annotations
@@ -14,6 +15,20 @@ from s3d_shared.terrain import TerrainMap
 RESOLUTION_M = 0.05
 WALL_HEIGHT_M = 1.0
 GAP_DEPTH_M = -1.0
+#: Smallest obstacles the built-ins draw: below these a weak policy's spec would erase them (they are then simply
+#: untraversable for it, and its plans go round, honestly).
+MIN_BLOCK_M = 0.08
+MIN_GAP_M = 0.15
+
+
+def _block_height(cap: CapabilitySpec) -> float:
+    """0.8 × the spec's smaller climb (up or down), at least ``MIN_BLOCK_M``."""
+    return round(max(MIN_BLOCK_M, 0.8 * min(cap.max_climb_up_m, cap.max_climb_down_m)), 3)
+
+
+def _gap_width(cap: CapabilitySpec) -> float:
+    """0.8 × the spec's gap, at least ``MIN_GAP_M``."""
+    return round(max(MIN_GAP_M, 0.8 * cap.max_gap_m), 3)
 
 
 class MapCanvas:
@@ -62,7 +77,7 @@ def min_energy(cap: CapabilitySpec) -> TerrainMap:
     Start (1, 5) → goal (9, 5). The wall spans y ∈ [2, 10] at x ∈ [4.4, 5.6]; its middle y ∈ [4, 6.5] is a block
     0.8 × the spec's climb height, so the skilled path climbs over while the baseline detours below y = 2.
     """
-    block = round(0.8 * min(cap.max_climb_up_m, cap.max_climb_down_m), 3)
+    block = _block_height(cap)
     c = MapCanvas(10.0, 10.0)
     c.rect(4.4, 5.6, 2.0, 10.0, WALL_HEIGHT_M)
     c.rect(4.4, 5.6, 4.0, 6.5, block)
@@ -75,7 +90,7 @@ def min_time(cap: CapabilitySpec) -> TerrainMap:
     Start (1, 5) → goal (9, 5). Gaps 0.8 × the spec's gap width at x ≈ 3.2 (open below y = 0.8) and x ≈ 6.5
     (open above y = 9.2).
     """
-    g = round(0.8 * cap.max_gap_m, 3)
+    g = _gap_width(cap)
     c = MapCanvas(10.0, 10.0)
     c.rect(3.2, 3.2 + g, 0.8, 10.0, GAP_DEPTH_M)
     c.rect(6.5, 6.5 + g, 0.0, 9.2, GAP_DEPTH_M)
@@ -87,8 +102,8 @@ def long_horizon(cap: CapabilitySpec) -> TerrainMap:
 
     Four barriers across x, alternately a climbable block and a jumpable gap, each open at alternating ends.
     """
-    block = round(0.8 * min(cap.max_climb_up_m, cap.max_climb_down_m), 3)
-    g = round(0.8 * cap.max_gap_m, 3)
+    block = _block_height(cap)
+    g = _gap_width(cap)
     c = MapCanvas(15.0, 20.0)
     c.rect(1.5, 15.0, 4.0, 5.2, block)          # block, open at the left
     c.rect(0.0, 13.5, 8.0, 8.0 + g, GAP_DEPTH_M)  # gap, open at the right

@@ -66,7 +66,7 @@ def test_builtin_maps_listed_and_fetched(client):
 def test_register_json_and_png_maps(client):
     heights = np.zeros((60, 80))
     heights[:, 40:44] = 1.0
-    heights[25:35, 40:44] = 0.1
+    heights[25:35, 40:44] = 0.0  # an opening in the wall, passable by any policy
     r = client.post("/v1/maps", json={"name": "mine", "resolution": 0.1, "origin": [0, 0],
                                       "heights": heights.tolist()})
     assert r.status_code == 201, r.text
@@ -167,7 +167,7 @@ def test_no_map_or_both(client):
 
 def test_no_valid_path_and_timeout(client):
     h = np.zeros((60, 60))
-    h[20:50, 20:50] = 1.0
+    h[20:50, 20:50] = 5.0  # walls no capability spec climbs
     h[26:44, 26:44] = 0.0  # an enclosed courtyard
     mid = client.post("/v1/maps", json={"resolution": 0.1, "heights": h.tolist()}).json()["map_id"]
     assert_problem(client.post("/v1/plans", json=plan_body(map_id=mid, start={"x": 0.5, "y": 0.5},
