@@ -3,7 +3,13 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+
+# Before numpy loads: multi-threaded BLAS on the policy's small matmuls made MLPPolicy.act ~20x slower whenever
+# another process held the second core (measured 22 ms vs ~1 ms per call for 50 robots).
+for _v in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_v, "1")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -23,7 +29,12 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--quick", action="store_true", help="fewer cells (smoke)")
     x = sub.add_parser("export-policy", help="re-export models/policy/policy.npz from a stage checkpoint")
     x.add_argument("--stage", type=int, required=True, choices=[1, 2, 3, 4])
+    from .costs import cli as costs_cli  # collect, fit-analytical, predictors, datasheet
+
+    costs_cli.register(sub)
     a = ap.parse_args(argv)
+    if costs_cli.dispatch(a):
+        return 0
     if a.cmd == "policy":
         from .train import train_stage
 
