@@ -134,7 +134,7 @@ def exact_path_cost(terrain: TerrainMap, cap: CapabilitySpec, model: Any, waypoi
     x0, y0, h0 = w[:-1, 0], w[:-1, 1], w[:-1, 2]
     x1, y1, h1 = w[1:, 0], w[1:, 1], w[1:, 2]
     feats = edge_features(np.hypot(x1 - x0, y1 - y0), wrap_angle(h1 - h0))
-    obst = segment_features(terrain, x0, y0, x1, y1, cap.gap_depth_m, cap.step_tolerance_m).as_array()
+    obst = segment_features(terrain, x0, y0, x1, y1, cap.gap_depth_m).as_array()
     c = model.costs(extract_patches(terrain, x0, y0, h0), feats, obst)
     return float(np.sum(c.energy_j if objective == "energy" else c.time_s))
 
@@ -219,7 +219,7 @@ def ompl_prmstar(terrain: TerrainMap, cap: CapabilitySpec, samples: int, start: 
             t = time.perf_counter()
             acc["motions"] += 1
             f = segment_features(terrain, np.array([s1[0]]), np.array([s1[1]]), np.array([s2[0]]),
-                                 np.array([s2[1]]), cap.gap_depth_m, cap.step_tolerance_m)
+                                 np.array([s2[1]]), cap.gap_depth_m)
             ok = bool(traversable(f, cap, baseline=True)[0])
             acc["t"] += time.perf_counter() - t
             return ok

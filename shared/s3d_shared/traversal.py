@@ -81,15 +81,6 @@ def dilate(mask: np.ndarray, radius_cells: int) -> np.ndarray:
     return out
 
 
-def near_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
-    """Flat bool array over ``terrain.padded()``: within the footprint half-width (+1 cell) of an obstacle edge."""
-    key = f"near:{step_tol_m:.4f}"
-    if key not in terrain.cache:
-        near = dilate(step_edges(terrain, step_tol_m), int(np.ceil(HALF_WIDTH_M / terrain.resolution)) + 1)
-        terrain.cache[key] = np.pad(near, 1, mode="constant", constant_values=False).ravel()
-    return terrain.cache[key]
-
-
 #: Centre-line sample spacing (map cells) for the footprint extrema.
 COARSE_CELLS = 2
 
@@ -125,14 +116,13 @@ def _samples(a0: np.ndarray, b0: np.ndarray, dx: np.ndarray, dy: np.ndarray, m: 
 
 
 def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray,
-                     gap_depth_m: float, step_tol_m: float = 0.05, chunk: int = 16384) -> SegmentFeatures:
+                     gap_depth_m: float, chunk: int = 16384) -> SegmentFeatures:
     """Features of the directed segments (x0, y0) → (x1, y1); arrays of N, metres.
 
     Hurdle and deviation read the footprint extrema along the centre line, so nothing under the robot's width
     escapes them. Gap lengths are runs below the lower end's ground, counted every cell along the centre line and
     the footprint's two edge lines, for the segments whose footprint reaches that low at all.
     Speed: segments go in chunks sorted by length (each chunk samples only as far as its longest segment).
-    ``step_tol_m`` is unused (kept for callers).
     """
     x0, y0, x1, y1 = (np.asarray(a, dtype=np.float64) for a in (x0, y0, x1, y1))
     n = x0.shape[0]

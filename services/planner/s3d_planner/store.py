@@ -13,15 +13,15 @@ from s3d_shared.capability import CapabilitySpec
 from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
 from s3d_shared.schemas import Goal, MapSummary, Pose2D
 from s3d_shared.terrain import TerrainMap
-from s3d_shared.traversal import near_edges
+from s3d_shared.traversal import footprint_extrema
 
 
 def warm(terrain: TerrainMap, cap: CapabilitySpec) -> TerrainMap:
-    """Compute a map's derived grids once, so that concurrent plans only read it afterwards."""
+    """Compute every derived grid a plan reads (cached on the map), so that concurrent plans only read it."""
     terrain.padded()
     occupancy(terrain, cap)
     free_mask(terrain, cap)
-    near_edges(terrain, cap.step_tolerance_m)
+    footprint_extrema(terrain)
     return terrain
 
 

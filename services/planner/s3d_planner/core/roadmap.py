@@ -60,8 +60,7 @@ def build_roadmap(terrain: TerrainMap, xy: np.ndarray, cap: CapabilitySpec, base
     if n_pairs > MAX_CANDIDATE_PAIRS:
         raise RoadmapTooLarge(f"{n_pairs} node pairs within {MAX_EDGE_M} m (limit {MAX_CANDIDATE_PAIRS})")
     iu, ju = np.nonzero(pair)
-    f = segment_features(terrain, xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1], cap.gap_depth_m,
-                         cap.step_tolerance_m)
+    f = segment_features(terrain, xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1], cap.gap_depth_m)
     fr = f.reversed()
     ok_f = traversable(f, cap, baseline)
     ok_r = traversable(fr, cap, baseline)

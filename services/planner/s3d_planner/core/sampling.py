@@ -20,11 +20,13 @@ CROSSING_OFFSET_M = 0.4
 
 
 def occupancy(terrain: TerrainMap, cap: CapabilitySpec) -> tuple[np.ndarray, np.ndarray]:
-    """(H, W) bool masks: (walls or gaps, obstacle-edge cells)."""
-    h = terrain.heights
-    floor = float(np.median(h))
-    occupied = (h - floor > cap.max_climb_up_m) | (h - floor < -cap.gap_depth_m)
-    return occupied, step_edges(terrain, cap.step_tolerance_m)
+    """(H, W) bool masks: (walls or gaps, obstacle-edge cells), cached per map and spec."""
+    key = f"occupied:{cap.max_climb_up_m}:{cap.gap_depth_m}"
+    if key not in terrain.cache:
+        h = terrain.heights
+        floor = float(np.median(h))
+        terrain.cache[key] = (h - floor > cap.max_climb_up_m) | (h - floor < -cap.gap_depth_m)
+    return terrain.cache[key], step_edges(terrain, cap.step_tolerance_m)
 
 
 def free_mask(terrain: TerrainMap, cap: CapabilitySpec, clearance_m: float = EDGE_CLEARANCE_M) -> np.ndarray:
