@@ -280,13 +280,24 @@ class WaypointTask:
         self.index = self.index + reached
         return reached
 
-    def reset(self, mask: np.ndarray, waypoints: np.ndarray, count: np.ndarray, start_xy: np.ndarray) -> None:
+    def reset(
+        self,
+        mask: np.ndarray,
+        waypoints: np.ndarray,
+        count: np.ndarray,
+        start_xy: np.ndarray,
+        headings: np.ndarray | None = None,
+    ) -> None:
         """Give the robots in ``mask`` (N,) bool new sequences: ``waypoints`` (M, K, 2), ``count`` (M,),
-        ``start_xy`` (M, 2), M = mask.sum(); headings follow eq. 3.2."""
+        ``start_xy`` (M, 2), M = mask.sum(); headings (M, K) rad where given and finite, else eq. 3.2."""
         self.waypoints[mask] = waypoints
         self.count[mask] = count
         self.start_xy[mask] = start_xy
-        self.headings[mask] = self.path_headings(np.asarray(start_xy, dtype=np.float64), np.asarray(waypoints))
+        h = self.path_headings(np.asarray(start_xy, dtype=np.float64), np.asarray(waypoints, dtype=np.float64))
+        if headings is not None:
+            given = np.asarray(headings, dtype=np.float64)
+            h = np.where(np.isfinite(given), given, h)
+        self.headings[mask] = h
         self.index[mask] = 0
 
     @classmethod

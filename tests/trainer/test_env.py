@@ -66,7 +66,7 @@ def test_curriculum_tiles_and_tasks_stay_on_the_tile():
     rng = np.random.default_rng(0)
     lv = np.repeat(np.arange(3), 6)
     col = np.tile(np.arange(6), 3)
-    start, yaw, wps, count = ct.sample_tasks(lv, col, rng)
+    start, yaw, wps, count, headings = ct.sample_tasks(lv, col, rng)
     o = ct.tile_origin(lv, col)
     for p in [start, *wps.transpose(1, 0, 2)]:
         rel = p - o
@@ -76,3 +76,33 @@ def test_curriculum_tiles_and_tasks_stay_on_the_tile():
     assert ct.params[2, 1] > ct.params[0, 1]
     h = ct.terrain.height_at(o[1::6, 0] + 4.0, o[1::6, 1] + 1.5)  # on the block_up tiles, past the step
     assert np.all(np.diff(h) > 0)
+
+
+def test_flat_approach_tasks_match_the_executors_start_alignment():
+    cfg = TerrainConfig(columns=("flat",), n_levels=2, seed=0, flat_segment_m=(0.5, 2.5), approach_prob=1.0)
+    ct = build_curriculum(cfg)
+    rng = np.random.default_rng(1)
+    n = 200
+    start, yaw, wps, count, headings = ct.sample_tasks(np.zeros(n, int), np.zeros(n, int), rng)
+    r = np.hypot(*(wps[:, 0] - start).T)
+    assert np.all(r <= 0.5 + 1e-9) and r.max() > 0.3  # waypoint 0 within the executor's start offset
+    np.testing.assert_allclose(headings[:, 0], yaw)  # target heading = the start yaw, not the direction
+    assert np.isnan(headings[:, 1:]).all()
+    legs = np.hypot(*(np.diff(wps, axis=1)).transpose(2, 0, 1))
+    assert legs.min() < 1.0 and legs.max() > 2.0  # the planner's 0.5-2.5 m edges, not only 1-2 m
+    task = observation.WaypointTask(wps, count, start)
+    task.reset(np.ones(n, bool), wps, count, start, headings)
+    np.testing.assert_allclose(task.headings[:, 0], yaw)
+    np.testing.assert_allclose(task.headings[:, 1:], observation.WaypointTask.path_headings(start, wps)[:, 1:])
+
+
+def test_easy_replay_episodes_do_not_move_the_curriculum(make_env_cfg):
+    env = Go1WaypointEnv(make_env_cfg(8, init_max_level=0))
+    try:
+        env.level[:] = 0
+        env.play_level[:] = 0
+        env.play_level[:4] = -1  # a replay of another level than the curriculum's
+        env._update_curriculum(np.ones(8, bool), np.ones(8, bool), np.ones(8, bool))
+        assert np.all(env.level[:4] == 0) and np.all(env.level[4:] == 1)
+    finally:
+        env.close()

@@ -2,7 +2,9 @@
 
 I   core skills: flat running with turns, blocks up/down, gaps, hurdles; the robot placed to traverse.
 II  edges: half-width obstacles and walls, spawn near edges; stronger stumble penalty, sideways penalty, yaw
-    tracking halved on edge terrains.
+    tracking halved on edge terrains. From here on: flat legs of the planner's 0.5–2.5 m, 30 % of flat tasks start
+    with the executor's start alignment (a waypoint ≤ 0.5 m away in any direction, heading = start yaw), and 25 %
+    of episodes replay a random easier level (the small obstacles stay in the data).
 III distractors: extra blocks, gaps and walls beside the task corridor.
 IV  heading control: a waypoint counts only with |yaw − target| ≤ 5° (``require_heading_prob`` = 1).
 """
@@ -38,7 +40,7 @@ BASE_WEIGHTS: dict[str, float] = {
 
 STAGE1_COLUMNS = ("flat", "flat", "block_up", "block_up", "block_down", "block", "gap", "gap", "hurdle")
 STAGE2_COLUMNS = ("flat", "block_up", "block_down", "gap", "hurdle", "wall", "wall", "block_edge", "gap_edge")
-STAGE4_COLUMNS = ("flat", "flat", "flat", "block_up", "block_down", "block", "gap", "wall", "block_edge")
+STAGE4_COLUMNS = ("flat", "flat", "flat", "block_up", "block_down", "block", "gap", "hurdle", "wall", "block_edge")
 
 
 @dataclass(frozen=True)
@@ -114,9 +116,11 @@ def _stage2(num_envs: int) -> StageConfig:
     w = dict(BASE_WEIGHTS, stumble=-2.0, sideways=-0.5)
     env = EnvConfig(
         num_envs=num_envs,
-        terrain=TerrainConfig(columns=STAGE2_COLUMNS, n_levels=10, distractors=False, seed=2),
+        terrain=TerrainConfig(columns=STAGE2_COLUMNS, n_levels=10, distractors=False, seed=2,
+                              flat_segment_m=(0.5, 2.5), approach_prob=0.3),
         rewards=RewardConfig(weights=w, params={"tracking_yaw": {"edge_scale": 0.5}}),
         init_max_level=3,
+        easy_level_prob=0.25,
     )
     return StageConfig(2, "edges", env, budget_minutes=40.0, learning_rate=5e-4, init_std=0.4)
 

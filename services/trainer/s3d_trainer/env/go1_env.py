@@ -61,6 +61,9 @@ class EnvConfig:
     require_heading_prob: float = 0.0
     action_clip: float = 5.0
     init_max_level: int = 2
+    #: probability that an episode runs on a uniformly drawn level at or below the robot's curriculum level (keeps
+    #: the small sizes in the data; only episodes at the curriculum level move it)
+    easy_level_prob: float = 0.0
     joint_noise_rad: float = 0.1
     spawn_z_clear_m: float = 0.02
     tile_exit_margin_m: float = 0.3
@@ -180,6 +183,7 @@ class Go1WaypointEnv:
         self.state = np.tile(self._state0, (n, 1))
         self.col = np.arange(n) % self.curriculum.n_cols
         self.level = self.rng.integers(0, min(cfg.init_max_level, self.curriculum.n_levels - 1) + 1, size=n)
+        self.play_level = self.level.copy()  # the level each robot's current episode runs on
         self.models: list[mujoco.MjModel] = [m0] * n
         self.last_action = np.zeros((n, 12))
         self.joint_vel_prev = np.zeros((n, 12))
@@ -199,9 +203,12 @@ class Go1WaypointEnv:
         idx = np.flatnonzero(mask)
         if idx.size == 0:
             return
-        lv, col = self.level[idx], self.col[idx]
-        start, yaw, wps, count = self.curriculum.sample_tasks(lv, col, self.rng)
-        self.task.reset(mask, wps, count, start)
+        easy = self.rng.random(idx.size) < self.cfg.easy_level_prob
+        lv = np.where(easy, (self.rng.random(idx.size) * (self.level[idx] + 1)).astype(np.int64), self.level[idx])
+        self.play_level[idx] = lv
+        col = self.col[idx]
+        start, yaw, wps, count, headings = self.curriculum.sample_tasks(lv, col, self.rng)
+        self.task.reset(mask, wps, count, start, headings)
         self.task.require_heading[idx] = self.rng.random(idx.size) < self.cfg.require_heading_prob
         # stand on the highest cell under the footprint (as Scene.place does)
         foot = np.array([[sx * 0.19, sy * 0.13] for sx in (-1, 1) for sy in (-1, 1)])
@@ -233,6 +240,7 @@ class Go1WaypointEnv:
 
     def _update_curriculum(self, done: np.ndarray, success: np.ndarray, progressed: np.ndarray) -> None:
         nl = self.curriculum.n_levels
+        done = done & (self.play_level == self.level)  # easier replay episodes do not move the curriculum
         up = done & success
         down = done & ~success & ~progressed
         self.level = np.where(up, self.level + 1, self.level)
@@ -348,7 +356,7 @@ class Go1WaypointEnv:
                 "waypoints_reached": self.task.index[done].astype(np.float32),
                 "energy_j": self.energy_j[done].astype(np.float32),
                 "kind": self.col[done].copy(),
-                "level": self.level[done].copy(),
+                "level": self.play_level[done].copy(),
             }
             info["episodes"] = ep
             self._update_curriculum(done, finished, progressed)

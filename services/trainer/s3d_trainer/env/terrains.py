@@ -61,6 +61,12 @@ class TerrainConfig:
     n_levels: int = 10
     distractors: bool = False
     seed: int = 0
+    #: flat tiles: leg length range (m); the planner's edges are 0.5–2.5 m.
+    flat_segment_m: tuple[float, float] = (1.0, 2.0)
+    #: flat tiles: probability that waypoint 0 is an "approach" (the executor's start alignment): 0.05 m to
+    #: ``approach_radius_m`` from the start in any direction, target heading = the start yaw.
+    approach_prob: float = 0.0
+    approach_radius_m: float = 0.5
 
 
 @dataclass
@@ -97,10 +103,11 @@ class CurriculumTerrain:
 
     def sample_tasks(
         self, level: np.ndarray, col: np.ndarray, rng: np.random.Generator
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Spawn poses and waypoint sequences for robots on tiles (level, col), each (M,).
 
-        Returns start_xy (M, 2) m, yaw (M,) rad, waypoints (M, MAX_WAYPOINTS, 2) m (padded with the last), count (M,).
+        Returns start_xy (M, 2) m, yaw (M,) rad, waypoints (M, MAX_WAYPOINTS, 2) m (padded with the last), count (M,),
+        headings (M, MAX_WAYPOINTS) rad: explicit target headings, NaN where the path heading (eq. 3.2) applies.
         """
         level = np.asarray(level, dtype=np.int64)
         col = np.asarray(col, dtype=np.int64)
@@ -109,6 +116,7 @@ class CurriculumTerrain:
         yaw = np.zeros(m)
         wps = np.zeros((m, MAX_WAYPOINTS, 2))
         count = np.full(m, 2, dtype=np.int64)
+        headings = np.full((m, MAX_WAYPOINTS), np.nan)
         corridor = 0.2 if self.cfg.distractors else 0.3
         for i in range(m):
             kind = self.kinds[col[i]]
@@ -117,8 +125,9 @@ class CurriculumTerrain:
             j = rng.uniform(-0.25, 0.25, size=2)
             y0 = rng.uniform(-0.3, 0.3)
             if kind == "flat":
-                s, y, w = _flat_task(p, rng)
-                start[i], yaw[i], wps[i], count[i] = s, y, w, MAX_WAYPOINTS
+                approach = rng.random() < self.cfg.approach_prob
+                s, y, w, h = _flat_task(p, rng, self.cfg.flat_segment_m, self.cfg.approach_radius_m if approach else 0.0)
+                start[i], yaw[i], wps[i], count[i], headings[i] = s, y, w, MAX_WAYPOINTS, h
                 continue
             sx = rng.uniform(0.8, 1.2)
             if kind == "block_up":
@@ -153,20 +162,31 @@ class CurriculumTerrain:
             wps[i, len(pts):] = w[-1]
             count[i] = len(pts)
         o = self.tile_origin(level, col)
-        return start + o, yaw, wps + o[:, None, :], count
+        return start + o, yaw, wps + o[:, None, :], count, headings
 
 
-def _flat_task(turn: float, rng: np.random.Generator) -> tuple[np.ndarray, float, np.ndarray]:
-    """Local start, yaw and 3 waypoints on a flat tile; segment 1.0–2.0 m, turns within ±``turn`` rad."""
+def _flat_task(
+    turn: float, rng: np.random.Generator, seg_range: tuple[float, float] = (1.0, 2.0), approach_m: float = 0.0
+) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    """Local start, yaw, 3 waypoints and their explicit headings (NaN = path heading) on a flat tile; legs of
+    ``seg_range`` m, turns within ±``turn`` rad. ``approach_m`` > 0: waypoint 0 lies 0.05–``approach_m`` m from the
+    start in any direction with target heading = the start yaw (how the executor aligns a robot at a plan's start)."""
     lo, hi = np.array([0.4, 0.4]), np.array([TILE_X_M - 0.4, TILE_Y_M - 0.4])
     start = rng.uniform([1.5, 1.0], [4.5, 2.0])
     yaw = float(rng.uniform(-np.pi, np.pi))
+    heads = np.full(MAX_WAYPOINTS, np.nan)
     heading = yaw + rng.uniform(-turn, turn)
     p = start
     pts = []
-    for _ in range(MAX_WAYPOINTS):
+    if approach_m > 0.0:
+        r, a = rng.uniform(0.05, approach_m), rng.uniform(-np.pi, np.pi)
+        p = np.clip(start + r * np.array([np.cos(a), np.sin(a)]), lo, hi)
+        pts.append(p)
+        heads[0] = yaw
+        heading = yaw + rng.uniform(-turn, turn)
+    while len(pts) < MAX_WAYPOINTS:
         for _try in range(8):
-            seg = rng.uniform(1.0, 2.0)
+            seg = rng.uniform(*seg_range)
             q = p + seg * np.array([np.cos(heading), np.sin(heading)])
             if np.all(q >= lo) and np.all(q <= hi):
                 break
@@ -175,7 +195,7 @@ def _flat_task(turn: float, rng: np.random.Generator) -> tuple[np.ndarray, float
         pts.append(q)
         p = q
         heading = heading + rng.uniform(-turn, turn)
-    return start, yaw, np.array(pts)
+    return start, yaw, np.array(pts), heads
 
 
 def level_param(kind: str, level: int, n_levels: int) -> float:
