@@ -1,6 +1,7 @@
 """The shared policy observation and waypoint task rule (s3d_shared.observation)."""
 
 import numpy as np
+
 from s3d_shared import observation as O
 from s3d_shared.go1 import constants as C
 from s3d_shared.maps import MapCanvas

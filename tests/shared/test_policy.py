@@ -3,9 +3,10 @@
 import numpy as np
 import pytest
 import torch
+from tensordict import TensorDict
+
 from s3d_shared.observation import OBS_DIM, OBS_VERSION
 from s3d_shared.policy import MLPPolicy, Policy, ZeroPolicy
-from tensordict import TensorDict
 
 
 def _random_policy(rng, clip=None):

@@ -126,7 +126,8 @@ class CurriculumTerrain:
             y0 = rng.uniform(-0.3, 0.3)
             if kind == "flat":
                 approach = rng.random() < self.cfg.approach_prob
-                s, y, w, h = _flat_task(p, rng, self.cfg.flat_segment_m, self.cfg.approach_radius_m if approach else 0.0)
+                r_app = self.cfg.approach_radius_m if approach else 0.0
+                s, y, w, h = _flat_task(p, rng, self.cfg.flat_segment_m, r_app)
                 start[i], yaw[i], wps[i], count[i], headings[i] = s, y, w, MAX_WAYPOINTS, h
                 continue
             sx = rng.uniform(0.8, 1.2)
