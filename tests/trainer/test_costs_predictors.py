@@ -9,6 +9,7 @@ import pytest
 from s3d_shared.costs.base import edge_features
 from s3d_shared.costs.predicted import OUTPUTS, PredictedCostModel
 from s3d_shared.patch import COLS, ROWS
+from s3d_trainer.costs import predictors
 from s3d_trainer.costs.predictors import roc_auc, split_by_layout, train_predictors
 
 
@@ -83,11 +84,14 @@ def test_artifacts_round_trip_and_keep_the_lower_bound(trained):
     assert json.loads((out / "predictors.json").read_text())["outputs"]["energy_j"]["metrics"]
     for f in ("pred_vs_truth_energy_j.png", "pred_vs_truth_time_s.png", "success_confusion_roc.png"):
         assert (out / f).is_file()
-    # the lower bound is below every measured cost per metre and never above the analytical one
+    # the bound sits at the LB_QUANTILE quantile of the measured cost per metre, never above the analytical one
     d = data["features"][:, 0]
     ok = data["success_rate"] >= 0.5
-    assert model.lb_energy_per_m <= np.min(data["energy_j"][ok] / d[ok]) and model.lb_energy_per_m <= 50.0
-    assert model.lb_time_per_m <= np.min(data["time_s"][ok] / d[ok]) and model.lb_time_per_m <= 0.7
+    for k, lb, cap in (("energy_j", model.lb_energy_per_m, 50.0), ("time_s", model.lb_time_per_m, 0.7)):
+        ratio = data[k][ok] / d[ok]
+        assert lb <= cap + 1e-12
+        assert np.mean(ratio < lb) <= predictors.LB_QUANTILE + 0.01
+        assert cfg["outputs"][k]["metrics"]["below_bound_fraction"] == pytest.approx(np.mean(ratio < lb), abs=0.01)
     assert model.lb_energy_per_m > 0 and model.lb_time_per_m > 0
     rng = np.random.default_rng(5)
     n = 3000

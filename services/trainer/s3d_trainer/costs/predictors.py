@@ -3,9 +3,12 @@
 Data (``collect.load_dataset``): samples whose edge was started by at least ``min_attempts`` robots.
 
 - energy_j, time_s: regressors on samples with success rate ≥ 0.5 (thesis 4.0.2). The planner's form is
-  ``y = lb_per_m·Δd + scale·softplus(raw)``: ``lb_per_m`` is a TRUE lower bound of the data per metre
-  (``LB_MARGIN`` × min(y/Δd) over every sample used, and never above the analytical model's per-metre coefficient),
-  so the planner's heuristic stays admissible; ``scale`` = std of the residual ``y − lb·Δd`` on the training split
+  ``y = lb_per_m·Δd + scale·softplus(raw)``, so ``lb_per_m·Δd`` is a lower bound of every prediction by
+  construction and the planner's heuristic is admissible for the model whatever ``lb_per_m`` is. Its value trades
+  the heuristic's strength (search effort) against fit: ``LB_MARGIN`` × the ``LB_QUANTILE`` quantile of y/Δd over
+  the samples used (never above the analytical model's per-metre coefficient). The fastest ``LB_QUANTILE`` of runs
+  per metre (a few racing outliers) are then predicted at the bound, i.e. slightly high; the metrics report that
+  fraction as ``below_bound_fraction``. ``scale`` = std of the residual ``y − lb·Δd`` on the training split
   (z-normalisation), and the loss is the squared error of ``softplus(raw)`` against the residual / scale, each
   sample weighted by its number of successful robots (its mean's variance ∝ 1/n).
 - success_p: a binary classifier of success rate ≥ 0.5, class-balanced (per-class weights N / (2·n_class)).
@@ -33,7 +36,9 @@ from s3d_shared.capability import CapabilitySpec, load_capability
 from s3d_shared.costs.predicted import CostNet, PredictedCostModel, default_config
 from s3d_shared.traversal import SegmentFeatures, traversable
 
-LB_MARGIN = 0.9
+LB_MARGIN = 1.0
+#: quantile of y/Δd the per-metre bound sits at (0 = the minimum: no sample below the bound)
+LB_QUANTILE = 0.02
 SUCCESS_THRESHOLD = 0.5
 MIN_REGRESSION_SAMPLES = 20
 
@@ -240,14 +245,15 @@ def train_predictors(data: dict[str, np.ndarray], out_dir: Path, minutes: float 
             log(f"{k}: not enough samples ({int(tr.sum())}), left untrained")
             continue
         ratio_min = float(np.min(y[use] / d[use]))
-        lb = LB_MARGIN * ratio_min
+        ratio_q = float(np.quantile(y[use] / d[use], LB_QUANTILE))
+        lb = LB_MARGIN * ratio_q
         if analytical_lb and k in analytical_lb:
             lb = min(lb, float(analytical_lb[k]))
         resid = y - lb * d
         scale = float(max(np.std(resid[tr]), 1e-6))
         z = resid / scale
         log(f"{k}: {int(tr.sum())} train / {int(va.sum())} val / {int(te.sum())} test, lb {lb:.4g}/m "
-            f"(min ratio {ratio_min:.4g}), scale {scale:.4g}")
+            f"(min ratio {ratio_min:.4g}, q{LB_QUANTILE:g} {ratio_q:.4g}), scale {scale:.4g}")
         # a mean over n successful robots has variance ∝ 1/n: weight samples by n_success (weighted least squares)
         w1 = np.maximum(data["n_success"].astype(np.float64), 1.0) if "n_success" in data else np.ones(len(y))
         task_tr = _Task("regression", patches[tr], feats[tr], z[tr], w1[tr])
@@ -256,7 +262,8 @@ def train_predictors(data: dict[str, np.ndarray], out_dir: Path, minutes: float 
                               patience=patience, init_bias=_softplus_inv(float(np.mean(z[tr]))), log=log)
         nets[k] = net
         out.update(lb_per_m=lb, scale=scale)
-        out["training"] = {**hist, "min_ratio_per_m": ratio_min, "lb_margin": LB_MARGIN,
+        out["training"] = {**hist, "min_ratio_per_m": ratio_min, "lb_quantile": LB_QUANTILE,
+                           "quantile_ratio_per_m": ratio_q, "lb_margin": LB_MARGIN,
                            "analytical_lb_per_m": (analytical_lb or {}).get(k)}
         with torch.no_grad():
             raw = net(torch.from_numpy(patches[use]), torch.from_numpy(feats[use])).numpy().astype(np.float64)
@@ -264,7 +271,8 @@ def train_predictors(data: dict[str, np.ndarray], out_dir: Path, minutes: float 
         preds[k] = {"y": y[use], "p": pred, "split": split[use]}
         out["metrics"] = {s: regression_metrics(y[use][split[use] == s], pred[split[use] == s])
                           for s in ("train", "val", "test")}
-        out["metrics"]["lower_bound_violations"] = int(np.sum(pred < lb * d[use] - 1e-9))
+        out["metrics"]["lower_bound_violations"] = int(np.sum(pred < lb * d[use] - 1e-9))  # of the model: 0
+        out["metrics"]["below_bound_fraction"] = float(np.mean(y[use] < lb * d[use]))  # of the data
         log(f"{k}: test {out['metrics']['test']}")
     # success classifier
     use = att & np.isfinite(rate)
