@@ -1,0 +1,110 @@
+"""Ground-truth check of plans (thesis 4.2.2): plan the built-in maps, execute the plans in the sim, compare.
+
+    .venv/bin/python bench/execute_plans.py [--maps min_energy] [--trials 20] [--model predicted|analytical]
+                                            [--out bench/results/execution.md] [--json-dir out/execution]
+
+Per map: S3D (the chosen cost model, w = 1, the map's objective) and the obstacle-avoidance baseline (same model,
+w = 1), both with 1000 samples (1400 on ``long_horizon``), seed 0. Each plan runs ``--trials`` times with the
+committed policy in ``s3d_shared.executor`` (trial 0 on the start, the others up to 0.5 m off it, each first
+aligning at the start; ±5° heading rule at every waypoint). Reported: success n/K with the failures by kind and
+edge, and the predicted vs measured energy (J, Σ|τ·ω|Δt) and time (s) over the successful trials.
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import argparse
+import collections
+import datetime as dt
+import json
+import time
+from pathlib import Path
+
+import torch
+
+from s3d_planner.core.planner import PlanError, PlanQuery, plan
+from s3d_shared.capability import load_capability
+from s3d_shared.costs.analytical import AnalyticalCostModel
+from s3d_shared.costs.predicted import PredictedCostModel
+from s3d_shared.executor import ExecConfig, execute_plan
+from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
+from s3d_shared.policy import load_policy
+
+OBJECTIVE = {"min_energy": ("energy", 1000), "min_time": ("time", 1000), "long_horizon": ("time", 1400)}
+
+
+def failures(res) -> str:
+    """'3 timeout@e1, 1 fell@approach' style summary of the failed trials."""
+    c = collections.Counter()
+    for tr in res.trials:
+        if not tr.success:
+            where = "approach" if tr.failed_edge == -1 else f"e{tr.failed_edge}"
+            c[f"{tr.status}@{where}"] += 1
+    return ", ".join(f"{n} {k}" for k, n in c.most_common()) or "-"
+
+
+def fmt(v: float | None, spec: str) -> str:
+    return "-" if v is None else format(v, spec)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description="plan the built-in maps and execute the plans in the sim")
+    ap.add_argument("--maps", nargs="+", default=["min_energy"], choices=list(OBJECTIVE))
+    ap.add_argument("--trials", type=int, default=20)
+    ap.add_argument("--model", choices=["predicted", "analytical"], default="predicted")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=None, help="also write the table to this markdown file")
+    ap.add_argument("--json-dir", type=Path, default=Path("out/execution"), help="plans and full results")
+    a = ap.parse_args(argv)
+    torch.set_num_threads(1)
+    cap = load_capability()
+    maps = builtin_maps(cap)
+    model = PredictedCostModel.load() if a.model == "predicted" else AnalyticalCostModel.load(cap=cap)
+    policy = load_policy()
+    a.json_dir.mkdir(parents=True, exist_ok=True)
+    rows = ["| map | planner | waypoints | success | failures | energy J pred / meas | time s pred / meas |",
+            "|---|---|---|---|---|---|---|"]
+    t_start = time.perf_counter()
+    for name in a.maps:
+        objective, samples = OBJECTIVE[name]
+        start, goal = BUILTIN_TASKS[name]
+        for planner in ("s3d", "obstacle_avoidance"):
+            q = PlanQuery(start=start, goal=goal, objective=objective, planner=planner, samples=samples,
+                          seed=a.seed, time_budget_s=120.0)
+            try:
+                r = plan(maps[name], cap, model, q)
+            except PlanError as exc:
+                rows.append(f"| {name} | {planner} | - | no plan: {exc.code} | - | - | - |")
+                continue
+            t = r.totals
+            res = execute_plan(maps[name], r.waypoints, policy, ExecConfig(trials=a.trials, seed=a.seed))
+            stem = f"{name}.{planner}"
+            (a.json_dir / f"{stem}.plan.json").write_text(json.dumps(
+                {"map_id": name, "planner": planner, "model": a.model, "totals": t,
+                 "waypoints": [{"x": x, "y": y, "heading": h} for x, y, h in r.waypoints]}, indent=1))
+            (a.json_dir / f"{stem}.exec.json").write_text(json.dumps(res.to_dict(), indent=1, default=float))
+            e_meas = f"{fmt(res.energy_j_mean, '.0f')} ± {fmt(res.energy_j_std, '.0f')}"
+            t_meas = f"{fmt(res.time_s_mean, '.1f')} ± {fmt(res.time_s_std, '.1f')}"
+            rows.append(f"| {name} | {planner} | {len(r.waypoints)} | {res.n_success}/{res.n_trials} | "
+                        f"{failures(res)} | {t['energy_j']:.0f} / {e_meas} | {t['time_s']:.1f} / {t_meas} |")
+            print(rows[-1], flush=True)
+    pol = json.loads((Path(os.environ.get("S3D_MODELS_DIR", "models")) / "policy" / "card.json").read_text())
+    head = [f"# Plans executed in the sim ({dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC)", "",
+            f"`python bench/execute_plans.py --maps {' '.join(a.maps)} --trials {a.trials} --model {a.model}`; "
+            f"policy stage {pol.get('latest_stage')}, cost model {a.model} "
+            f"({'provisional' if model.info().get('provisional') else 'trained'}), capability "
+            f"{'provisional' if cap.provisional else 'measured'}; {time.perf_counter() - t_start:.0f} s.", ""]
+    text = "\n".join(head + rows) + "\n"
+    print(text)
+    if a.out:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(text)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
