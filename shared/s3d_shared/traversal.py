@@ -9,8 +9,12 @@ and the two footprint edge lines. From the height profile we read, per directed 
 - ``climb_down_m`` = max(0, z_start − z_end)          (stepping down)
 - ``hurdle_m``     = max(0, max(footprint max) − max(z_start, z_end))   (something to cross and come down from)
 - ``gap_m``        = longest run along the line lower than min(z_start, z_end) − gap_depth (a pit to jump)
-- ``deviation_m``  = max |footprint height − z_start| (how far from flat; the obstacle-avoidance baseline's test)
+- ``deviation_m``  = max |height − z_start| over the footprint widened by ``CLEARANCE_M`` (how far from flat;
+  the obstacle-avoidance baseline's test, so it keeps that margin from every obstacle)
 - ``deviation_end_m`` = the same from z_end            (for ``reversed``)
+- ``clear_rise_m`` = max(0, max(widened footprint) − max(z_start, z_end)): terrain the robot passes within
+  ``CLEARANCE_M`` of its width; above anything it can climb or cross (a wall), the segment is not traversable
+  (the policy tracks a line to about ±0.1 m: a segment that grazes a wall corner makes the trunk hit it)
 
 ``z_start``/``z_end`` are the heights under the endpoints.
 """
@@ -25,6 +29,8 @@ from s3d_shared.capability import CapabilitySpec
 from s3d_shared.terrain import TerrainMap
 
 HALF_WIDTH_M = 0.15
+#: Margin (m) either side of the footprint kept from walls (and, for the baseline, from every obstacle).
+CLEARANCE_M = 0.1
 #: Number of obstacle features and their order in ``SegmentFeatures.as_array``.
 OBSTACLE_FEATURES = ("climb_up_m", "climb_down_m", "gap_m", "hurdle_m")
 
@@ -39,6 +45,7 @@ class SegmentFeatures:
     hurdle_m: np.ndarray
     deviation_m: np.ndarray
     deviation_end_m: np.ndarray
+    clear_rise_m: np.ndarray | None = None  # None: not measured (treated as 0)
 
     def as_array(self) -> np.ndarray:
         """(N, 4) in ``OBSTACLE_FEATURES`` order."""
@@ -47,7 +54,7 @@ class SegmentFeatures:
     def reversed(self) -> SegmentFeatures:
         """The same segments walked end → start (deviation is then measured from the other end)."""
         return SegmentFeatures(self.climb_down_m, self.climb_up_m, self.gap_m, self.hurdle_m,
-                               self.deviation_end_m, self.deviation_m)
+                               self.deviation_end_m, self.deviation_m, self.clear_rise_m)
 
 
 def step_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
@@ -85,16 +92,18 @@ def dilate(mask: np.ndarray, radius_cells: int) -> np.ndarray:
 COARSE_CELLS = 2
 
 
-def footprint_radius_cells(res: float) -> int:
-    """Disc radius (cells) of the footprint extrema: covers ±HALF_WIDTH_M between samples COARSE_CELLS apart."""
-    return int(np.ceil(np.hypot(HALF_WIDTH_M, 0.5 * COARSE_CELLS * res) / res - 1e-9))
+def footprint_radius_cells(res: float, half_width_m: float = HALF_WIDTH_M) -> int:
+    """Disc radius (cells) of the footprint extrema: covers ±half_width_m between samples COARSE_CELLS apart."""
+    return int(np.ceil(np.hypot(half_width_m, 0.5 * COARSE_CELLS * res) / res - 1e-9))
 
 
-def footprint_extrema(terrain: TerrainMap) -> tuple[np.ndarray, np.ndarray]:
-    """Flat arrays over ``terrain.padded()``: max and min height within ``footprint_radius_cells`` (cached)."""
-    if "fp_max" not in terrain.cache:
+def footprint_extrema(terrain: TerrainMap, widened: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Flat arrays over ``terrain.padded()``: max and min height within ``footprint_radius_cells`` (cached);
+    ``widened``: of the footprint plus ``CLEARANCE_M``."""
+    kmax, kmin = ("fpw_max", "fpw_min") if widened else ("fp_max", "fp_min")
+    if kmax not in terrain.cache:
         h = terrain.heights
-        r = footprint_radius_cells(terrain.resolution)
+        r = footprint_radius_cells(terrain.resolution, HALF_WIDTH_M + (CLEARANCE_M if widened else 0.0))
         rows, cols = h.shape
         pad = np.pad(h, r, mode="edge")
         hi = np.full_like(h, -np.inf)
@@ -105,9 +114,9 @@ def footprint_extrema(terrain: TerrainMap) -> tuple[np.ndarray, np.ndarray]:
                     win = pad[r + dr:r + dr + rows, r + dc:r + dc + cols]
                     hi = np.maximum(hi, win)
                     lo = np.minimum(lo, win)
-        terrain.cache["fp_max"] = np.pad(hi, 1, mode="constant", constant_values=np.nan).ravel()
-        terrain.cache["fp_min"] = np.pad(lo, 1, mode="constant", constant_values=np.nan).ravel()
-    return terrain.cache["fp_max"], terrain.cache["fp_min"]
+        terrain.cache[kmax] = np.pad(hi, 1, mode="constant", constant_values=np.nan).ravel()
+        terrain.cache[kmin] = np.pad(lo, 1, mode="constant", constant_values=np.nan).ravel()
+    return terrain.cache[kmax], terrain.cache[kmin]
 
 
 def _samples(a0: np.ndarray, b0: np.ndarray, dx: np.ndarray, dy: np.ndarray, m: int) -> tuple[np.ndarray, ...]:
@@ -126,10 +135,11 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
     """
     x0, y0, x1, y1 = (np.asarray(a, dtype=np.float64) for a in (x0, y0, x1, y1))
     n = x0.shape[0]
-    outs = [np.zeros(n, np.float32) for _ in range(6)]
+    outs = [np.zeros(n, np.float32) for _ in range(7)]
     res = terrain.resolution
     flat_h = terrain.padded().ravel()
     fp_max, fp_min = footprint_extrema(terrain)
+    fpw_max, fpw_min = footprint_extrema(terrain, widened=True)
     length_all = np.hypot(x1 - x0, y1 - y0)
     order = np.argsort(length_all, kind="stable")
     z_start_all = terrain.height_at(x0, y0)
@@ -151,9 +161,14 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
         hmin = fp_min[idx]
         hmax = np.where(np.isnan(hmax), zs, hmax)  # off the map reads as the start's ground
         hmin = np.where(np.isnan(hmin), zs, hmin)
+        wmax = fpw_max[idx]
+        wmin = fpw_min[idx]
+        wmax = np.where(np.isnan(wmax), zs, wmax)
+        wmin = np.where(np.isnan(wmin), zs, wmin)
         outs[3][sel] = np.maximum(0.0, hmax.max(axis=1) - np.maximum(z_start, z_end))
-        outs[4][sel] = np.maximum(hmax - zs, zs - hmin).max(axis=1)
-        outs[5][sel] = np.maximum(hmax - ze, ze - hmin).max(axis=1)
+        outs[4][sel] = np.maximum(wmax - zs, zs - wmin).max(axis=1)
+        outs[5][sel] = np.maximum(wmax - ze, ze - wmin).max(axis=1)
+        outs[6][sel] = np.maximum(0.0, wmax.max(axis=1) - np.maximum(z_start, z_end))
         outs[0][sel] = np.maximum(0.0, z_end - z_start)
         outs[1][sel] = np.maximum(0.0, z_start - z_end)
         pit = (hmin < zlo).any(axis=1)
@@ -187,6 +202,8 @@ def traversable(f: SegmentFeatures, cap: CapabilitySpec, baseline: bool = False)
     """(N,) bool: the skill-aware test against ``cap``, or (``baseline``) flat ground only within the step tolerance."""
     skilled = ((f.climb_up_m <= cap.max_climb_up_m) & (f.climb_down_m <= cap.max_climb_down_m)
             & (f.gap_m <= cap.max_gap_m) & (f.hurdle_m <= cap.max_hurdle_m))
+    if f.clear_rise_m is not None:  # no wall within the clearance margin
+        skilled &= f.clear_rise_m <= max(cap.max_climb_up_m, cap.max_hurdle_m)
     if baseline:  # the conjunction makes the baseline's roadmap a subgraph of the skilled one by construction
         return skilled & (f.deviation_m <= cap.step_tolerance_m)
     return skilled

@@ -105,3 +105,26 @@ def test_traversable_and_baseline_subset():
     p = rng.uniform(0.1, 5.9, (2000, 4))
     f = segment_features(m, p[:, 0], p[:, 1], p[:, 2], p[:, 3], 0.15)
     assert np.all(traversable(f, cap, baseline=True) <= traversable(f, cap))
+
+
+def test_segments_keep_the_clearance_from_walls_but_not_from_climbable_blocks():
+    from s3d_shared.traversal import CLEARANCE_M
+
+    wall = MapCanvas(6, 4).rect(3.0, 3.2, 2.0, 4.0, 1.0).build("wall")  # wall end (corner) at y = 2.0
+    cap = PROVISIONAL
+
+    def ok(m, a, b, baseline=False):
+        f = segment_features(m, np.array([a[0]]), np.array([a[1]]), np.array([b[0]]), np.array([b[1]]), 0.15)
+        return bool(traversable(f, cap, baseline=baseline)[0])
+
+    gap_m = 0.22  # the footprint (radius 4 cells of 0.05 m) misses the corner, the margin does not
+    assert HALF_WIDTH_M < gap_m < HALF_WIDTH_M + CLEARANCE_M
+    assert features(wall, (2.0, 2.0 - gap_m), (4.0, 2.0 - gap_m))["hurdle_m"] == 0.0
+    assert not ok(wall, (2.0, 2.0 - gap_m), (4.0, 2.0 - gap_m))
+    clear = 0.4
+    assert ok(wall, (2.0, 2.0 - clear), (4.0, 2.0 - clear))
+    assert ok(wall, (2.0, 2.0 - clear), (4.0, 2.0 - clear), baseline=True)
+    # beside a block it can climb, the skilled planner passes at the same distance; the baseline keeps clear
+    blk = MapCanvas(6, 4).rect(3.0, 3.2, 2.0, 4.0, 0.5 * cap.max_climb_up_m).build("blk")
+    assert ok(blk, (2.0, 2.0 - gap_m), (4.0, 2.0 - gap_m))
+    assert not ok(blk, (2.0, 2.0 - gap_m), (4.0, 2.0 - gap_m), baseline=True)

@@ -22,6 +22,7 @@ def warm(terrain: TerrainMap, cap: CapabilitySpec) -> TerrainMap:
     occupancy(terrain, cap)
     free_mask(terrain, cap)
     footprint_extrema(terrain)
+    footprint_extrema(terrain, widened=True)
     return terrain
 
 
