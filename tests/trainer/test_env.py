@@ -106,3 +106,17 @@ def test_easy_replay_episodes_do_not_move_the_curriculum(make_env_cfg):
         assert np.all(env.level[:4] == 0) and np.all(env.level[4:] == 1)
     finally:
         env.close()
+
+
+def test_wall_tasks_round_the_open_end_on_free_ground():
+    ct = build_curriculum(TerrainConfig(columns=("wall",), n_levels=4, distractors=True, seed=3))
+    rng = np.random.default_rng(2)
+    n = 64
+    lv = np.arange(n) % 4
+    start, yaw, wps, count, _ = ct.sample_tasks(lv, np.zeros(n, int), rng)
+    assert np.all(count == 3)
+    path = np.concatenate([start[:, None], wps], axis=1)  # (n, 4, 2)
+    t = np.linspace(0.0, 1.0, 50)[None, None, :, None]
+    pts = path[:, :-1, None] + (path[:, 1:, None] - path[:, :-1, None]) * t  # (n, 3, 50, 2)
+    z = ct.terrain.height_at(pts[..., 0].ravel(), pts[..., 1].ravel())
+    assert np.all(np.abs(z) < 1e-6)  # every leg stays off the wall (and no distractor closes the opening)

@@ -9,7 +9,7 @@ each tile is ``TILE_X_M`` × ``TILE_Y_M`` m and the robot crosses it along +x. K
 - ``block``         a block of height h and length 1.2 m (up then down), a waypoint on top
 - ``gap``           a pit (1 m deep) of width w at x = 2.8 m
 - ``hurdle``        a 0.15 m thick bar of height h at x = 3.0 m
-- ``wall``          a 1 m wall across 2/3 of the tile: go around its open end (stage II)
+- ``wall``          a 1 m wall across 2/3 of the tile: round its open end by waypoints as a plan would (stage II)
 - ``block_edge`` / ``gap_edge``   half-width obstacles; the path runs along their edge (stage II)
 Tiles may carry ``distractors`` (stage III): random blocks, gaps and walls beside the task corridor.
 
@@ -142,12 +142,14 @@ class CurriculumTerrain:
             elif kind == "hurdle":
                 pts = [(4.3, yc + j[0]), (5.4, yc + j[1])]
             elif kind == "wall":
-                # wall covers y in [0, 2.1) (or mirrored [0.9, 3.0)); start and goal behind the covered part
-                ys = rng.uniform(0.5, 1.7, size=3)
+                # wall covers y in [0, 2.1) (or mirrored [0.9, 3.0)): a planner's way round its open end, start and
+                # goal behind the covered part, two waypoints in the opening ~0.45 m from the wall's end
+                ys = rng.uniform(0.5, 1.7, size=2)
+                yo = rng.uniform(2.45, 2.65, size=2)
                 if self.mirror[level[i], col[i]]:
-                    ys = TILE_Y_M - ys
+                    ys, yo = TILE_Y_M - ys, TILE_Y_M - yo
                 yc = ys[0]
-                pts = [(4.4, ys[1]), (5.5, ys[2])]
+                pts = [(rng.uniform(2.4, 2.7), yo[0]), (rng.uniform(3.5, 3.8), yo[1]), (4.8, ys[1])]
                 y0 = 0.0
             elif kind in ("block_edge", "gap_edge"):
                 # obstacle covers y < 1.5: run along its edge, the waypoints near the edge on either side
@@ -219,7 +221,7 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
             x0, y0 = c * TILE_X_M, lv * TILE_Y_M
             mirror[lv, c] = bool(rng.random() < 0.5)
             _draw_tile(can, kind, p, x0, y0, mirror[lv, c])
-            if cfg.distractors and kind != "flat":
+            if cfg.distractors and kind not in ("flat", "wall"):  # a wall tile's opening stays open
                 _draw_distractors(can, x0, y0, lv / max(nl - 1, 1), rng)
     t = can.build("curriculum", f"curriculum {nl} levels x {nc} columns: {','.join(cfg.columns)}")
     return CurriculumTerrain(cfg, t, tuple(cfg.columns), params, mirror)
