@@ -114,8 +114,8 @@ def footprint_extrema(terrain: TerrainMap, widened: bool = False) -> tuple[np.nd
                     win = pad[r + dr:r + dr + rows, r + dc:r + dc + cols]
                     hi = np.maximum(hi, win)
                     lo = np.minimum(lo, win)
-        terrain.cache[kmax] = np.pad(hi, 1, mode="constant", constant_values=np.nan).ravel()
-        terrain.cache[kmin] = np.pad(lo, 1, mode="constant", constant_values=np.nan).ravel()
+        terrain.cache[kmax] = np.pad(hi, 1, mode="edge").ravel()  # the border repeats the edge cells
+        terrain.cache[kmin] = np.pad(lo, 1, mode="edge").ravel()
     return terrain.cache[kmax], terrain.cache[kmin]
 
 
@@ -153,22 +153,19 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
         z_start = z_start_all[sel]
         z_end = z_end_all[sel]
         zs = z_start[:, None]
-        ze = z_end[:, None]
         zlo = (np.minimum(z_start, z_end) - gap_depth_m)[:, None]
         mc = max(2, int(np.ceil(length.max() / (COARSE_CELLS * res))) + 1)
+        # centre-line samples between in-map endpoints lie in the map (the border repeats edge cells anyway)
         idx = terrain.lookup_index(*_samples(a0, b0, dx, dy, mc))
-        hmax = fp_max[idx]
         hmin = fp_min[idx]
-        hmax = np.where(np.isnan(hmax), zs, hmax)  # off the map reads as the start's ground
-        hmin = np.where(np.isnan(hmin), zs, hmin)
-        wmax = fpw_max[idx]
-        wmin = fpw_min[idx]
-        wmax = np.where(np.isnan(wmax), zs, wmax)
-        wmin = np.where(np.isnan(wmin), zs, wmin)
-        outs[3][sel] = np.maximum(0.0, hmax.max(axis=1) - np.maximum(z_start, z_end))
-        outs[4][sel] = np.maximum(wmax - zs, zs - wmin).max(axis=1)
-        outs[5][sel] = np.maximum(wmax - ze, ze - wmin).max(axis=1)
-        outs[6][sel] = np.maximum(0.0, wmax.max(axis=1) - np.maximum(z_start, z_end))
+        top = fp_max[idx].max(axis=1)
+        wtop = fpw_max[idx].max(axis=1)
+        wlow = fpw_min[idx].min(axis=1)
+        zmax = np.maximum(z_start, z_end)
+        outs[3][sel] = np.maximum(0.0, top - zmax)
+        outs[4][sel] = np.maximum(wtop - z_start, z_start - wlow)
+        outs[5][sel] = np.maximum(wtop - z_end, z_end - wlow)
+        outs[6][sel] = np.maximum(0.0, wtop - zmax)
         outs[0][sel] = np.maximum(0.0, z_end - z_start)
         outs[1][sel] = np.maximum(0.0, z_start - z_end)
         pit = (hmin < zlo).any(axis=1)
