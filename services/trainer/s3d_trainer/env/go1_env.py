@@ -335,6 +335,7 @@ class Go1WaypointEnv:
             finished=finished, fell=fell | left, foot_contact=foot_contact, foot_force=foot_force,
             body_contact=body_contact, foot_first_contact=first_contact, foot_air_time=air_time_at_contact,
             edge_tile=self.curriculum.edge_column[self.col],
+            time_left_s=(self.max_episode_length - self.episode_len - 1) * self.dt,
         )
         reward, parts = cfg.rewards.compute(ctx)
         reward = np.nan_to_num(reward, nan=0.0, posinf=0.0, neginf=0.0)

@@ -1,0 +1,39 @@
+"""Reward design: the stage-IV loitering exploit stays closed (finishing beats parking near the goal)."""
+
+import numpy as np
+
+from s3d_shared.go1 import constants as C
+from s3d_trainer.rewards import RewardConfig, RewardContext
+from s3d_trainer.stages import stage_config
+
+
+def _ctx(n: int, near: bool, yaw_err: float, reached: bool, finished: bool, time_left: float) -> RewardContext:
+    z3, z12 = np.zeros((n, 3)), np.zeros((n, 12))
+    return RewardContext(
+        dt=C.CONTROL_DT, lin_vel_b=z3, ang_vel_b=z3, gravity_b=np.tile([0.0, 0.0, -1.0], (n, 1)),
+        joint_pos=np.tile(C.Q_STAND, (n, 1)), joint_vel=z12, joint_vel_prev=z12, joint_pos_default=C.Q_STAND,
+        joint_lower=C.JOINT_LOWER, joint_upper=C.JOINT_UPPER, action=z12, last_action=z12, torque=z12,
+        power_w=np.zeros(n), goal_dir_w=np.tile([1.0, 0.0], (n, 1)), goal_dist=np.full(n, 0.1), vel_w=z3,
+        yaw_err_goal=np.full(n, yaw_err), yaw_err_target=np.full(n, yaw_err), near_goal=np.full(n, near),
+        reached=np.full(n, reached), finished=np.full(n, finished), fell=np.zeros(n, bool),
+        foot_contact=np.ones((n, 4), bool), foot_force=np.zeros((n, 4, 3)), body_contact=np.zeros((n, 5), bool),
+        foot_first_contact=np.zeros((n, 4), bool), foot_air_time=np.zeros((n, 4)), edge_tile=np.zeros(n, bool),
+        time_left_s=np.full(n, time_left),
+    )
+
+
+def test_finishing_now_beats_parking_in_the_reach_radius_until_the_time_limit():
+    rc: RewardConfig = stage_config(4, 4).env.rewards
+    time_left = 8.0
+    park, _ = rc.compute(_ctx(1, near=True, yaw_err=np.deg2rad(6.0), reached=False, finished=False,
+                              time_left=time_left))
+    parked_total = float(park[0]) * time_left / C.CONTROL_DT  # standing 6° off the heading until the time-out
+    finish, parts = rc.compute(_ctx(1, near=True, yaw_err=0.0, reached=True, finished=True, time_left=time_left))
+    assert parts["finish"][0] == stage_config(4, 4).env.rewards.weights["finish"] * time_left
+    assert float(finish[0]) > parked_total
+
+
+def test_sitting_in_the_radius_earns_no_goal_velocity_reward():
+    rc = RewardConfig(weights={"tracking_goal_vel": 1.0})
+    _, parts = rc.compute(_ctx(2, near=True, yaw_err=0.0, reached=False, finished=False, time_left=5.0))
+    assert np.all(parts["tracking_goal_vel"] == 0.0)
