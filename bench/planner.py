@@ -427,8 +427,9 @@ def main(argv: list[str] | None = None) -> int:
     spread, step = heading_sensitivity(terrain, cap, model)
     q_rows.append(f"Patch sensitivity of this predictor (energy of a 1 m straight step at 200 random free points): "
                   f"median spread over headings {100 * spread:.2f} % of its mean, median largest change across "
-                  f"half a bin (π/32) {100 * step:.3f} %. A small spread means the comparison cannot show much: "
-                  "rerun it once the trained predictor is in models/.")
+                  f"half a bin (π/32) {100 * step:.3f} %. A small spread means the comparison cannot show much"
+                  + (": rerun it once the trained predictor is in models/." if model.info().get("provisional")
+                     else "."))
     print("\n".join(q_rows), flush=True)
     lines += q_rows
 
