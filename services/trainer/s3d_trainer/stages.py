@@ -23,7 +23,7 @@ BASE_WEIGHTS: dict[str, float] = {
     "tracking_yaw": 0.5,
     "heading_alignment": 0.3,
     "waypoint": 2.0,
-    "finish": 2.0,
+    "finish": 0.5,
     "termination": -3.0,
     "lin_vel_z": -0.5,
     "ang_vel_xy": -0.02,
