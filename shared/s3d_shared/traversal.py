@@ -14,7 +14,7 @@ and the two footprint edge lines. From the height profile we read, per directed 
 - ``deviation_end_m`` = the same from z_end            (for ``reversed``)
 - ``clear_rise_m`` = max(0, max(widened footprint) − max(z_start, z_end)): terrain the robot passes within
   ``CLEARANCE_M`` of its width; above anything it can climb or cross (a wall), the segment is not traversable
-  (the policy tracks a line to about ±0.1 m: a segment that grazes a wall corner makes the trunk hit it)
+  (executed baseline plans whose segment passed a wall corner 0.18 m from the centre line fell on trunk contact)
 
 ``z_start``/``z_end`` are the heights under the endpoints.
 """

@@ -186,7 +186,6 @@ def _flat_task(
         p = np.clip(start + r * np.array([np.cos(a), np.sin(a)]), lo, hi)
         pts.append(p)
         heads[0] = yaw
-        heading = yaw + rng.uniform(-turn, turn)
     while len(pts) < MAX_WAYPOINTS:
         for _try in range(8):
             seg = rng.uniform(*seg_range)
