@@ -120,3 +120,43 @@ def test_wall_tasks_round_the_open_end_on_free_ground():
     pts = path[:, :-1, None] + (path[:, 1:, None] - path[:, :-1, None]) * t  # (n, 3, 50, 2)
     z = ct.terrain.height_at(pts[..., 0].ravel(), pts[..., 1].ravel())
     assert np.all(np.abs(z) < 1e-6)  # every leg stays off the wall (and no distractor closes the opening)
+
+
+def test_flat_overshoot_tasks_start_past_waypoint_0_facing_on():
+    cfg = TerrainConfig(columns=("flat",), n_levels=2, seed=0, overshoot_prob=1.0, overshoot_m=1.2)
+    ct = build_curriculum(cfg)
+    n = 200
+    start, yaw, wps, count, headings = ct.sample_tasks(np.zeros(n, int), np.zeros(n, int), np.random.default_rng(4))
+    h0 = headings[:, 0]
+    assert np.isfinite(h0).all() and np.isnan(headings[:, 1:]).all()
+    rel = start - wps[:, 0]
+    ahead = rel[:, 0] * np.cos(h0) + rel[:, 1] * np.sin(h0)
+    clipped = np.any((start < 0.4 + 1e-9) | (start > np.array([5.6, 2.6]) - 1e-9), axis=1)  # pushed back on the tile
+    assert np.all(ahead[~clipped] > 0.25) and np.all(ahead <= 1.2 + 1e-9) and ahead.max() > 1.0
+    assert np.all(np.abs(observation.wrap_angle(yaw - h0)) <= 0.26 + 1e-9)  # still facing the way it came
+
+
+def test_plan_offsets_put_the_first_waypoint_past_the_obstacle():
+    cols = ("block_up", "gap", "hurdle")
+    ct = build_curriculum(TerrainConfig(columns=cols, n_levels=3, seed=0, plan_offset_m=(0.3, 1.2)))
+    n = 300
+    lv, col = np.arange(n) % 3, np.arange(n) % len(cols)
+    _, _, wps, _, _ = ct.sample_tasks(lv, col, np.random.default_rng(5))
+    x = wps[:, 0, 0] - ct.tile_origin(lv, col)[:, 0]
+    far_edge = np.select([col == 0, col == 1, col == 2], [3.0, 2.8 + ct.params[lv, col], 3.15])
+    past = x - far_edge
+    assert np.all(past >= 0.2 - 1e-9) and np.all(past <= 1.2 + 1e-9)
+    assert past.std() > 0.15  # spread, not a fixed spot
+
+
+def test_running_starts_spawn_with_forward_speed(make_env_cfg):
+    env = Go1WaypointEnv(make_env_cfg(16, spawn_speed_prob=1.0, spawn_speed_mps=1.5))
+    try:
+        qv = env.state[:, env._qv]
+        yaw = observation.quat_yaw(env.state[:, env._qp][:, 3:7])
+        speed = np.hypot(qv[:, 0], qv[:, 1])
+        assert np.all(speed <= 1.5 + 1e-9) and speed.max() > 0.5
+        along = qv[:, 0] * np.cos(yaw) + qv[:, 1] * np.sin(yaw)
+        np.testing.assert_allclose(along, speed, atol=1e-6)  # forward, along the spawn yaw
+    finally:
+        env.close()

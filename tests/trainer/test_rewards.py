@@ -37,3 +37,14 @@ def test_sitting_in_the_radius_earns_no_goal_velocity_reward():
     rc = RewardConfig(weights={"tracking_goal_vel": 1.0})
     _, parts = rc.compute(_ctx(2, near=True, yaw_err=0.0, reached=False, finished=False, time_left=5.0))
     assert np.all(parts["tracking_goal_vel"] == 0.0)
+
+
+def test_overspeed_penalises_only_speed_above_the_cap():
+    ctx = _ctx(3, near=False, yaw_err=0.0, reached=False, finished=False, time_left=5.0)
+    ctx.vel_w = np.array([[1.0, 0.0, 0.0], [0.0, 2.5, 0.3], [9.0, 0.0, 0.0]])
+    rc = RewardConfig(weights={"overspeed": -1.0}, only_positive=False)
+    total, parts = rc.compute(ctx)
+    np.testing.assert_allclose(parts["overspeed"] / C.CONTROL_DT, [0.0, -1.0, -9.0])  # (2.5 − 1.5)², capped at 9
+    np.testing.assert_allclose(total, parts["overspeed"])
+    assert stage_config(4, 4).env.rewards.weights["overspeed"] < 0.0
+    assert "overspeed" not in stage_config(3, 4).env.rewards.weights

@@ -22,6 +22,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--num-envs", type=int, default=1024)
     p.add_argument("--checkpoint-every-s", type=float, default=180.0)
     p.add_argument("--max-iterations", type=int, default=None)
+    p.add_argument("--max-std", type=float, default=None, help="clamp the loaded policy's action std to this")
     e = sub.add_parser("eval-policy", help="measure the committed policy in the sim executor -> capability.json")
     e.add_argument("--trials", type=int, default=200, help="trials per cell")
     e.add_argument("--policy", default=None, help="policy .npz (default models/policy/policy.npz)")
@@ -39,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
         from .train import train_stage
 
         train_stage(a.stage, a.resume, a.budget_minutes, a.num_envs, a.checkpoint_every_s,
-                    max_iterations=a.max_iterations)
+                    max_iterations=a.max_iterations, max_std=a.max_std)
     elif a.cmd == "eval-policy":
         from .evaluate import run_eval
 

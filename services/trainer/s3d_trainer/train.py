@@ -266,9 +266,11 @@ def train_stage(
     run_dir: Path | None = None,
     max_iterations: int | None = None,
     overrides: dict[str, Any] | None = None,
+    max_std: float | None = None,
 ) -> dict[str, Any]:
     """Train stage ``stage``: resume its own checkpoint with ``resume``, else start from the previous stage's
-    checkpoint (stage 1: from scratch). Returns the progress dict."""
+    checkpoint (stage 1: from scratch). ``max_std``: clamp the loaded policy's action std to at most this (restart
+    exploration that the entropy bonus inflated). Returns the progress dict."""
     sc = stage_config(stage, num_envs)
     if overrides:
         from dataclasses import replace
@@ -285,6 +287,12 @@ def train_stage(
             raise FileNotFoundError(f"stage {stage} starts from {prev}; train stage {stage - 1} first")
         tr.load_checkpoint(prev, full=False)
         tr.log(f"[stage {stage}] initialised from {prev}")
+    if max_std is not None:
+        dist = tr.runner.alg.actor.distribution
+        if hasattr(dist, "std_param"):
+            with torch.no_grad():
+                dist.std_param.clamp_(max=max_std)
+            tr.log(f"[stage {stage}] action std clamped to <= {max_std}")
     budget = sc.budget_minutes if budget_minutes is None else budget_minutes
     try:
         return tr.train(budget, checkpoint_every_s, max_iterations=max_iterations)

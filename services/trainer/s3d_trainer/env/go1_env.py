@@ -65,6 +65,10 @@ class EnvConfig:
     #: the small sizes in the data; only episodes at the curriculum level move it)
     easy_level_prob: float = 0.0
     joint_noise_rad: float = 0.1
+    #: probability of a running start: the base spawns with a forward speed U(0, ``spawn_speed_mps``) (how a robot
+    #: arrives at an obstacle after a long plan edge, not from a standstill)
+    spawn_speed_prob: float = 0.0
+    spawn_speed_mps: float = 1.5
     spawn_z_clear_m: float = 0.02
     tile_exit_margin_m: float = 0.3
     options: PhysicsOptions = DEFAULT_OPTIONS
@@ -225,7 +229,12 @@ class Go1WaypointEnv:
         q[:, 3], q[:, 6] = np.cos(yaw / 2), np.sin(yaw / 2)
         q[:, 7:19] = C.Q_STAND + self.rng.uniform(-1, 1, (idx.size, 12)) * self.cfg.joint_noise_rad
         st[:, self._qp] = q
-        st[:, self._qv] = 0.0
+        qv = np.zeros_like(st[:, self._qv])
+        if self.cfg.spawn_speed_prob > 0.0:
+            run = self.rng.random(idx.size) < self.cfg.spawn_speed_prob
+            speed = np.where(run, self.rng.uniform(0.0, self.cfg.spawn_speed_mps, idx.size), 0.0)
+            qv[:, 0], qv[:, 1] = speed * np.cos(yaw), speed * np.sin(yaw)  # free joint: world linear velocity first
+        st[:, self._qv] = qv
         st[:, 0] = 0.0
         self.state[idx] = st
         for i, a, b in zip(idx, lv, col, strict=True):

@@ -67,6 +67,13 @@ class TerrainConfig:
     #: ``approach_radius_m`` from the start in any direction, target heading = the start yaw.
     approach_prob: float = 0.0
     approach_radius_m: float = 0.5
+    #: flat tiles: probability that the robot starts 0.3–``overshoot_m`` m past waypoint 0 (facing on, its target
+    #: heading = the direction it came from): how a robot stands after overshooting a plan's waypoint.
+    overshoot_prob: float = 0.0
+    overshoot_m: float = 1.2
+    #: obstacle tiles: the first waypoint lies a random ``plan_offset_m`` past the obstacle's far edge (where a
+    #: planner's node lands), not at a fixed spot; None keeps the fixed spots of stage I.
+    plan_offset_m: tuple[float, float] | None = None
 
 
 @dataclass
@@ -125,22 +132,27 @@ class CurriculumTerrain:
             j = rng.uniform(-0.25, 0.25, size=2)
             y0 = rng.uniform(-0.3, 0.3)
             if kind == "flat":
-                approach = rng.random() < self.cfg.approach_prob
-                r_app = self.cfg.approach_radius_m if approach else 0.0
-                s, y, w, h = _flat_task(p, rng, self.cfg.flat_segment_m, r_app)
+                u = rng.random()
+                r_app = self.cfg.approach_radius_m if u < self.cfg.approach_prob else 0.0
+                over = u >= 1.0 - self.cfg.overshoot_prob and r_app == 0.0
+                s, y, w, h = _flat_task(p, rng, self.cfg.flat_segment_m, r_app,
+                                        self.cfg.overshoot_m if over else 0.0)
                 start[i], yaw[i], wps[i], count[i], headings[i] = s, y, w, MAX_WAYPOINTS, h
                 continue
             sx = rng.uniform(0.8, 1.2)
+            po = self.cfg.plan_offset_m
+            off = None if po is None else rng.uniform(*po)  # first waypoint past the far edge (m)
             if kind == "block_up":
-                pts = [(4.2, yc + j[0]), (5.4, yc + j[1])]
+                pts = [(4.2 if off is None else 3.0 + off, yc + j[0]), (5.4, yc + j[1])]
             elif kind == "block_down":
-                pts = [(3.8, yc + j[0]), (5.3, yc + j[1])]
-            elif kind == "block":
-                pts = [(3.2, yc + 0.5 * j[0]), (5.3, yc + j[1])]
+                pts = [(3.8 if off is None else 2.6 + off, yc + j[0]), (5.3, yc + j[1])]
+            elif kind == "block":  # on top (≥ 0.3 m from either edge), then past the block
+                pts = [(3.2 if off is None else rng.uniform(2.9, 3.5), yc + 0.5 * j[0]),
+                       (5.3 if off is None else 3.8 + off, yc + j[1])]
             elif kind == "gap":
-                pts = [(min(2.8 + p + 0.8, 5.0), yc + j[0]), (5.6, yc + j[1])]
+                pts = [(min(2.8 + p + (0.8 if off is None else off), 5.0), yc + j[0]), (5.6, yc + j[1])]
             elif kind == "hurdle":
-                pts = [(4.3, yc + j[0]), (5.4, yc + j[1])]
+                pts = [(4.3 if off is None else 3.15 + off, yc + j[0]), (5.4, yc + j[1])]
             elif kind == "wall":
                 # wall covers y in [0, 2.1) (or mirrored [0.9, 3.0)): a planner's way round its open end, start and
                 # goal behind the covered part, two waypoints in the opening ~0.45 m from the wall's end
@@ -169,11 +181,17 @@ class CurriculumTerrain:
 
 
 def _flat_task(
-    turn: float, rng: np.random.Generator, seg_range: tuple[float, float] = (1.0, 2.0), approach_m: float = 0.0
+    turn: float,
+    rng: np.random.Generator,
+    seg_range: tuple[float, float] = (1.0, 2.0),
+    approach_m: float = 0.0,
+    overshoot_m: float = 0.0,
 ) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
     """Local start, yaw, 3 waypoints and their explicit headings (NaN = path heading) on a flat tile; legs of
     ``seg_range`` m, turns within ±``turn`` rad. ``approach_m`` > 0: waypoint 0 lies 0.05–``approach_m`` m from the
-    start in any direction with target heading = the start yaw (how the executor aligns a robot at a plan's start)."""
+    start in any direction with target heading = the start yaw (how the executor aligns a robot at a plan's start).
+    ``overshoot_m`` > 0: the robot starts 0.3–``overshoot_m`` m past waypoint 0 (±0.2 m sideways, yaw within ±15°
+    of waypoint 0's target heading, which points the way it came): it must back up to it, then go on."""
     lo, hi = np.array([0.4, 0.4]), np.array([TILE_X_M - 0.4, TILE_Y_M - 0.4])
     start = rng.uniform([1.5, 1.0], [4.5, 2.0])
     yaw = float(rng.uniform(-np.pi, np.pi))
@@ -186,6 +204,13 @@ def _flat_task(
         p = np.clip(start + r * np.array([np.cos(a), np.sin(a)]), lo, hi)
         pts.append(p)
         heads[0] = yaw
+    elif overshoot_m > 0.0:
+        pts.append(p)  # waypoint 0 where the start was drawn; the robot moves past it
+        heads[0] = yaw
+        d, side = rng.uniform(0.3, overshoot_m), rng.uniform(-0.2, 0.2)
+        fwd, left = np.array([np.cos(yaw), np.sin(yaw)]), np.array([-np.sin(yaw), np.cos(yaw)])
+        start = np.clip(p + d * fwd + side * left, lo, hi)
+        yaw = yaw + float(rng.uniform(-0.26, 0.26))
     while len(pts) < MAX_WAYPOINTS:
         for _try in range(8):
             seg = rng.uniform(*seg_range)
