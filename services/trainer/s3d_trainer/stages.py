@@ -8,8 +8,8 @@ II  edges: half-width obstacles and walls, spawn near edges; stronger stumble pe
 III distractors: extra blocks, gaps and walls beside the task corridor.
 IV  heading control: a waypoint counts only with |yaw − target| ≤ 5° (``require_heading_prob`` = 1); and plan
     execution as the sim does it: an over-speed penalty above 1.5 m/s, first waypoints 0.3–1.2 m past the obstacle
-    (where planner nodes land), half the robots spawn running (up to 1.5 m/s), 20 % of flat tasks start past
-    waypoint 0 (an overshoot to recover from).
+    (where planner nodes land), half the robots spawn running (up to 1.5 m/s), 35 % of flat tasks start up to
+    1.5 m past waypoint 0 (an overshoot to recover from).
 """
 
 from __future__ import annotations
@@ -137,11 +137,11 @@ def _stage3(num_envs: int) -> StageConfig:
 
 def _stage4(num_envs: int) -> StageConfig:
     base = _stage3(num_envs)
-    rewards = replace(base.env.rewards, weights=dict(base.env.rewards.weights, overspeed=-1.0))
+    rewards = replace(base.env.rewards, weights=dict(base.env.rewards.weights, overspeed=-2.0))
     env = replace(
         base.env,
         terrain=replace(base.env.terrain, columns=STAGE4_COLUMNS, distractors=True, seed=4,
-                        overshoot_prob=0.2, plan_offset_m=(0.3, 1.2)),
+                        overshoot_prob=0.35, overshoot_m=1.5, plan_offset_m=(0.3, 1.2)),
         rewards=rewards,
         require_heading_prob=1.0,
         spawn_speed_prob=0.5,
