@@ -48,3 +48,13 @@ def test_overspeed_penalises_only_speed_above_the_cap():
     np.testing.assert_allclose(total, parts["overspeed"])
     assert stage_config(4, 4).env.rewards.weights["overspeed"] < 0.0
     assert "overspeed" not in stage_config(3, 4).env.rewards.weights
+
+
+def test_overspeed_is_not_hidden_by_the_positive_clip():
+    ctx = _ctx(1, near=False, yaw_err=0.0, reached=False, finished=False, time_left=5.0)
+    ctx.vel_w = np.array([[3.5, 0.0, 0.0]])
+    rc = RewardConfig(weights={"tracking_goal_vel": 2.0, "overspeed": -1.0})  # only_positive
+    total, parts = rc.compute(ctx)
+    assert parts["tracking_goal_vel"][0] > 0.0
+    np.testing.assert_allclose(total, parts["tracking_goal_vel"] + parts["overspeed"])  # below 0: not clipped away
+    assert total[0] < 0.0

@@ -137,7 +137,7 @@ def _stage3(num_envs: int) -> StageConfig:
 
 def _stage4(num_envs: int) -> StageConfig:
     base = _stage3(num_envs)
-    rewards = replace(base.env.rewards, weights=dict(base.env.rewards.weights, overspeed=-2.0))
+    rewards = replace(base.env.rewards, weights=dict(base.env.rewards.weights, overspeed=-1.0))
     env = replace(
         base.env,
         terrain=replace(base.env.terrain, columns=STAGE4_COLUMNS, distractors=True, seed=4,

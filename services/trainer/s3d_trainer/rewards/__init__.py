@@ -2,6 +2,8 @@
 
 Each module has ``compute(ctx: RewardContext, **params) -> (N,)``; modules with ``SPARSE = True`` are added as is,
 the others are multiplied by the control period dt (legged_gym convention), so a dense weight is "per second".
+Dense modules with ``UNCLIPPED = True`` are added after the ``only_positive`` clip, so that a penalty larger than
+the positive terms still has a gradient (clipped, sprinting cost at most the lost tracking reward).
 """
 
 from __future__ import annotations
@@ -83,7 +85,7 @@ class RewardConfig:
     def compute(self, ctx: RewardContext) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Total reward (N,) and each weighted term (N,) by name."""
         dense = np.zeros(ctx.lin_vel_b.shape[0])
-        sparse = np.zeros(ctx.lin_vel_b.shape[0])
+        sparse = np.zeros(ctx.lin_vel_b.shape[0])  # and unclipped dense terms
         parts: dict[str, np.ndarray] = {}
         for name, w in self.weights.items():
             if w == 0.0:
@@ -91,6 +93,9 @@ class RewardConfig:
             mod = TERMS[name]
             v = mod.compute(ctx, **self.params.get(name, {})) * w
             if getattr(mod, "SPARSE", False):
+                sparse += v
+            elif getattr(mod, "UNCLIPPED", False):
+                v = v * ctx.dt
                 sparse += v
             else:
                 v = v * ctx.dt

@@ -1,7 +1,9 @@
 """Speed above a cap, squared: keeps the robot at speeds it can stop and climb from.
 
 Without it the finish bonus made the stage-IV policy sprint at 3–4 m/s on long flat legs; in plans with 2.5 m
-run-ups it then hit 0.4 m blocks too fast to climb and overshot waypoints just past gaps by 1 m."""
+run-ups it then hit 0.4 m blocks too fast to climb and overshot waypoints just past gaps by 1 m. Added after the
+only_positive clip (``UNCLIPPED``): inside the clip, sprinting cost at most the lost tracking reward and the policy
+kept jumping gaps at 3.5 m/s with the penalty at −2/s."""
 
 from __future__ import annotations
 
@@ -9,6 +11,7 @@ import numpy as np
 
 from .context import RewardContext
 
+UNCLIPPED = True
 MAX_SPEED_MPS = 1.5
 
 
