@@ -8,7 +8,8 @@ below it pruned; 0 skips the row) and the obstacle-avoidance baseline (same mode
 (1400 on ``long_horizon``), seed 0. Each plan runs ``--trials`` times with the
 committed policy in ``s3d_shared.executor`` (trial 0 on the start, the others up to 0.5 m off it, each first
 aligning at the start; ±5° heading rule at every waypoint). Reported: success n/K with the failures by kind and
-edge, the plan's predicted success probability (product over its edges), and the predicted vs measured energy (J, Σ|τ·ω|Δt) and time (s) over the successful trials.
+edge, the plan's predicted success probability (product over its edges), and the predicted vs measured energy
+(J, Σ|τ·ω|Δt) and time (s) over the successful trials.
 """
 
 from __future__ import annotations
