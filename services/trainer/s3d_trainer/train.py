@@ -119,12 +119,17 @@ class Trainer:
             lv = obj.get("levels")
             if lv is not None and lv.numel() == self.env.num_envs:
                 self.env.core.level[:] = lv.numpy()
-        else:
-            # a new stage: keep the skills, restart exploration noise no higher than this stage's init_std
-            dist = alg.actor.distribution
-            if hasattr(dist, "std_param"):
-                with torch.no_grad():
-                    dist.std_param.clamp_(max=self.sc.init_std)
+        else:  # a new stage: keep the skills, restart exploration noise no higher than this stage's init_std
+            self.clamp_std(self.sc.init_std)
+
+    def clamp_std(self, max_std: float) -> bool:
+        """Clamp the actor's scalar action std to at most ``max_std``; False if the distribution has none."""
+        dist = self.runner.alg.actor.distribution
+        if not hasattr(dist, "std_param"):
+            return False
+        with torch.no_grad():
+            dist.std_param.clamp_(max=max_std)
+        return True
 
     # ---- export ----------------------------------------------------------------------------------------------
     def export(self) -> Path:
@@ -287,12 +292,8 @@ def train_stage(
             raise FileNotFoundError(f"stage {stage} starts from {prev}; train stage {stage - 1} first")
         tr.load_checkpoint(prev, full=False)
         tr.log(f"[stage {stage}] initialised from {prev}")
-    if max_std is not None:
-        dist = tr.runner.alg.actor.distribution
-        if hasattr(dist, "std_param"):
-            with torch.no_grad():
-                dist.std_param.clamp_(max=max_std)
-            tr.log(f"[stage {stage}] action std clamped to <= {max_std}")
+    if max_std is not None and tr.clamp_std(max_std):
+        tr.log(f"[stage {stage}] action std clamped to <= {max_std}")
     budget = sc.budget_minutes if budget_minutes is None else budget_minutes
     try:
         return tr.train(budget, checkpoint_every_s, max_iterations=max_iterations)

@@ -85,7 +85,7 @@ class RewardConfig:
     def compute(self, ctx: RewardContext) -> tuple[np.ndarray, dict[str, np.ndarray]]:
         """Total reward (N,) and each weighted term (N,) by name."""
         dense = np.zeros(ctx.lin_vel_b.shape[0])
-        sparse = np.zeros(ctx.lin_vel_b.shape[0])  # and unclipped dense terms
+        after_clip = np.zeros(ctx.lin_vel_b.shape[0])  # sparse and UNCLIPPED terms
         parts: dict[str, np.ndarray] = {}
         for name, w in self.weights.items():
             if w == 0.0:
@@ -93,17 +93,17 @@ class RewardConfig:
             mod = TERMS[name]
             v = mod.compute(ctx, **self.params.get(name, {})) * w
             if getattr(mod, "SPARSE", False):
-                sparse += v
+                after_clip += v
             elif getattr(mod, "UNCLIPPED", False):
                 v = v * ctx.dt
-                sparse += v
+                after_clip += v
             else:
                 v = v * ctx.dt
                 dense += v
             parts[name] = v
         if self.only_positive:
             dense = np.maximum(dense, 0.0)
-        return dense + sparse, parts
+        return dense + after_clip, parts
 
 
 __all__ = ["TERMS", "RewardConfig", "RewardContext"]
