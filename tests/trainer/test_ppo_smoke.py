@@ -40,7 +40,7 @@ def test_two_ppo_iterations_checkpoint_roundtrip_and_export(tiny_stage, tmp_path
         for k, v in tr2.runner.alg.actor.state_dict().items():
             assert torch.equal(v, w1[k])
         assert tr2.clamp_std(0.1)  # --max-std: restart exploration of a resumed policy
-        assert float(tr2.runner.alg.actor.distribution.std_param.max()) <= 0.1
+        assert float(tr2.runner.alg.actor.distribution.std_param.max()) <= 0.1 + 1e-6  # float32
     finally:
         tr2.close()
 
