@@ -92,13 +92,12 @@ class RewardConfig:
                 continue
             mod = TERMS[name]
             v = mod.compute(ctx, **self.params.get(name, {})) * w
-            if getattr(mod, "SPARSE", False):
-                after_clip += v
-            elif getattr(mod, "UNCLIPPED", False):
+            sparse = getattr(mod, "SPARSE", False)
+            if not sparse:
                 v = v * ctx.dt
+            if sparse or getattr(mod, "UNCLIPPED", False):
                 after_clip += v
             else:
-                v = v * ctx.dt
                 dense += v
             parts[name] = v
         if self.only_positive:
