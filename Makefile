@@ -5,15 +5,24 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 PKGS := -e shared -e services/planner -e services/sim -e services/trainer
 
-.PHONY: venv test demo serve bench lint clean gl-deps render
+.PHONY: venv lock test demo serve bench lint clean gl-deps render
 
-$(STAMP): requirements.txt shared/pyproject.toml services/planner/pyproject.toml services/sim/pyproject.toml services/trainer/pyproject.toml
+$(STAMP): requirements.lock shared/pyproject.toml services/planner/pyproject.toml services/sim/pyproject.toml services/trainer/pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
-	$(BIN)/python -m pip install -q -r requirements.txt
+	$(BIN)/python -m pip install -q -r requirements.lock
 	$(BIN)/python -m pip install -q --no-build-isolation $(PKGS)
 	@touch $(STAMP)
 
 venv: $(STAMP)
+
+## make lock: recompile requirements.lock from requirements.in (exact pins of every package, direct and transitive).
+## pip-compile sees this machine's CPU torch wheel as 2.13.0+cpu; the lock names the public 2.13.0, which it matches.
+lock:
+	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
+	$(BIN)/python -m pip install -q pip-tools==7.7.0
+	$(BIN)/pip-compile -q --allow-unsafe --strip-extras --no-emit-index-url --no-emit-find-links \
+		$(if $(UPGRADE),--upgrade) -o requirements.lock requirements.in
+	sed -i 's/^torch==\([0-9.]*\)+cpu/torch==\1/' requirements.lock
 
 ## make test: the whole test suite (unit, contract over real HTTP, integration over real zenoh + MuJoCo)
 test: venv

@@ -14,7 +14,7 @@ name: s3d-owns
 
 services:
   zenoh:
-    # Same release as the eclipse-zenoh Python package the services use (requirements.txt).
+    # Same release as the eclipse-zenoh Python package the services use (requirements.lock).
     image: eclipse/zenoh:1.10.2
     command: ["--listen", "tcp/0.0.0.0:7447", "--rest-http-port", "8000", "--no-multicast-scouting"]
     init: true

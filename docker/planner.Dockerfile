@@ -13,12 +13,12 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 
 WORKDIR /app
 
-# torch first, from the CPU wheel index (the PyPI default would pull a CUDA build); requirements.txt pins the
+# torch first, from the CPU wheel index (the PyPI default would pull a CUDA build); requirements.lock pins the
 # same version, so the next step keeps it.
 RUN pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0
 
-COPY requirements.txt /app/requirements.txt
-RUN pip install -r /app/requirements.txt
+COPY requirements.lock /app/requirements.lock
+RUN pip install -r /app/requirements.lock
 
 # Editable installs keep the sources at /app, so s3d_shared's REPO_ROOT is /app (models/, runs/ below it).
 COPY shared/ /app/shared/

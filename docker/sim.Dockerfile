@@ -18,11 +18,11 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 
 WORKDIR /app
 
-# torch first, from the CPU wheel index; requirements.txt pins the same version.
+# torch first, from the CPU wheel index; requirements.lock pins the same version.
 RUN pip install --index-url https://download.pytorch.org/whl/cpu torch==2.13.0
 
-COPY requirements.txt /app/requirements.txt
-RUN pip install -r /app/requirements.txt
+COPY requirements.lock /app/requirements.lock
+RUN pip install -r /app/requirements.lock
 
 COPY shared/ /app/shared/
 COPY services/sim/ /app/services/sim/

@@ -380,10 +380,10 @@ def test_dockerfile_pip_installs(dockerfile):
     name, df = dockerfile
     installs = pip_installs(df)
     assert installs, f"{name}: installs nothing"
-    # torch first, pinned, from the CPU index, and the same pin as requirements.txt
+    # torch first, pinned, from the CPU index, and the same pin as requirements.lock
     first, _ = installs[0]
     assert TORCH_PIN in first and first[first.index("--index-url") + 1] == CPU_INDEX
-    req = (ROOT / "requirements.txt").read_text().splitlines()
+    req = (ROOT / "requirements.lock").read_text().splitlines()
     assert TORCH_PIN in [r.split("#")[0].strip() for r in req]
     pkgs: set[str] = set()
     for args, line in installs:
