@@ -36,6 +36,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from s3d_shared.rules import HEADING_TOL_RAD, REACH_RADIUS_M
 from s3d_shared.terrain import TerrainMap
 
 # ---- layout ---------------------------------------------------------------------------------------------------
@@ -63,8 +64,7 @@ SCAN_Z_OFFSET_M = 0.3
 SCAN_CLIP_M = 1.0
 
 # ---- task rule ------------------------------------------------------------------------------------------------
-REACH_RADIUS_M = 0.25
-HEADING_TOL_RAD = float(np.deg2rad(5.0))
+# REACH_RADIUS_M and HEADING_TOL_RAD: s3d_shared.rules (the rulebook)
 
 # Scan grid in the yaw frame, flattened ix-major: (SCAN_DIM,) each.
 _GX, _GY = np.meshgrid(SCAN_X_M, SCAN_Y_M, indexing="ij")

@@ -13,25 +13,15 @@ With both corrections the signed sum equals the kinetic-energy change to ~1 % (t
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import mujoco
 import numpy as np
 
+from s3d_shared.rules import DEFAULT_FALL, FallLimits
 
-@dataclass(frozen=True)
-class FallLimits:
-    """A robot has fallen when its trunk box touches the terrain, |roll| or |pitch| exceed the limits, or its trunk
-    origin is less than ``min_height_m`` above the lowest terrain within ``ground_window_m`` of it."""
-
-    max_roll_rad: float = 1.0
-    max_pitch_rad: float = 1.0
-    min_height_m: float = 0.12
-    ground_window_m: float = 0.3
-    trunk_contact: bool = True
+__all__ = ["DEFAULT_FALL", "FallLimits", "FALL_REASONS", "fall_check", "fallen", "roll_pitch",
+           "local_min_ground", "trunk_contacts", "energy_increment", "EnergyMeter"]
 
 
-DEFAULT_FALL = FallLimits()
 
 
 def roll_pitch(quat_wxyz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -82,19 +72,31 @@ def fallen(scene, d: mujoco.MjData, limits: FallLimits = DEFAULT_FALL) -> tuple[
         ground = np.full(scene.n_robots, -np.inf)
     else:
         ground = local_min_ground(scene.terrain, q[:, 0], q[:, 1], limits.ground_window_m)
-    checks = [
-        ("trunk_contact", trunk_contacts(scene, d) if limits.trunk_contact else np.zeros(scene.n_robots, bool)),
-        ("roll", np.abs(roll) > limits.max_roll_rad),
-        ("pitch", np.abs(pitch) > limits.max_pitch_rad),
-        ("height", q[:, 2] - ground < limits.min_height_m),
-    ]
-    fell = np.zeros(scene.n_robots, dtype=bool)
-    reasons = [""] * scene.n_robots
-    for name, mask in checks:
-        for i in np.flatnonzero(mask & ~fell):
-            reasons[i] = name
-        fell |= mask
-    return fell, reasons
+    tc = trunk_contacts(scene, d) if limits.trunk_contact else np.zeros(scene.n_robots, bool)
+    fell, code = fall_check(tc, roll, pitch, q[:, 2] - ground, limits)
+    return fell, [FALL_REASONS[c] for c in code]
+
+
+#: Fall reason per code of ``fall_check`` (0 = not fallen); the first rule that holds names the fall.
+FALL_REASONS = ("", "trunk_contact", "roll", "pitch", "height")
+
+
+def fall_check(
+    trunk_contact: np.ndarray, roll: np.ndarray, pitch: np.ndarray, height_m: np.ndarray,
+    limits: FallLimits = DEFAULT_FALL,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The fall rule on arrays of N robots: trunk box touching the terrain (bool), roll and pitch (rad), trunk
+    height above the local minimum ground (m). Returns (fell (N,) bool, code (N,) int8 indexing ``FALL_REASONS``)."""
+    checks = (
+        np.asarray(trunk_contact, dtype=bool) & limits.trunk_contact,
+        np.abs(roll) > limits.max_roll_rad,
+        np.abs(pitch) > limits.max_pitch_rad,
+        np.asarray(height_m) < limits.min_height_m,
+    )
+    code = np.zeros(np.shape(roll), dtype=np.int8)
+    for k in range(len(checks), 0, -1):  # the first rule that holds wins
+        code = np.where(checks[k - 1], k, code).astype(np.int8)
+    return code > 0, code
 
 
 def energy_increment(tau: np.ndarray, omega: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
