@@ -2,9 +2,12 @@
 
 import numpy as np
 
-from s3d_planner.core.sampling import EDGE_CLEARANCE_M, sample_nodes
+from s3d_planner.core.sampling import sample_nodes
 from s3d_shared.maps import min_energy, min_time
 from s3d_shared.traversal import step_edges
+
+#: Thesis 4.0.2, as a literal: the test checks the planner against the spec, not against the rulebook.
+EDGE_CLEARANCE_M = 0.3
 
 
 def test_samples_respect_free_space_and_clearance(cap):

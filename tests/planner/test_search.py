@@ -8,10 +8,13 @@ import pytest
 from s3d_planner.core.planner import PlanError, PlanQuery, plan
 from s3d_planner.core.roadmap import build_roadmap
 from s3d_planner.core.sampling import sample_nodes
-from s3d_planner.core.search import MAX_TURN_RAD, NoPath, astar, backward_dijkstra
+from s3d_planner.core.search import NoPath, astar, backward_dijkstra
 from s3d_shared.geometry import to_local, wrap_angle
 from s3d_shared.maps import MapCanvas, min_energy, min_time
 from s3d_shared.patch import in_patch
+
+#: Thesis 3.3 (|δ| ≤ 120°), as a literal: the test checks the planner against the spec, not against the rulebook.
+MAX_TURN_RAD = np.deg2rad(120.0)
 
 
 def random_map(seed: int):

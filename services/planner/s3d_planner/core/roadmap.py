@@ -11,11 +11,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from s3d_shared.capability import CapabilitySpec
+from s3d_shared.rules import MAX_EDGE_M, MIN_EDGE_M
 from s3d_shared.terrain import TerrainMap
 from s3d_shared.traversal import segment_features, traversable
 
-MIN_EDGE_M = 0.5
-MAX_EDGE_M = 2.5
 #: Most node pairs one roadmap may check (bounds node-generation time and memory: ~1 s and ~0.5 GB here).
 MAX_CANDIDATE_PAIRS = 1_500_000
 

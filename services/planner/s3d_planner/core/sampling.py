@@ -1,8 +1,9 @@
 """PRM sampling in 2-D (thesis 3.2.3 step 1, 4.0.2): free-space rules and seeded samples.
 
 Free space for waypoints: not on a wall (higher than the spec lets the robot climb from the floor), not in a
-gap (deeper than the spec's gap depth below the floor), and at least ``EDGE_CLEARANCE_M`` from any obstacle
-edge (a height step larger than the step tolerance). The floor is the map's median height.
+gap (deeper than the spec's gap depth below the floor), and at least ``EDGE_CLEARANCE_M`` (the contract constant
+of ``s3d_shared.rules``) from any obstacle edge (a height step larger than the step tolerance). The floor is the
+map's median height.
 Extra samples are placed on both sides of the edges of traversable obstacles so that crossings exist.
 """
 
@@ -11,10 +12,10 @@ from __future__ import annotations
 import numpy as np
 
 from s3d_shared.capability import CapabilitySpec
+from s3d_shared.rules import EDGE_CLEARANCE_M
 from s3d_shared.terrain import TerrainMap
 from s3d_shared.traversal import dilate, step_edges
 
-EDGE_CLEARANCE_M = 0.3
 #: Distance from an obstacle edge at which the crossing samples are placed (m).
 CROSSING_OFFSET_M = 0.4
 

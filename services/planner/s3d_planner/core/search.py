@@ -2,10 +2,13 @@
 
 A state is a directed edge (i → j): the robot stands at j facing along i → j. The start is a virtual state at
 the start node with the requested heading. A transition (i → j) → (j → k) is allowed when the turn
-δ = wrap(ψ_jk − ψ_ij) satisfies |δ| ≤ ``MAX_TURN_RAD`` and k lies inside the local patch at j (edges already
-satisfy 0.5 m ≤ |jk| ≤ 2.5 m and traversability). f = g + w·h with h from a backward Dijkstra over the 2-D
-roadmap with per-edge cost ``lb_per_m · |e|``, a lower bound of every transition cost on that edge (the cost
-models state it), so h is consistent and w = 1 returns the optimum; w = 0 is Dijkstra.
+δ = wrap(ψ_jk − ψ_ij) satisfies |δ| ≤ ``MAX_TURN_RAD`` and k lies inside the local patch at j (``in_patch``);
+edges already satisfy 0.5 m ≤ |jk| ≤ 2.5 m and traversability. A goal state with a goal heading must face it
+within ``GOAL_HEADING_TOL_RAD``. These limits are the planner ↔ trainer contract of ``s3d_shared.rules``.
+
+f = g + w·h with h from a backward Dijkstra over the 2-D roadmap with per-edge cost ``lb_per_m · |e|``, a lower
+bound of every transition cost on that edge (the cost models state it), so h is consistent and w = 1 returns the
+optimum; w = 0 is Dijkstra.
 """
 
 from __future__ import annotations
@@ -19,9 +22,7 @@ import numpy as np
 
 from s3d_planner.core.roadmap import Roadmap
 from s3d_shared.geometry import wrap_angle
-from s3d_shared.patch import BACK_M, LENGTH_M, WIDTH_M
-
-MAX_TURN_RAD = np.deg2rad(120.0)
+from s3d_shared.rules import GOAL_HEADING_TOL_RAD, MAX_TURN_RAD, in_patch
 
 
 class SearchTimeout(Exception):
@@ -92,7 +93,7 @@ def _ranges(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarray, weight: float,
-          evaluate: Evaluator, goal_heading: float | None = None, goal_tol_rad: float = np.deg2rad(15.0),
+          evaluate: Evaluator, goal_heading: float | None = None,
           deadline: float | None = None, on_push: Callable[[np.ndarray, np.ndarray], None] | None = None,
           batch: int = 16, lb_per_m: float = 0.0) -> SearchResult:
     """Weighted A* from the virtual start state, expanding up to ``batch`` lowest-f states per step.
@@ -114,14 +115,12 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     g[start_state] = 0.0
     heap: list[tuple[float, int]] = [(weight * float(h[start]), start_state)]
     stats = SearchStats()
-    half_w = WIDTH_M / 2
     cos_max_turn = float(np.cos(MAX_TURN_RAD))
-    front = LENGTH_M - BACK_M
     heading_of_state = np.append(rm.heading, start_heading)
     node_of_state = np.append(rm.dst, start)
     goal_ok = rm.dst == goal
     if goal_heading is not None:
-        goal_ok &= np.abs(wrap_angle(rm.heading - goal_heading)) <= goal_tol_rad
+        goal_ok &= np.abs(wrap_angle(rm.heading - goal_heading)) <= GOAL_HEADING_TOL_RAD
     goal_ok = np.append(goal_ok, False)
     best, best_state = np.inf, -1
     while heap and heap[0][0] < best:
@@ -147,7 +146,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
         dx, dy, length = rm.dx[es], rm.dy[es], rm.length[es]
         fwd = dx * c + dy * sn  # successor k in the robot frame at j: forward = d cos δ, lateral = d sin δ
         lat = dy * c - dx * sn
-        ok = (fwd >= cos_max_turn * length) & (fwd >= -BACK_M) & (fwd < front) & (np.abs(lat) < half_w)
+        ok = (fwd >= cos_max_turn * length) & in_patch(fwd, lat)
         if not ok.any():
             continue
         # exact prune: cost >= lb·d, so a transition whose lower bound cannot improve g (or the incumbent) is
