@@ -15,8 +15,8 @@ from typing import Any
 
 import zenoh
 
+from s3d_planner.api.schemas import ExecutionOut, ExecutionRequest
 from s3d_shared.messages import PlanMessage, RobotEvent, Waypoint
-from s3d_shared.schemas import ExecutionOut, ExecutionRequest
 from s3d_shared.terrain import TerrainMap
 from s3d_shared.zenoh_io import ZenohSettings, alive_key, decode, events_key, open_session, plan_key, put_json
 

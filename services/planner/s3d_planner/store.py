@@ -8,10 +8,10 @@ from collections import OrderedDict
 from dataclasses import dataclass
 from typing import Any
 
+from s3d_planner.api.schemas import Goal, MapSummary, Pose2D
 from s3d_planner.core.sampling import free_mask, occupancy
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
-from s3d_shared.schemas import Goal, MapSummary, Pose2D
 from s3d_shared.terrain import TerrainMap
 from s3d_shared.traversal import footprint_extrema
 

@@ -1,4 +1,8 @@
-"""HTTP wire schemas of the planner API v1 (DESIGN.md "Planner HTTP API"). Units: m, rad, J, s."""
+"""HTTP wire schemas of the planner API v1 (DESIGN.md "Planner HTTP API"). Units: m, rad, J, s.
+
+Only the planner's HTTP API (and its stores) use these models, so they live with it; the zenoh wire schemas the
+planner shares with the sim are ``s3d_shared.messages``.
+"""
 
 from __future__ import annotations
 

@@ -7,8 +7,8 @@ from fastapi import APIRouter, Body
 
 from s3d_planner.api.deps import StateDep
 from s3d_planner.api.problems import Problem
+from s3d_planner.api.schemas import ExecutionOut, ExecutionRequest
 from s3d_planner.executions import ExecutionError
-from s3d_shared.schemas import ExecutionOut, ExecutionRequest
 
 router = APIRouter(tags=["executions"])
 

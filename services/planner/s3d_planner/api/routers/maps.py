@@ -10,7 +10,7 @@ from fastapi import APIRouter, Query, Request
 
 from s3d_planner.api.deps import StateDep
 from s3d_planner.api.problems import Problem
-from s3d_shared.schemas import MapCreated, MapDetail, MapIn, MapSummary
+from s3d_planner.api.schemas import MapCreated, MapDetail, MapIn, MapSummary
 from s3d_shared.terrain import MapError, TerrainMap
 
 router = APIRouter(prefix="/v1/maps", tags=["maps"])

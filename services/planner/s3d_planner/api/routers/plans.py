@@ -13,9 +13,9 @@ from fastapi import APIRouter
 from s3d_planner.api.deps import StateDep
 from s3d_planner.api.problems import Problem
 from s3d_planner.api.routers.maps import terrain_from
+from s3d_planner.api.schemas import PlanOut, PlanRequest
 from s3d_planner.core.planner import PlanQuery, plan
 from s3d_shared.geometry import wrap_angle
-from s3d_shared.schemas import PlanOut, PlanRequest
 
 router = APIRouter(prefix="/v1/plans", tags=["plans"])
 
