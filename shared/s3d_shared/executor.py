@@ -25,52 +25,38 @@ waypoint_reached, fell, timeout, finished. ``should_stop()`` is polled every con
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 import numpy as np
 
 from s3d_shared.go1 import constants as C
-from s3d_shared.go1.state import DEFAULT_FALL, EnergyMeter, FallLimits, fallen
-from s3d_shared.observation import (
-    HEADING_TOL_RAD,
-    REACH_RADIUS_M,
-    WaypointTask,
-    build_observation,
-    quat_yaw,
-)
+from s3d_shared.go1.state import EnergyMeter, fallen
+from s3d_shared.messages import EdgeRecord
+from s3d_shared.observation import WaypointTask, build_observation, quat_yaw
+from s3d_shared.rules import SERVICE, ExecutionRules
 from s3d_shared.scene import Scene, build_scene
 from s3d_shared.terrain import TerrainMap
 
+#: The executor's record of one edge of one trial is the wire record (one record from executor to zenoh to HTTP).
+EdgeResult = EdgeRecord
+
 
 @dataclass(frozen=True)
-class ExecConfig:
-    """How to execute a plan (units in the names)."""
+class ExecConfig(ExecutionRules):
+    """How to execute a plan: the rulebook's ``ExecutionRules`` (defaults: ``rules.SERVICE``) plus the run's
+    ``trials`` (K robots), ``seed`` (start offsets) and ``terrain_mode`` (scene). Build one from a preset with
+    ``ExecConfig.of(rules.CAPABILITY, trials=50, seed=1)``."""
 
     trials: int = 1
-    start_offset_m: float = 0.5
     seed: int = 0
-    approach: bool = True
-    require_heading: bool = True
-    reach_radius_m: float = REACH_RADIUS_M
-    heading_tol_rad: float = HEADING_TOL_RAD
-    edge_timeout_base_s: float = 5.0
-    edge_timeout_per_m_s: float = 3.0
-    settle_s: float = 0.3
-    fall: FallLimits = DEFAULT_FALL
     terrain_mode: str = "auto"
 
-
-@dataclass
-class EdgeResult:
-    """One edge of one trial. ``status``: reached | fell | timeout | cancelled | not_started."""
-
-    edge: int
-    success: bool
-    status: str
-    energy_j: float = 0.0
-    energy_signed_j: float = 0.0
-    time_s: float = 0.0
+    @classmethod
+    def of(cls, rules: ExecutionRules = SERVICE, **kw: Any) -> ExecConfig:
+        """``rules`` with run fields (and any rule overrides) from ``kw``."""
+        base = {f.name: getattr(rules, f.name) for f in fields(ExecutionRules)}
+        return cls(**{**base, **kw})
 
 
 @dataclass
@@ -129,8 +115,10 @@ class ExecutionResult:
         return self.n_success == self.n_trials
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-able dict."""
-        d = asdict(self)
+        """JSON-able dict (edge records as plain dicts)."""
+        d = asdict(self, dict_factory=lambda kv: {k: (v.model_dump() if isinstance(v, EdgeRecord) else
+                                                      [x.model_dump() if isinstance(x, EdgeRecord) else x for x in v]
+                                                      if isinstance(v, list) else v) for k, v in kv})
         d["success"] = self.success
         return d
 
@@ -191,11 +179,6 @@ def _stats(v: list[float]) -> tuple[float | None, float | None]:
     return float(np.mean(v)), float(np.std(v))
 
 
-def _action_params(policy: Any) -> tuple[float, float | None]:
-    meta = getattr(policy, "meta", {}) or {}
-    return float(meta.get("action_scale", C.ACTION_SCALE)), meta.get("action_clip")
-
-
 def start_poses(wp: np.ndarray, config: ExecConfig) -> np.ndarray:
     """(K, 3) start (x, y, yaw) of the trials: trial 0 on waypoint 0, others uniform in a disc of
     ``start_offset_m`` around it (seeded), all facing waypoint 0's heading."""
@@ -205,6 +188,135 @@ def start_poses(wp: np.ndarray, config: ExecConfig) -> np.ndarray:
     a = rng.uniform(-np.pi, np.pi, k)
     r[0] = 0.0
     return np.stack([wp[0, 0] + r * np.cos(a), wp[0, 1] + r * np.sin(a), np.full(k, wp[0, 2])], axis=1)
+
+
+class _Trials:
+    """Bookkeeping of K trials: where each is in the plan, its open segment, its closed edges and its outcome.
+
+    A trial's next target is plan waypoint ``task.index + first`` (``first`` = 0 with the approach, else 1). A
+    segment is the approach (start → waypoint 0, charged to no edge) or an edge; ``seg_*0`` hold the meter and
+    clock at its start."""
+
+    def __init__(self, wp: np.ndarray, starts: np.ndarray, config: ExecConfig, meter: EnergyMeter,
+                 on_event: Callable[[ExecEvent], None] | None) -> None:
+        k = config.trials
+        self.config, self.meter, self.on_event = config, meter, on_event
+        self.first = 0 if config.approach else 1
+        targets = wp[self.first:]
+        self.task = WaypointTask(
+            waypoints=np.repeat(targets[None, :, :2], k, axis=0),
+            count=np.full(k, len(targets)),
+            start_xy=np.repeat(wp[None, 0, :2], k, axis=0),
+            headings=np.repeat(targets[None, :, 2], k, axis=0),
+            require_heading=np.full(k, config.require_heading),
+            reach_radius_m=config.reach_radius_m,
+            heading_tol_rad=config.heading_tol_rad,
+        )
+        self.lengths = np.hypot(np.diff(wp[:, 0]), np.diff(wp[:, 1]))
+        self.approach_len = np.hypot(starts[:, 0] - wp[0, 0], starts[:, 1] - wp[0, 1])
+        self.active = np.ones(k, dtype=bool)
+        self.status = ["running"] * k
+        self.fall_reason = [""] * k
+        self.failed_edge: list[int | None] = [None] * k
+        self.edges: list[list[EdgeRecord]] = [[] for _ in range(k)]
+        self.seg_e0, self.seg_s0, self.seg_t0 = np.zeros(k), np.zeros(k), np.zeros(k)
+        self.approach_time = np.zeros(k)
+        self.in_approach = np.full(k, config.approach)
+        for i in range(k):
+            self._emit(ExecEvent("started", i, 0.0, waypoint=self.plan_index(i)))
+
+    def max_steps(self) -> int:
+        """Control steps after which every trial is out of time (each segment's timeout, summed, + 1 s)."""
+        c = self.config
+        total = (c.edge_timeout_base_s * (len(self.lengths) + 1)
+                 + c.edge_timeout_per_m_s * (self.lengths.sum() + self.approach_len.max()) + 1.0)
+        return int(np.ceil(total / C.CONTROL_DT))
+
+    def plan_index(self, i: int) -> int:
+        """Plan index of trial ``i``'s next waypoint."""
+        return int(self.task.index[i]) + self.first
+
+    def _emit(self, ev: ExecEvent) -> None:
+        if self.on_event is not None:
+            self.on_event(ev)
+
+    def _close_edge(self, i: int, edge: int, ok: bool, status: str, t: float) -> EdgeRecord:
+        m = self.meter
+        e = EdgeRecord(edge=edge, success=ok, status=status, energy_j=float(m.energy_j[i] - self.seg_e0[i]),
+                       energy_signed_j=float(m.energy_signed_j[i] - self.seg_s0[i]), time_s=float(t - self.seg_t0[i]))
+        self.edges[i].append(e)
+        return e
+
+    def advance(self, xy: np.ndarray, yaw: np.ndarray) -> np.ndarray:
+        """Move the task on for active trials at pose (K, 2), (K,); returns (K,) bool: reached a waypoint now."""
+        was = self.task.index.copy()
+        reached = self.task.update(xy, yaw) & self.active
+        self.task.index = np.where(self.active, self.task.index, was)
+        return reached
+
+    def segment_timed_out(self, i: int, t: float) -> bool:
+        """Whether trial ``i``'s open segment (the approach or an edge) has run past its timeout at sim time t."""
+        length = self.approach_len[i] if self.in_approach[i] else self.lengths[self.plan_index(i) - 1]
+        return t - self.seg_t0[i] > self.config.edge_timeout_s(length)
+
+    def reached(self, i: int, t: float) -> None:
+        """Trial ``i`` just reached its target waypoint: close the edge (not the approach), open the next."""
+        done_idx = self.plan_index(i) - 1  # plan index of the waypoint just reached
+        ev_edge = None
+        if self.in_approach[i]:
+            self.in_approach[i] = False
+            self.approach_time[i] = t
+        else:
+            ev_edge = self._close_edge(i, done_idx - 1, True, "reached", t)
+        self.seg_e0[i], self.seg_s0[i], self.seg_t0[i] = self.meter.energy_j[i], self.meter.energy_signed_j[i], t
+        self._emit(ExecEvent("waypoint_reached", i, t, waypoint=done_idx, edge=ev_edge))
+        if self.task.finished[i]:
+            self.active[i] = False
+            self.status[i] = "finished"
+            self._emit(ExecEvent("finished", i, t, totals=_totals(self.edges[i])))
+
+    def fail(self, i: int, kind: str, t: float, reason: str = "") -> None:
+        """End trial ``i`` with ``kind`` (fell | timeout | cancelled) on its open segment."""
+        self.active[i] = False
+        self.status[i], self.fall_reason[i] = kind, reason
+        self.failed_edge[i] = -1 if self.in_approach[i] else self.plan_index(i) - 1
+        ev_edge = None if self.in_approach[i] else self._close_edge(i, self.plan_index(i) - 1, False, kind, t)
+        self._emit(ExecEvent(kind, i, t, waypoint=self.plan_index(i), edge=ev_edge, reason=reason,
+                             totals=_totals(self.edges[i])))
+
+    def judge(self, reached: np.ndarray, fell: np.ndarray, why: list[str], t: float) -> None:
+        """Apply one control step's outcome to every active trial: reached beats fell, fell beats timeout."""
+        for i in np.flatnonzero(self.active).tolist():
+            if reached[i]:
+                self.reached(i, t)
+            elif fell[i]:
+                self.fail(i, "fell", t, why[i])
+            elif self.segment_timed_out(i, t):
+                self.fail(i, "timeout", t)
+
+
+def _settled_start(scene: Scene, wp: np.ndarray, config: ExecConfig):
+    """New data with the K robots placed at their start poses and settled ``settle_s`` (not charged).
+    Returns (data, starts (K, 3), meter)."""
+    d = scene.make_data()
+    starts = start_poses(wp, config)
+    scene.place(d, np.arange(config.trials), starts[:, 0], starts[:, 1], starts[:, 2])
+    meter = EnergyMeter(scene)
+    for _ in range(round(config.settle_s / C.SIM_DT)):  # let the feet take the weight
+        meter.step(d, 1)
+    meter.reset()
+    return d, starts, meter
+
+
+def _policy_action(policy: Any, obs: np.ndarray, active: np.ndarray) -> np.ndarray:
+    """(K, 12) action of ``policy`` for ``obs``, clipped to the policy's ``action_clip``; 0 for ended trials."""
+    meta = getattr(policy, "meta", {}) or {}
+    clip = meta.get("action_clip")
+    a = np.asarray(policy.act(obs), dtype=np.float64).reshape(len(active), C.NUM_JOINTS)
+    if clip is not None:
+        a = np.clip(a, -float(clip), float(clip))
+    a[~active] = 0.0
+    return a
 
 
 def execute_plan(
@@ -230,126 +342,38 @@ def execute_plan(
     scene = terrain if isinstance(terrain, Scene) else build_scene(terrain, k, mode=config.terrain_mode)
     if scene.n_robots != k:
         raise ValueError(f"scene has {scene.n_robots} robots, config asks for {k} trials")
-    tmap = scene.terrain
-    d = scene.make_data()
-    starts = start_poses(wp, config)
-    scene.place(d, np.arange(k), starts[:, 0], starts[:, 1], starts[:, 2])
-    meter = EnergyMeter(scene)
-    for _ in range(round(config.settle_s / C.SIM_DT)):  # let the feet take the weight (not charged)
-        meter.step(d, 1)
-    meter.reset()
-
-    n_edges = len(wp) - 1
-    first = 0 if config.approach else 1  # plan index of the first target waypoint
-    targets = wp[first:]
-    task = WaypointTask(
-        waypoints=np.repeat(targets[None, :, :2], k, axis=0),
-        count=np.full(k, len(targets)),
-        start_xy=np.repeat(wp[None, 0, :2], k, axis=0),
-        headings=np.repeat(targets[None, :, 2], k, axis=0),
-        require_heading=np.full(k, config.require_heading),
-        reach_radius_m=config.reach_radius_m,
-        heading_tol_rad=config.heading_tol_rad,
-    )
-    lengths = np.hypot(np.diff(wp[:, 0]), np.diff(wp[:, 1]))
-    approach_len = np.hypot(starts[:, 0] - wp[0, 0], starts[:, 1] - wp[0, 1])
-    scale, clip = _action_params(policy)
+    d, starts, meter = _settled_start(scene, wp, config)
+    trials = _Trials(wp, starts, config, meter, on_event)
+    scale = float((getattr(policy, "meta", {}) or {}).get("action_scale", C.ACTION_SCALE))
     policy.reset(np.ones(k, dtype=bool))
     last_action = np.zeros((k, C.NUM_JOINTS))
-
-    active = np.ones(k, dtype=bool)
-    status = ["running"] * k
-    fall_reason = [""] * k
-    failed_edge: list[int | None] = [None] * k
-    edges: list[list[EdgeResult]] = [[] for _ in range(k)]
-    seg_e0 = np.zeros(k)  # energy at the start of the current segment
-    seg_s0 = np.zeros(k)
-    seg_t0 = np.zeros(k)  # time at the start of the current segment
-    approach_time = np.zeros(k)
-    in_approach = np.full(k, config.approach)
-    t = 0.0
-    cancelled = False
-
-    def plan_index(i: int) -> int:
-        return int(task.index[i]) + first  # plan index of robot i's next waypoint
-
-    def seg_timeout(i: int) -> float:
-        length = approach_len[i] if in_approach[i] else lengths[plan_index(i) - 1]
-        return config.edge_timeout_base_s + config.edge_timeout_per_m_s * float(length)
-
-    def close_edge(i: int, edge: int, ok: bool, st: str) -> EdgeResult:
-        e = EdgeResult(edge, ok, st, float(meter.energy_j[i] - seg_e0[i]),
-                       float(meter.energy_signed_j[i] - seg_s0[i]), float(t - seg_t0[i]))
-        edges[i].append(e)
-        return e
-
-    def emit(ev: ExecEvent) -> None:
-        if on_event is not None:
-            on_event(ev)
-
-    for i in range(k):
-        emit(ExecEvent("started", i, 0.0, waypoint=plan_index(i)))
-    max_steps = int(np.ceil((config.edge_timeout_base_s * (n_edges + 1) + config.edge_timeout_per_m_s
-                             * (lengths.sum() + approach_len.max()) + 1.0) / C.CONTROL_DT))
-    for _ in range(max_steps):
-        if not active.any():
+    t, cancelled = 0.0, False
+    for _ in range(trials.max_steps()):
+        if not trials.active.any():
             break
         if should_stop is not None and should_stop():
             cancelled = True
             break
         q, v = d.qpos[scene.qpos_idx], d.qvel[scene.qvel_idx]
-        obs = build_observation(q, v, last_action, C.Q_STAND, tmap, task)
-        a = np.asarray(policy.act(obs), dtype=np.float64).reshape(k, C.NUM_JOINTS)
-        if clip is not None:
-            a = np.clip(a, -float(clip), float(clip))
-        a[~active] = 0.0
-        d.ctrl[scene.ctrl_idx] = C.Q_STAND + scale * a
-        last_action = a
-        meter.step(d, C.DECIMATION, active=active)
+        obs = build_observation(q, v, last_action, C.Q_STAND, scene.terrain, trials.task)
+        last_action = _policy_action(policy, obs, trials.active)
+        d.ctrl[scene.ctrl_idx] = C.Q_STAND + scale * last_action
+        meter.step(d, C.DECIMATION, active=trials.active)
         t += C.CONTROL_DT
         q = d.qpos[scene.qpos_idx]
-        yaw = quat_yaw(q[:, 3:7])
-        was = task.index.copy()
-        reached = task.update(q[:, :2], yaw) & active
-        task.index = np.where(active, task.index, was)
+        reached = trials.advance(q[:, :2], quat_yaw(q[:, 3:7]))
         fell, why = fallen(scene, d, config.fall)
-        for i in np.flatnonzero(active).tolist():
-            if reached[i]:
-                done_idx = plan_index(i) - 1  # plan index of the waypoint just reached
-                ev_edge = None
-                if in_approach[i]:
-                    in_approach[i] = False
-                    approach_time[i] = t
-                else:
-                    ev_edge = close_edge(i, done_idx - 1, True, "reached")
-                seg_e0[i], seg_s0[i], seg_t0[i] = meter.energy_j[i], meter.energy_signed_j[i], t
-                emit(ExecEvent("waypoint_reached", i, t, waypoint=done_idx, edge=ev_edge))
-                if task.finished[i]:
-                    active[i] = False
-                    status[i] = "finished"
-                    emit(ExecEvent("finished", i, t, totals=_totals(edges[i])))
-                continue
-            if fell[i] or t - seg_t0[i] > seg_timeout(i):
-                kind = "fell" if fell[i] else "timeout"
-                active[i] = False
-                status[i], fall_reason[i] = kind, (why[i] if fell[i] else "")
-                failed_edge[i] = -1 if in_approach[i] else plan_index(i) - 1
-                ev_edge = None if in_approach[i] else close_edge(i, plan_index(i) - 1, False, kind)
-                emit(ExecEvent(kind, i, t, waypoint=plan_index(i), edge=ev_edge, reason=fall_reason[i],
-                               totals=_totals(edges[i])))
+        trials.judge(reached, fell, why, t)
         if on_step is not None:
             on_step(StepInfo(t, q.copy(), d.qvel[scene.qvel_idx].copy(), d.actuator_force[scene.ctrl_idx].copy(),
-                             task.index + first, meter.energy_j.copy(), meter.energy_signed_j.copy(), active.copy()))
-    for i in np.flatnonzero(active).tolist():  # cancelled (or step budget exhausted: treat as timeout)
-        kind = "cancelled" if cancelled else "timeout"
-        status[i] = kind
-        failed_edge[i] = -1 if in_approach[i] else plan_index(i) - 1
-        ev_edge = None if in_approach[i] else close_edge(i, plan_index(i) - 1, False, kind)
-        emit(ExecEvent(kind, i, t, waypoint=plan_index(i), edge=ev_edge, totals=_totals(edges[i])))
-    return _summarise(wp, starts, status, fall_reason, failed_edge, edges, approach_time, t, cancelled)
+                             trials.task.index + trials.first, meter.energy_j.copy(), meter.energy_signed_j.copy(),
+                             trials.active.copy()))
+    for i in np.flatnonzero(trials.active).tolist():  # cancelled (or step budget exhausted: treat as timeout)
+        trials.fail(i, "cancelled" if cancelled else "timeout", t)
+    return _summarise(wp, starts, trials, t, cancelled)
 
 
-def _totals(edges: list[EdgeResult]) -> dict[str, float]:
+def _totals(edges: list[EdgeRecord]) -> dict[str, float]:
     return {
         "energy_j": float(sum(e.energy_j for e in edges)),
         "energy_signed_j": float(sum(e.energy_signed_j for e in edges)),
@@ -357,28 +381,36 @@ def _totals(edges: list[EdgeResult]) -> dict[str, float]:
     }
 
 
-def _summarise(wp, starts, status, fall_reason, failed_edge, edges, approach_time, t, cancelled) -> ExecutionResult:
+def _trial_results(wp: np.ndarray, starts: np.ndarray, tr: _Trials) -> list[TrialResult]:
     n_edges = len(wp) - 1
-    trials = []
-    for i, st in enumerate(status):
-        es = list(edges[i])
-        for e in range(len(es), n_edges):
-            es.append(EdgeResult(e, False, "not_started"))
-        tot = _totals(edges[i])
-        trials.append(TrialResult(i, tuple(float(v) for v in starts[i]), st == "finished", st, fall_reason[i],
-                                  failed_edge[i], len([e for e in es if e.success]), tot["energy_j"],
-                                  tot["energy_signed_j"], tot["time_s"], float(approach_time[i]), es))
-    ok = [tr for tr in trials if tr.success]
-    e_mean, e_std = _stats([tr.energy_j for tr in ok])
-    t_mean, t_std = _stats([tr.time_s for tr in ok])
-    s_mean, _ = _stats([tr.energy_signed_j for tr in ok])
-    summaries = []
+    out = []
+    for i, st in enumerate(tr.status):
+        es = list(tr.edges[i])
+        es += [EdgeRecord(edge=e, success=False, status="not_started") for e in range(len(es), n_edges)]
+        tot = _totals(tr.edges[i])
+        out.append(TrialResult(i, tuple(float(v) for v in starts[i]), st == "finished", st, tr.fall_reason[i],
+                               tr.failed_edge[i], len([e for e in es if e.success]), tot["energy_j"],
+                               tot["energy_signed_j"], tot["time_s"], float(tr.approach_time[i]), es))
+    return out
+
+
+def _edge_summaries(trials: list[TrialResult], n_edges: int) -> list[EdgeSummary]:
+    out = []
     for e in range(n_edges):
         att = [tr.edges[e] for tr in trials if tr.edges[e].status != "not_started"]
         good = [x for x in att if x.success]
         em, es_ = _stats([x.energy_j for x in good])
         tm, ts = _stats([x.time_s for x in good])
         sm, _ = _stats([x.energy_signed_j for x in good])
-        summaries.append(EdgeSummary(e, len(att), len(good), len(good) / len(att) if att else 0.0, em, es_, sm, tm, ts))
-    return ExecutionResult(trials, summaries, len(trials), len(ok), len(ok) / len(trials), e_mean, e_std, s_mean,
-                           t_mean, t_std, float(t), cancelled)
+        out.append(EdgeSummary(e, len(att), len(good), len(good) / len(att) if att else 0.0, em, es_, sm, tm, ts))
+    return out
+
+
+def _summarise(wp: np.ndarray, starts: np.ndarray, tr: _Trials, t: float, cancelled: bool) -> ExecutionResult:
+    trials = _trial_results(wp, starts, tr)
+    ok = [x for x in trials if x.success]
+    e_mean, e_std = _stats([x.energy_j for x in ok])
+    t_mean, t_std = _stats([x.time_s for x in ok])
+    s_mean, _ = _stats([x.energy_signed_j for x in ok])
+    return ExecutionResult(trials, _edge_summaries(trials, len(wp) - 1), len(trials), len(ok), len(ok) / len(trials),
+                           e_mean, e_std, s_mean, t_mean, t_std, float(t), cancelled)

@@ -25,6 +25,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from s3d_shared.rules import SERVICE
+
 PLAN_SCHEMA = "s3d.plan/1"
 STATE_SCHEMA = "s3d.state/1"
 EVENT_SCHEMA = "s3d.event/1"
@@ -72,7 +74,7 @@ class PlanMessage(_Msg):
     waypoints: list[Waypoint] = Field(min_length=2, max_length=10_000)
     policy: str | None = None
     trials: int = Field(1, ge=1, le=50)
-    start_offset_m: float = Field(0.5, ge=0.0, le=2.0)
+    start_offset_m: float = Field(SERVICE.start_offset_m, ge=0.0, le=2.0)
     seed: int = 0
     require_heading: bool | None = None
     edge_timeout_base_s: float | None = Field(None, gt=0.0, le=600.0)
@@ -109,9 +111,10 @@ class RobotState(_Msg):
     energy_signed_j: float = 0.0
 
 
-class EdgeMeasurement(BaseModel):
-    """Measured cost of one edge (waypoint ``edge`` → ``edge + 1``). ``status``: reached | fell | timeout |
-    cancelled | not_started."""
+class EdgeRecord(BaseModel):
+    """Measured cost of one edge (waypoint ``edge`` → ``edge + 1``) of one trial: the one record the executor
+    returns, the sim publishes in events and the planner serves in ``GET /v1/executions/{id}``. ``status``:
+    reached | fell | timeout | cancelled | not_started; energies in J (Σ|τω|Δt and Στω Δt), ``time_s`` in s."""
 
     edge: int
     success: bool
@@ -143,8 +146,8 @@ class RobotEvent(_Msg):
     time_s: float = 0.0
     stamp: float = Field(default_factory=time.time)
     waypoint: int | None = None
-    edge: EdgeMeasurement | None = None
-    edges: list[EdgeMeasurement] = Field(default_factory=list)
+    edge: EdgeRecord | None = None
+    edges: list[EdgeRecord] = Field(default_factory=list)
     totals: Totals | None = None
     success: bool | None = None
     reason: str = ""

@@ -81,8 +81,8 @@ class ExecutionRules:
     require_heading: bool = True
     reach_radius_m: float = REACH_RADIUS_M
     heading_tol_rad: float = HEADING_TOL_RAD
-    edge_timeout_base_s: float = 5.0
-    edge_timeout_per_m_s: float = 3.0
+    edge_timeout_base_s: float = 3.0
+    edge_timeout_per_m_s: float = 2.0
     settle_s: float = 0.3
     fall: FallLimits = field(default_factory=FallLimits)
 
@@ -92,7 +92,9 @@ class ExecutionRules:
 
 
 #: The sim service, HTTP executions and the benches: the robot is placed within 0.5 m of the start and first
-#: aligns itself there (thesis "first aligned itself at the starting waypoint").
+#: aligns itself there (thesis "first aligned itself at the starting waypoint"). The edge timeout 3 s + 2 s/m is
+#: the one the capability report and the cost datasets were measured under (the service used 5 s + 3 s/m before
+#: the rules were unified, so a slow edge the models counted as a failure could still succeed in the service).
 SERVICE = ExecutionRules()
 #: eval-policy (the capability report). Deliberate differences: the robot is placed aligned with the course
 #: (approach off, start offset 0.3 m so it still starts 0.7–1.3 m before the obstacle the cell sizes): the report

@@ -60,6 +60,7 @@ def cmd_run(a: argparse.Namespace) -> int:
     import numpy as np
 
     from s3d_shared.executor import ExecConfig, execute_plan, waypoints_array
+    from s3d_shared.rules import SERVICE
     from s3d_shared.scene import build_scene
 
     from .policies import PolicyError, resolve_policy
@@ -70,10 +71,12 @@ def cmd_run(a: argparse.Namespace) -> int:
         policy = resolve_policy(a.policy)
     except PolicyError as exc:
         raise SystemExit(str(exc)) from None
-    cfg_kw: dict[str, Any] = {"trials": a.trials, "start_offset_m": a.start_offset, "seed": a.seed}
+    cfg_kw: dict[str, Any] = {"trials": a.trials, "seed": a.seed}
+    if a.start_offset is not None:
+        cfg_kw["start_offset_m"] = a.start_offset
     if a.edge_timeout is not None:
         cfg_kw.update(edge_timeout_base_s=a.edge_timeout, edge_timeout_per_m_s=0.0)
-    cfg = ExecConfig(**cfg_kw)
+    cfg = ExecConfig.of(SERVICE, **cfg_kw)
     scene = build_scene(tmap, a.trials)
     rec = None
     if a.render:
@@ -132,7 +135,8 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--plan", required=True)
     r.add_argument("--trials", type=int, default=1)
     r.add_argument("--policy", default="default")
-    r.add_argument("--start-offset", type=float, default=0.5, help="max start offset of trials 1..K-1 (m)")
+    r.add_argument("--start-offset", type=float, default=None,
+                   help="max start offset of trials 1..K-1 (m; default: the service rules' 0.5)")
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--edge-timeout", type=float, help="fixed per-edge timeout (s)")
     r.add_argument("--render", help="out.png (overview) or out.mp4 (follows robot 0)")

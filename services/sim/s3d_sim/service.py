@@ -35,13 +35,13 @@ from s3d_shared.executor import (
 )
 from s3d_shared.go1.state import roll_pitch
 from s3d_shared.messages import (
-    EdgeMeasurement,
     PlanMessage,
     RobotEvent,
     RobotState,
     Totals,
 )
 from s3d_shared.observation import quat_yaw
+from s3d_shared.rules import SERVICE
 from s3d_shared.scene import Scene, build_scene, settled_stand
 from s3d_shared.terrain import MapError, TerrainMap
 from s3d_shared.zenoh_io import (
@@ -72,11 +72,6 @@ def _state_from(robot_id: str, seq: int, execution_id: str | None, status: str, 
         joint_tau=[float(v) for v in tau], waypoint_index=wp_index, energy_j=float(energy_j),
         energy_signed_j=float(energy_signed_j),
     )
-
-
-def _edge(e: Any) -> EdgeMeasurement:
-    return EdgeMeasurement(edge=e.edge, success=e.success, status=e.status, energy_j=e.energy_j,
-                           energy_signed_j=e.energy_signed_j, time_s=e.time_s)
 
 
 class RobotWorker(threading.Thread):
@@ -204,7 +199,7 @@ class RobotWorker(threading.Thread):
         over = {k: v for k, v in {"require_heading": msg.require_heading,
                                   "edge_timeout_base_s": msg.edge_timeout_base_s,
                                   "edge_timeout_per_m_s": msg.edge_timeout_per_m_s}.items() if v is not None}
-        cfg = ExecConfig(trials=msg.trials, start_offset_m=msg.start_offset_m, seed=msg.seed, **over)
+        cfg = ExecConfig.of(SERVICE, trials=msg.trials, start_offset_m=msg.start_offset_m, seed=msg.seed, **over)
         scene = self._scene(tmap, msg.trials)
         self._execute(msg, scene, wps, policy, cfg)
 
@@ -235,7 +230,7 @@ class RobotWorker(threading.Thread):
         def on_event(e: ExecEvent) -> None:
             ev = RobotEvent(robot_id=self.robot_id, execution_id=msg.execution_id, plan_id=msg.plan_id, kind=e.kind,
                             trial=e.trial, time_s=e.time_s, waypoint=e.waypoint,
-                            edge=_edge(e.edge) if e.edge is not None else None, reason=e.reason,
+                            edge=e.edge, reason=e.reason,
                             totals=Totals(**e.totals) if e.totals else None)
             if e.kind in ("finished", "fell", "timeout", "cancelled"):
                 ev.success = e.kind == "finished"
@@ -254,7 +249,7 @@ class RobotWorker(threading.Thread):
                                                 trial=None, time_s=res.sim_time_s)
         final.final = True
         final.success = res.success
-        final.edges = [_edge(e) for e in t0.edges]
+        final.edges = list(t0.edges)
         final.totals = Totals(energy_j=t0.energy_j, energy_signed_j=t0.energy_signed_j, time_s=t0.time_s)
         final.summary = res.to_dict()
         final.summary.pop("trials", None)

@@ -27,10 +27,10 @@ from s3d_shared.executor import ExecConfig, ExecEvent, StepInfo, execute_plan
 from s3d_shared.maps import MapCanvas
 from s3d_shared.observation import quat_yaw, wrap_angle
 from s3d_shared.policy import MLPPolicy, load_policy
+from s3d_shared.rules import CAPABILITY
 from s3d_shared.terrain import TerrainMap
 
 SUCCESS_THRESHOLD = 0.8
-START_OFFSET_M = 0.3
 GAP_DEPTH_M = -1.0
 
 SIZES: dict[str, list[float]] = {
@@ -46,8 +46,6 @@ STOP_AFTER = 2
 STOP_BELOW = 0.05
 #: Trials run together in one MuJoCo model (several batches make a cell).
 BATCH = 50
-EDGE_TIMEOUT_BASE_S = 3.0
-EDGE_TIMEOUT_PER_M_S = 2.0
 QUICK_SIZES: dict[str, list[float]] = {
     "block_up": [0.1, 0.3],
     "block_down": [0.1],
@@ -111,9 +109,7 @@ def run_cell(policy: Any, kind: str, size: float, trials: int, seed: int, requir
     b = 0
     while done < trials:
         k = min(BATCH, trials - done)
-        cfg = ExecConfig(trials=k, start_offset_m=START_OFFSET_M, seed=seed * 1000 + b, approach=False,
-                         require_heading=require_heading, edge_timeout_base_s=EDGE_TIMEOUT_BASE_S,
-                         edge_timeout_per_m_s=EDGE_TIMEOUT_PER_M_S)
+        cfg = ExecConfig.of(CAPABILITY, trials=k, seed=seed * 1000 + b, require_heading=require_heading)
         res = execute_plan(tmap, plan, policy, cfg, on_step=on_step, on_event=on_event)
         trials_out.extend(res.trials)
         done += k
@@ -257,8 +253,10 @@ def _report(curves: dict[str, list[dict[str, Any]]], policy: Any, trials: int, q
         "curves": curves,
         "policy": {k: policy.meta.get(k) for k in ("stage", "stage_name", "iterations", "total_steps",
                                                     "exported_utc", "obs_version")},
-        "executor": {"start_offset_m": START_OFFSET_M, "approach": False, "gap_depth_m": -GAP_DEPTH_M,
-                     "edge_timeout_base_s": EDGE_TIMEOUT_BASE_S, "edge_timeout_per_m_s": EDGE_TIMEOUT_PER_M_S,
+        "executor": {"rules": "capability", "start_offset_m": CAPABILITY.start_offset_m,
+                     "approach": CAPABILITY.approach, "gap_depth_m": -GAP_DEPTH_M,
+                     "edge_timeout_base_s": CAPABILITY.edge_timeout_base_s,
+                     "edge_timeout_per_m_s": CAPABILITY.edge_timeout_per_m_s,
                      "curve_stop": f"after {STOP_AFTER} consecutive sizes below {STOP_BELOW} success"},
         "created_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "wall_s": round(time.time() - t0, 1),

@@ -21,6 +21,9 @@ class JsonlLogWriter(LogWriter):
         self.last[tag] = v
         self._f.write(json.dumps({"it": int(global_step), "tag": tag, "v": v}) + "\n")
 
+    def flush(self) -> None:
+        self._f.flush()
+
     def stop(self) -> None:
         self._f.flush()
         self._f.close()

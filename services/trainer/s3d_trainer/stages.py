@@ -14,7 +14,7 @@ IV  heading control: a waypoint counts only with |yaw − target| ≤ 5° (``req
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from typing import Any
 
 from .env.go1_env import EnvConfig
@@ -63,7 +63,6 @@ class StageConfig:
     num_learning_epochs: int = 5
     num_mini_batches: int = 4
     init_std: float = 0.6
-    extra: dict[str, Any] = field(default_factory=dict)
 
     def runner_cfg(self) -> dict[str, Any]:
         """The rsl-rl 5.x ``OnPolicyRunner`` train config (obs groups: actor ← policy, critic ← critic)."""

@@ -11,9 +11,7 @@ Files (``models_dir`` = ``models/``):
 
 from __future__ import annotations
 
-import contextlib
 import datetime as dt
-import io
 import json
 import os
 import shlex
@@ -22,9 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-from rsl_rl.runners import OnPolicyRunner
 
 from s3d_shared.capability import REPO_ROOT, models_dir
 from s3d_shared.go1 import constants as C
@@ -32,15 +28,12 @@ from s3d_shared.observation import OBS_DIM, OBS_VERSION
 from s3d_shared.policy import MLPPolicy
 
 from .env.vec_env import RslGo1VecEnv
+from .runner import IterationStats, S3DRunner
 from .stages import StageConfig, stage_config
 
 
 def policy_dir() -> Path:
     return models_dir() / "policy"
-
-
-def checkpoint_path(stage: int) -> Path:
-    return policy_dir() / "checkpoints" / f"stage{stage}.pt"
 
 
 def _now() -> str:
@@ -62,26 +55,17 @@ class Trainer:
         # whenever another process held a core (measured 21 s vs 1.4 s per update); physics keeps 2 threads
         torch.set_num_threads(int(os.environ.get("S3D_TORCH_THREADS", "1")))
         self.sc = sc
-        stdout = sys.stdout  # learn() runs with stdout redirected; our lines go to the real one
-
-        def _print(msg: str) -> None:
-            print(msg, file=stdout, flush=True)
-
-        self.log = log or _print
+        self.log = log or (lambda msg: print(msg, flush=True))
         self.out_dir = Path(out_dir) if out_dir is not None else policy_dir()
         self.command = command or " ".join(shlex.quote(a) for a in ["python", "-m", "s3d_trainer", *sys.argv[1:]])
         self.env = RslGo1VecEnv(sc.env)
         self.run_dir = Path(run_dir) if run_dir is not None else REPO_ROOT / "runs" / "policy" / f"stage{sc.stage}"
         self.run_dir.mkdir(parents=True, exist_ok=True)
-        with contextlib.redirect_stdout(io.StringIO()):
-            self.runner = OnPolicyRunner(self.env, sc.runner_cfg(), log_dir=str(self.run_dir), device="cpu")
-        # rsl-rl would pickle a full checkpoint into run_dir after every learn() call; ours are written by
-        # save_checkpoint() on a wall-clock interval instead
-        self.runner.save = lambda path, infos=None: None  # type: ignore[method-assign]
+        self.runner = S3DRunner(self.env, sc.runner_cfg(), log_dir=str(self.run_dir), device="cpu")
+        self.runner.logger.on_iteration = self._on_iteration
         self.steps_per_it = sc.num_steps_per_env * sc.env.num_envs
         self.progress: dict[str, Any] = {"stage": sc.stage, "iterations": 0, "total_steps": 0, "wall_s": 0.0}
         self.history: list[dict[str, Any]] = []
-        self._install_log_hook()
 
     # ---- checkpoints -----------------------------------------------------------------------------------------
     def ckpt_path(self) -> Path:
@@ -178,26 +162,13 @@ class Trainer:
         return p
 
     # ---- logging ---------------------------------------------------------------------------------------------
-    def _install_log_hook(self) -> None:
-        logger = self.runner.logger
-        orig = logger.log
-        trainer = self
-
-        def log(**kw: Any) -> None:
-            with contextlib.redirect_stdout(io.StringIO()):
-                orig(**kw)
-            trainer._on_iteration(kw["collect_time"] + kw["learn_time"], kw["collect_time"])
-
-        logger.log = log  # type: ignore[method-assign]
-
-    def _on_iteration(self, it_time: float, collect_time: float) -> None:
+    def _on_iteration(self, st: IterationStats) -> None:
+        it_time, collect_time = st.collect_time_s + st.learn_time_s, st.collect_time_s
         self.progress["iterations"] += 1
         self.progress["total_steps"] += self.steps_per_it
         self.progress["wall_s"] += it_time
-        lg = self.runner.logger
-        w = getattr(lg.writer, "last", {})
-        rew = float(np.mean(lg.rewbuffer)) if len(lg.rewbuffer) else float("nan")
-        eplen = float(np.mean(lg.lenbuffer)) if len(lg.lenbuffer) else float("nan")
+        w = st.scalars
+        rew, eplen = st.mean_reward, st.mean_episode_length
         rec = {
             "iteration": self.progress["iterations"],
             "total_steps": self.progress["total_steps"],
@@ -235,8 +206,7 @@ class Trainer:
             n = chunk_iters if max_iterations is None else min(chunk_iters, max_iterations - done_its)
             if n <= 0:
                 break
-            with contextlib.redirect_stdout(io.StringIO()):
-                self.runner.learn(n, init_at_random_ep_len=first)
+            self.runner.learn(n, init_at_random_ep_len=first)
             first = False
             done_its += n
             now = time.time()
@@ -258,6 +228,7 @@ class Trainer:
         self.log(f"[stage {self.sc.stage}] checkpoint {c.name}, exported {e.name} at {_now()}")
 
     def close(self) -> None:
+        self.runner.logger.close()
         self.env.close()
 
 
@@ -270,17 +241,12 @@ def train_stage(
     out_dir: Path | None = None,
     run_dir: Path | None = None,
     max_iterations: int | None = None,
-    overrides: dict[str, Any] | None = None,
     max_std: float | None = None,
 ) -> dict[str, Any]:
     """Train stage ``stage``: resume its own checkpoint with ``resume``, else start from the previous stage's
     checkpoint (stage 1: from scratch). ``max_std``: clamp the loaded policy's action std to at most this (restart
     exploration that the entropy bonus inflated). Returns the progress dict."""
     sc = stage_config(stage, num_envs)
-    if overrides:
-        from dataclasses import replace
-
-        sc = replace(sc, **overrides)
     tr = Trainer(sc, run_dir=run_dir, out_dir=out_dir)
     own = tr.ckpt_path()
     prev = tr.out_dir / "checkpoints" / f"stage{stage - 1}.pt"

@@ -84,8 +84,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--require-heading", choices=["auto", "yes", "no"], default="auto",
                    help="the ±5° heading rule at waypoints (auto: yes for a stage-4 policy)")
-    c.add_argument("--edge-timeout-base-s", type=float, default=3.0)
-    c.add_argument("--edge-timeout-per-m-s", type=float, default=2.0)
     c.add_argument("--sizes", default="capability", help="obstacle size range: 'capability' (the spec's limits and "
                    "a bit beyond), 'thesis' (blocks/hurdles to 1.0 m, gaps to 1.2 m) or a top size in metres")
     c.add_argument("--n-sizes", type=int, default=8, help="obstacle sizes per world (plus a flat arena)")
@@ -159,9 +157,7 @@ def dispatch(args: argparse.Namespace) -> bool:
                 left = left / (len(worlds) - worlds.index(w))
             cfg = CollectConfig(world=w, sizes=_sizes(args, cap)[w], layouts=args.layouts,
                                 tasks_per_arena=args.tasks_per_arena,
-                                trials=args.trials, seed=args.seed, require_heading=rh, shard_size=args.shard_size,
-                                edge_timeout_base_s=args.edge_timeout_base_s,
-                                edge_timeout_per_m_s=args.edge_timeout_per_m_s)
+                                trials=args.trials, seed=args.seed, require_heading=rh, shard_size=args.shard_size)
             res = collect(cfg, root, pol, workers=args.workers, max_minutes=left, cap=cap, command=command,
                           overwrite=args.overwrite)
             print(json.dumps(res))

@@ -20,7 +20,7 @@ import os
 import sys
 import time
 from collections.abc import Iterable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
@@ -29,10 +29,11 @@ import numpy as np
 from s3d_shared.capability import CapabilitySpec, load_capability
 from s3d_shared.costs.base import edge_features
 from s3d_shared.patch import extract_patches
+from s3d_shared.rules import COLLECT
 from s3d_shared.traversal import segment_features
 
 from .policy_id import policy_identity
-from .waypoints import RESET_RADIUS_M, Tasks, generate_tasks
+from .waypoints import Tasks, generate_tasks
 from .worlds import WORLD_KINDS, World, make_world
 
 SCHEMA = "s3d.costdata/1"
@@ -73,11 +74,11 @@ class CollectConfig:
     seed: int = 0
     cross_fraction: float = 0.8
     require_heading: bool = False
-    edge_timeout_base_s: float = 3.0  # as eval-policy (the capability report) uses
-    edge_timeout_per_m_s: float = 2.0
+    #: the rulebook's COLLECT preset (s3d_shared.rules); recorded in every shard's meta
+    edge_timeout_base_s: float = COLLECT.edge_timeout_base_s
+    edge_timeout_per_m_s: float = COLLECT.edge_timeout_per_m_s
     shard_size: int = 10
     sizes: list[float] | None = None
-    extra: dict[str, Any] = field(default_factory=dict)
 
 
 def world_and_tasks(cfg: CollectConfig, layout: int, cap: CapabilitySpec) -> tuple[World, Tasks]:
@@ -121,9 +122,8 @@ def run_task(scene: Any, plan: np.ndarray, policy: Any, cfg: CollectConfig, seed
     from s3d_shared.observation import quat_yaw
 
     k = cfg.trials
-    ec = ExecConfig(trials=k, start_offset_m=RESET_RADIUS_M, seed=seed, approach=False,
-                    require_heading=cfg.require_heading, edge_timeout_base_s=cfg.edge_timeout_base_s,
-                    edge_timeout_per_m_s=cfg.edge_timeout_per_m_s)
+    ec = ExecConfig.of(COLLECT, trials=k, seed=seed, require_heading=cfg.require_heading,
+                       edge_timeout_base_s=cfg.edge_timeout_base_s, edge_timeout_per_m_s=cfg.edge_timeout_per_m_s)
     yaw_err = np.full(k, np.nan)
     pending: list[int] = []
 

@@ -22,16 +22,15 @@ import numpy as np
 
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.geometry import wrap_angle
-from s3d_shared.patch import in_patch
+from s3d_shared.rules import COLLECT, EDGE_CLEARANCE_M, MAX_EDGE_M, MAX_TURN_RAD, MIN_EDGE_M, in_patch
 from s3d_shared.traversal import dilate, segment_features, step_edges
 
 from .worlds import Arena, World
 
-EDGE_CLEARANCE_M = 0.3
 MARGIN_M = 0.3
-MIN_D_M, MAX_D_M = 0.5, 2.5
-MAX_TURN_RAD = float(np.deg2rad(120.0))
-RESET_RADIUS_M = 0.5
+MIN_D_M, MAX_D_M = MIN_EDGE_M, MAX_EDGE_M
+#: the reset disc around R is where COLLECT's executor places the robots (its start offset)
+RESET_RADIUS_M = COLLECT.start_offset_m
 RESET_CLEARANCE_M = 0.25
 MIN_RESET_M, MAX_RESET_M = 0.8, 1.3
 #: Index of the obstacle feature (``OBSTACLE_FEATURES`` order) that "crossing" means per world kind.

@@ -181,7 +181,6 @@ class Go1WaypointEnv:
         self._ctrl = np.zeros((self.n, self.decimation, 12))
         self._sout = np.zeros((self.n, self.decimation, self.nstate))
         self._dout = np.zeros((self.n, self.decimation, self.sens.size))
-        self.kv = -m0.actuator_biasprm[:12, 2].copy()
 
         n = self.n
         self.state = np.tile(self._state0, (n, 1))
