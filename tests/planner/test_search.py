@@ -11,10 +11,14 @@ from s3d_planner.core.sampling import sample_nodes
 from s3d_planner.core.search import NoPath, astar, backward_dijkstra
 from s3d_shared.geometry import to_local, wrap_angle
 from s3d_shared.maps import MapCanvas, min_energy, min_time
-from s3d_shared.patch import in_patch
 
 #: Thesis 3.3 (|δ| ≤ 120°), as a literal: the test checks the planner against the spec, not against the rulebook.
 MAX_TURN_RAD = np.deg2rad(120.0)
+
+
+def in_patch(forward, left):
+    """Thesis Fig 3.8 as literals: the 3.44 m x 2.752 m patch reaching 0.688 m (one robot length) behind."""
+    return (forward >= -0.688) and (forward < 3.44 - 0.688) and (abs(left) < 2.752 / 2)
 
 
 def random_map(seed: int):
@@ -42,11 +46,7 @@ def check_transitions(res):
 def test_astar_equals_dijkstra_and_weighted_within_bound(seed, cap, analytical):
     m = random_map(seed)
     q = dict(start=(0.4, 0.4, 0.3), goal=(4.6, 4.6), samples=120, seed=seed, objective="energy")
-    try:
-        dij = plan(m, cap, analytical, PlanQuery(**q, heuristic_weight=0.0))
-    except PlanError as e:
-        assert e.code == "no_valid_path"
-        return
+    dij = plan(m, cap, analytical, PlanQuery(**q, heuristic_weight=0.0))  # every seed's map is solvable
     opt = plan(m, cap, analytical, PlanQuery(**q, heuristic_weight=1.0))
     fast = plan(m, cap, analytical, PlanQuery(**q, heuristic_weight=2.0))
     assert opt.objective_cost == pytest.approx(dij.objective_cost, rel=1e-9)
@@ -106,7 +106,13 @@ def test_astar_agrees_with_brute_force_on_tiny_graphs(seed, cap):
             continue
         res = astar(rm, start, 0.0, goal, h, weight, evaluate, batch=batch, lb_per_m=1.0)
         assert res.total_cost == pytest.approx(ref, rel=1e-9)
-        assert res.total_cost == pytest.approx(sum(res.step_costs), rel=1e-12)
+        # the returned path really costs that: re-price its transitions with the reference cost function
+        heading, node, total = 0.0, start, 0.0
+        for e in res.states[1:]:
+            assert rm.src[e] == node
+            total += cost_fn(e, float(wrap_angle(rm.heading[e] - heading)))
+            heading, node = rm.heading[e], rm.dst[e]
+        assert node == goal and total == pytest.approx(ref, rel=1e-9)
         assert h[start] <= ref + 1e-9  # admissible
 
 

@@ -9,7 +9,6 @@ it checks."""
 import math
 import time
 
-import numpy as np
 import pytest
 
 from s3d_planner.core.planner import PlanError, PlanQuery, plan
