@@ -39,8 +39,8 @@ serve: venv
 ## make bench: the benchmark tables (planner incl. OMPL reference, sim throughput, trainer env steps/s)
 bench: venv
 	$(BIN)/python bench/planner.py --quick
-	@test ! -f bench/sim.py || $(BIN)/python bench/sim.py --quick
-	@test ! -f bench/trainer_env.py || $(BIN)/python bench/trainer_env.py --quick
+	$(BIN)/python bench/sim.py --quick
+	$(BIN)/python bench/trainer_env.py --quick
 
 ## make gl-deps: the Debian GL libraries headless rendering needs (EGL, OSMesa), installed only when missing
 gl-deps:

@@ -1,6 +1,9 @@
 """Trainer env throughput (env control steps/s, 1 step = 4 physics steps of one robot).
 
-    .venv/bin/python bench/trainer_env.py [--num-envs 1024] [--seconds 4]
+    .venv/bin/python bench/trainer_env.py [--num-envs 1024] [--seconds 4] [--quick]
+
+``--quick`` (``make bench``): 256 envs for 1 s per case, a smoke run of every case (the rates are not comparable
+with the 1024-env table in ``bench/results/trainer_env.md``).
 
 Cases: physics only via ``mujoco.rollout`` with 1 and 2 threads; 2 worker processes each stepping half the robots
 single-threaded (aggregate, no IPC: an upper bound for a process-based design); the full env step (physics +
@@ -59,11 +62,13 @@ def env_rate(num_envs: int, nthread: int, seconds: float, scale: float) -> float
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--num-envs", type=int, default=1024)
-    ap.add_argument("--seconds", type=float, default=4.0)
+    ap = argparse.ArgumentParser(description="Trainer env throughput (env control steps/s).")
+    ap.add_argument("--num-envs", type=int, default=None, help="robots (default 1024; --quick 256)")
+    ap.add_argument("--seconds", type=float, default=None, help="seconds per case (default 4; --quick 1)")
+    ap.add_argument("--quick", action="store_true", help="256 envs, 1 s per case: a smoke run of every case")
     a = ap.parse_args()
-    n, s = a.num_envs, a.seconds
+    n = a.num_envs if a.num_envs is not None else (256 if a.quick else 1024)
+    s = a.seconds if a.seconds is not None else (1.0 if a.quick else 4.0)
     rows = [
         ("physics, rollout 1 thread", physics_rate(n, 1, s)),
         ("physics, rollout 2 threads", physics_rate(n, 2, s)),

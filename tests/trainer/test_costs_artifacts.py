@@ -66,3 +66,11 @@ def test_committed_datasets_are_small_and_described():
     assert size < 20e6
     assert (root / "costs" / "DATASHEET.md").is_file()
     assert _manifest().get("cost_datasets", {}).get("policy")
+
+
+def test_manifest_keeps_no_copy_of_the_capability_limits():
+    """The limits live in capability.json only (a hand-kept copy in the manifest went stale: 0.4/0.6/0.7/0.0 vs
+    the measured 0.6/0.6/0.9/0.4)."""
+    entry = _manifest().get("capability", {})
+    assert "limits" not in entry
+    assert (MODELS / entry.get("file", "capability.json")).is_file()
