@@ -13,6 +13,7 @@ from s3d_planner.settings import PlannerSettings
 from s3d_planner.store import MapStore, PlanStore
 from s3d_shared.capability import CapabilitySpec, load_capability, models_dir
 from s3d_shared.costs.analytical import AnalyticalCostModel
+from s3d_shared.costs.base import EdgeCostModel
 from s3d_shared.costs.predicted import PredictedCostModel
 from s3d_shared.zenoh_io import ZenohSettings
 
@@ -29,7 +30,7 @@ def policy_info() -> dict[str, Any]:
 class PlannerState:
     settings: PlannerSettings
     capability: CapabilitySpec
-    models: dict[str, Any]
+    models: dict[str, EdgeCostModel]
     maps: MapStore
     plans: PlanStore
     executions: ExecutionManager

@@ -1,1 +1,1 @@
-"""Edge-cost models behind one batched interface (see ``base.CostModel``): analytical fits and learned predictors."""
+"""Edge-cost models behind one batched interface (``base.EdgeCostModel``): analytical fits and learned predictors."""

@@ -25,7 +25,7 @@ from typing import Any
 import numpy as np
 
 from s3d_shared.capability import CapabilitySpec, models_dir
-from s3d_shared.costs.base import EdgeCosts
+from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, EdgeCosts
 from s3d_shared.traversal import OBSTACLE_FEATURES
 
 SCHEMA = "s3d.analytical/1"
@@ -52,7 +52,7 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * x))
 
 
-class AnalyticalCostModel:
+class AnalyticalCostModel(EdgeCostModel):
     """Edge costs from a fit file; see the module docstring for the form and the lower bound."""
 
     needs_patches = False
@@ -89,14 +89,14 @@ class AnalyticalCostModel:
             cap = load_capability()
         return cls(provisional_spec(cap))
 
-    # ---- factored interface used by the planner ----------------------------------------------------------------
-    def encode(self, patches: np.ndarray, which: tuple[str, ...] = ()) -> np.ndarray:
+    # ---- EdgeCostModel: the factored interface used by the planner ---------------------------------------------
+    def encode(self, patches: np.ndarray, which: tuple[str, ...] = OUTPUTS) -> np.ndarray:
         """No patch context is needed: (N, 0)."""
         return np.zeros((len(patches), 0), np.float32)
 
     def transition_costs(self, ctx: np.ndarray | None, features: np.ndarray, obstacles: np.ndarray,
-                         which: tuple[str, ...] = ("energy_j", "time_s", "success_p")) -> dict[str, np.ndarray]:
-        """Only the requested outputs, each (N,) float64."""
+                         which: tuple[str, ...] = OUTPUTS) -> dict[str, np.ndarray]:
+        """Only the requested outputs, each (N,) float64; ``ctx`` is not used (may be None)."""
         out: dict[str, np.ndarray] = {}
         if "energy_j" in which or "time_s" in which:
             basis = basis_matrix(features, obstacles)

@@ -23,11 +23,10 @@ import torch
 from torch import nn
 
 from s3d_shared.capability import models_dir
-from s3d_shared.costs.base import EdgeCosts
+from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, EdgeCosts
 from s3d_shared.patch import COLS, ROWS
 
 SCHEMA = "s3d.predictors/1"
-OUTPUTS = ("energy_j", "time_s", "success_p")
 EMBED = 64
 FEAT_HIDDEN = 32
 HEAD_HIDDEN = 64
@@ -98,7 +97,7 @@ class _NumpyHead:
         return h @ self.w3 + self.b3
 
 
-class PredictedCostModel:
+class PredictedCostModel(EdgeCostModel):
     """The three CostNets with their normalisation; see the module docstring."""
 
     needs_patches = True
@@ -143,7 +142,7 @@ class PredictedCostModel:
             torch.save(net.state_dict(), d / self.config["outputs"][k]["file"])
         (d / "predictors.json").write_text(json.dumps(self.config, indent=2))
 
-    # ---- factored interface used by the planner ----------------------------------------------------------------
+    # ---- EdgeCostModel: the factored interface used by the planner ---------------------------------------------
     def normalise_features(self, features: np.ndarray) -> np.ndarray:
         return ((features - self.feat_mean) / self.feat_std).astype(np.float32)
 

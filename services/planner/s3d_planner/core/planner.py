@@ -20,13 +20,15 @@ from s3d_planner.core.roadmap import Roadmap, RoadmapTooLarge, build_roadmap
 from s3d_planner.core.sampling import free_mask, in_mask, occupancy, sample_nodes
 from s3d_planner.core.search import NoPath, SearchTimeout, astar, backward_dijkstra
 from s3d_shared.capability import CapabilitySpec
-from s3d_shared.costs.base import edge_features
+from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, edge_features
 from s3d_shared.geometry import wrap_angle
 from s3d_shared.patch import extract_patches
 from s3d_shared.terrain import TerrainMap
 
 ENCODE_BATCH = 384
 OBJECTIVE_OUTPUT = {"energy": "energy_j", "time": "time_s", "success": "success_p"}
+#: The context a model that ``needs_patches`` is False gets: one empty row, shared by every transition.
+NO_CONTEXT = np.zeros((1, 0), np.float32)
 
 
 class PlanError(Exception):
@@ -86,7 +88,7 @@ class _CostEvaluator:
     ``row[key]`` (−1 until encoded) and ``pending_f[key]``, the lowest f of a pushed state with that key.
     """
 
-    def __init__(self, terrain: TerrainMap, rm: Roadmap, model: Any, objective: str, threshold: float | None,
+    def __init__(self, terrain: TerrainMap, rm: Roadmap, model: EdgeCostModel, objective: str, threshold: float | None,
                  heading_bins: int, start: int, start_heading: float) -> None:
         self.terrain, self.rm, self.model = terrain, rm, model
         self.out = OBJECTIVE_OUTPUT[objective]
@@ -133,7 +135,7 @@ class _CostEvaluator:
     def contexts(self, states: np.ndarray) -> np.ndarray:
         """(n, C) patch contexts of the robot poses of ``states`` (encoding a batch for any that are missing)."""
         if not self.model.needs_patches:
-            return np.zeros((1, 0), np.float32)
+            return NO_CONTEXT
         keys = self.edge_key[states]
         missing = np.unique(keys[self.row[keys] < 0])
         if len(missing):
@@ -161,9 +163,8 @@ class _CostEvaluator:
     def report(self, states: list[int], start_heading: float) -> dict[str, list[float]]:
         """All three predicted costs of a path's transitions (patches re-encoded with every net)."""
         rm = self.rm
-        out: dict[str, list[float]] = {"energy_j": [], "time_s": [], "success_p": []}
         if len(states) < 2:
-            return out
+            return {k: [] for k in OUTPUTS}
         prev = np.array(states[:-1])
         nxt = np.array(states[1:])
         prev_heading = np.where(prev == self.start_state, start_heading, rm.heading[np.minimum(prev, rm.n_edges - 1)])
@@ -173,11 +174,11 @@ class _CostEvaluator:
             keys = self.edge_key[prev]
             nodes = self.key_node[keys]
             patches = extract_patches(self.terrain, rm.xy[nodes, 0], rm.xy[nodes, 1], self.key_heading[keys])
-            ctx = self.model.encode(patches)
+            ctx = self.model.encode(patches, OUTPUTS)
         else:
-            ctx = None
-        o = self.model.transition_costs(ctx, feats, rm.obstacles[nxt], tuple(out))
-        return {k: [float(v) for v in o[k]] for k in out}
+            ctx = NO_CONTEXT
+        o = self.model.transition_costs(ctx, feats, rm.obstacles[nxt], OUTPUTS)
+        return {k: [float(v) for v in o[k]] for k in OUTPUTS}
 
     def __call__(self, states: np.ndarray, es: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         o = self.outputs(states, es, delta, self.which)
@@ -188,7 +189,7 @@ class _CostEvaluator:
         return cost, keep
 
 
-def plan(terrain: TerrainMap, cap: CapabilitySpec, model: Any, q: PlanQuery) -> PlanResult:
+def plan(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, q: PlanQuery) -> PlanResult:
     """Plan from ``q.start`` to ``q.goal``; raises ``PlanError`` with a stable code on failure."""
     t_begin = time.perf_counter()
     deadline = t_begin + q.time_budget_s
