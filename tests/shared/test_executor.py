@@ -33,8 +33,9 @@ FAST = {"edge_timeout_base_s": 1.0, "edge_timeout_per_m_s": 0.5, "settle_s": 0.1
 def test_stand_reaches_near_aligned_waypoint_then_times_out_honestly():
     # wp1 is 0.1 m ahead on the same heading -> reached at once; wp2 is 2 m away -> timeout on edge 1
     wp = [(1.0, 2.0, 0.0), (1.1, 2.0, 0.0), (3.1, 2.0, 0.0)]
-    events = []
-    res = execute_plan(maps.flat(5, 4), wp, ZeroPolicy(), ExecConfig(trials=1, **FAST), on_event=events.append)
+    events, steps = [], []
+    res = execute_plan(maps.flat(5, 4), wp, ZeroPolicy(), ExecConfig(trials=1, **FAST), on_event=events.append,
+                       on_step=steps.append)
     kinds = [e.kind for e in events]
     assert kinds == ["started", "waypoint_reached", "waypoint_reached", "timeout"]
     assert [e.waypoint for e in events[1:3]] == [0, 1]
@@ -44,8 +45,13 @@ def test_stand_reaches_near_aligned_waypoint_then_times_out_honestly():
     assert tr.edges[0].success and tr.edges[0].time_s == pytest.approx(C.CONTROL_DT)  # checked each control step
     timeout_s = 1.0 + 0.5 * 2.0
     assert tr.edges[1].time_s == pytest.approx(timeout_s, abs=C.CONTROL_DT + 1e-9)
-    assert tr.energy_j == pytest.approx(sum(e.energy_j for e in tr.edges))
-    assert 0.0 <= tr.energy_j < 2.0  # standing still costs little
+    # edges are charged the meter's cumulative energy between their waypoints (the 50 Hz stream): the approach
+    # (waypoint 0, first step) is charged to no edge, edge 0 is the second step, edge 1 the rest
+    cum = [s.energy_j[0] for s in steps]
+    assert tr.edges[0].energy_j == pytest.approx(cum[1] - cum[0], rel=1e-9)
+    assert tr.edges[1].energy_j == pytest.approx(cum[-1] - cum[1], rel=1e-9)
+    assert tr.energy_j == pytest.approx(cum[-1] - cum[0], rel=1e-9) and cum[0] > 0.0
+    assert 0.0 < tr.energy_j < 2.0  # standing still costs little
     assert res.n_success == 0 and res.success_rate == 0.0 and res.energy_j_mean is None
     assert res.edges[0].success_rate == 1.0 and res.edges[1].attempts == 1 and res.edges[1].successes == 0
 

@@ -93,9 +93,9 @@ def test_plan_in_state_and_events_out(client, service):
     assert fin.final and fin.success is False and fin.robot_id == "go1-0" and fin.plan_id == "p1"
     assert [e.status for e in fin.edges] == ["reached", "timeout"]
     assert fin.edges[1].time_s == pytest.approx(1.0, abs=0.03)
-    assert fin.totals.energy_j == pytest.approx(sum(e.energy_j for e in fin.edges))
     assert fin.summary["n_trials"] == 1 and fin.summary["success_rate"] == 0.0
     assert [e.seq for e in evs] == list(range(evs[0].seq, evs[0].seq + 4))
+    assert wait_for(lambda: any(abs(s.sim_time_s - fin.time_s) < 1e-9 for s in col.states))  # the last state
     states = [s for s in col.states if s.execution_id == "e1"]
     assert len(states) >= 50  # 50 Hz over >= 1 s of sim time
     assert all(b.seq == a.seq + 1 for a, b in itertools.pairwise(states))
@@ -103,6 +103,12 @@ def test_plan_in_state_and_events_out(client, service):
     assert abs(states[-1].x - 1.0) < 0.1 and 0.2 < states[-1].z < 0.3 and len(states[-1].joint_tau) == 12
     # cumulative since the policy started = the edges + the (one-step) approach to waypoint 0
     assert fin.totals.energy_j <= states[-1].energy_j < fin.totals.energy_j + 0.1
+    # each edge is charged the robot's cumulative energy (the 50 Hz state stream) between its waypoint events
+    at = {round(s.sim_time_s, 6): s.energy_j for s in states}
+    e_wp0, e_wp1 = at[round(evs[1].time_s, 6)], at[round(evs[2].time_s, 6)]
+    assert fin.edges[0].energy_j == pytest.approx(e_wp1 - e_wp0, rel=1e-6)
+    assert fin.edges[1].energy_j == pytest.approx(states[-1].energy_j - e_wp1, rel=1e-6)
+    assert fin.totals.energy_j == pytest.approx(states[-1].energy_j - e_wp0, rel=1e-6) and e_wp0 > 0.0
 
 
 def test_malformed_plans_give_error_events_and_the_robot_keeps_working(client, service):

@@ -22,7 +22,12 @@ def test_trot_completes_a_turning_plan():
     e0 = tr.edges[0]
     assert 1.5 / 1.0 < e0.time_s < 15.0  # 1.5 m at well under 1 m/s
     assert e0.energy_j > 10.0 and abs(e0.energy_signed_j) < e0.energy_j
-    assert tr.energy_j == pytest.approx(sum(e.energy_j for e in tr.edges))
+    # each edge is charged the meter's energy between its two waypoint times (the 50 Hz stream), not the approach
+    cum = {round(s.time_s, 6): s.energy_j[0] for s in steps}
+    t_wp = [tr.approach_time_s, tr.approach_time_s + tr.edges[0].time_s, tr.approach_time_s + tr.time_s]
+    e_at = [cum[round(t, 6)] for t in t_wp]
+    assert [e.energy_j for e in tr.edges] == pytest.approx([e_at[1] - e_at[0], e_at[2] - e_at[1]], rel=1e-6)
+    assert tr.energy_j == pytest.approx(steps[-1].energy_j[0] - e_at[0], rel=1e-6)
     assert res.energy_j_mean == pytest.approx(tr.energy_j) and res.energy_j_std == 0.0
 
 
