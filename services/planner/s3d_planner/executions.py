@@ -15,7 +15,7 @@ from typing import Any
 
 import zenoh
 
-from s3d_planner.api.schemas import ExecutionOut, ExecutionRequest
+from s3d_planner.api.schemas import ExecutionOut, ExecutionRequest, PlanOut
 from s3d_shared.messages import PlanMessage, RobotEvent, Waypoint
 from s3d_shared.terrain import TerrainMap
 from s3d_shared.zenoh_io import ZenohSettings, alive_key, decode, events_key, open_session, plan_key, put_json
@@ -53,7 +53,7 @@ class ExecutionManager:
         replies = self.session.liveliness().get(alive_key(robot_id), timeout=self.alive_timeout_s)
         return any(r.ok is not None for r in replies)
 
-    def start(self, plan: dict[str, Any], terrain: TerrainMap, req: ExecutionRequest) -> ExecutionOut:
+    def start(self, plan: PlanOut, terrain: TerrainMap, req: ExecutionRequest) -> ExecutionOut:
         """Publish ``plan`` to ``req.robot_id``; raises ``ExecutionError`` when zenoh or the robot is unavailable."""
         if self.session is None:
             raise ExecutionError(503, "execution_unavailable", "this planner runs without zenoh (S3D_ZENOH_ENABLED=0)")
@@ -62,17 +62,17 @@ class ExecutionManager:
                                  f"robot {req.robot_id!r} has no liveliness token on {alive_key(req.robot_id)}")
         self._ensure_subscriber(req.robot_id)
         now = time.time()
-        rec = ExecutionOut(execution_id=f"exec-{uuid.uuid4().hex[:12]}", plan_id=plan["plan_id"],
+        rec = ExecutionOut(execution_id=f"exec-{uuid.uuid4().hex[:12]}", plan_id=plan.plan_id,
                            robot_id=req.robot_id, status="pending", created_at=now, updated_at=now,
-                           predicted_totals=plan["totals"])
+                           predicted_totals=plan.totals)
         accepted = rec.model_copy(deep=True)  # the 202 answer: events may update the live record at once
         with self._lock:
             self._records[rec.execution_id] = rec
             while len(self._records) > self.max_records:
                 self._records.popitem(last=False)
-        msg = PlanMessage(execution_id=rec.execution_id, plan_id=plan["plan_id"], robot_id=req.robot_id,
-                          map_id=plan["map_id"], map=terrain.to_json(),
-                          waypoints=[Waypoint(**w) for w in plan["waypoints"]], policy=req.policy,
+        msg = PlanMessage(execution_id=rec.execution_id, plan_id=plan.plan_id, robot_id=req.robot_id,
+                          map_id=plan.map_id, map=terrain.to_json(),
+                          waypoints=[Waypoint(**w.model_dump()) for w in plan.waypoints], policy=req.policy,
                           trials=req.trials, start_offset_m=req.start_offset_m, seed=req.seed)
         put_json(self.session, msg, plan_key(req.robot_id))
         return accepted

@@ -51,6 +51,12 @@ class PlannerState:
                    executions=ExecutionManager(zs, settings.robot_alive_timeout_s),
                    plan_slots=asyncio.Semaphore(settings.max_concurrent_plans), started_at=time.time())
 
+    def health(self) -> dict[str, Any]:
+        """``GET /health``: up since when, how many maps, whether zenoh (executions) is on, the spec's status."""
+        return {"status": "ok", "uptime_s": time.time() - self.started_at,
+                "maps": len(self.maps.all()), "zenoh": self.executions.session is not None,
+                "capability_provisional": self.capability.provisional}
+
     def models_info(self) -> dict[str, Any]:
         return {"cost_models": {k: m.info() for k, m in self.models.items()},
                 "capability": self.capability.model_dump(),

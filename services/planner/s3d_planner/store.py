@@ -6,9 +6,8 @@ import threading
 import uuid
 from collections import OrderedDict
 from dataclasses import dataclass
-from typing import Any
 
-from s3d_planner.api.schemas import Goal, MapSummary, Pose2D
+from s3d_planner.api.schemas import Goal, MapDetail, MapSummary, PlanOut, Pose2D
 from s3d_planner.core.sampling import free_mask, occupancy
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
@@ -43,6 +42,10 @@ class StoredMap:
             suggested_goal=Goal(x=task[1][0], y=task[1][1]) if task else None,
         )
 
+    def detail(self) -> MapDetail:
+        """The summary with the height rows (row 0 = top), as ``GET /v1/maps/{map_id}`` answers."""
+        return MapDetail(**self.summary().model_dump(), heights=self.terrain.to_json()["heights"])
+
 
 class MapStore:
     def __init__(self, cap: CapabilitySpec, max_user_maps: int) -> None:
@@ -74,14 +77,14 @@ class PlanStore:
     def __init__(self, max_plans: int) -> None:
         self.max = max_plans
         self._lock = threading.Lock()
-        self._plans: OrderedDict[str, dict[str, Any]] = OrderedDict()
+        self._plans: OrderedDict[str, PlanOut] = OrderedDict()
 
-    def add(self, plan: dict[str, Any]) -> None:
+    def add(self, plan: PlanOut) -> None:
         with self._lock:
-            self._plans[plan["plan_id"]] = plan
+            self._plans[plan.plan_id] = plan
             while len(self._plans) > self.max:
                 self._plans.popitem(last=False)
 
-    def get(self, plan_id: str) -> dict[str, Any] | None:
+    def get(self, plan_id: str) -> PlanOut | None:
         with self._lock:
             return self._plans.get(plan_id)

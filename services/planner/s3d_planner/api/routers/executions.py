@@ -19,9 +19,9 @@ async def start_execution(plan_id: str, state: StateDep,
     plan = state.plans.get(plan_id)
     if plan is None:
         raise Problem(404, "plan_not_found", f"no plan with id {plan_id!r}")
-    entry = state.maps.get(plan["map_id"])
+    entry = state.maps.get(plan.map_id)
     if entry is None:
-        raise Problem(410, "map_gone", f"the plan's map {plan['map_id']!r} was evicted from the store")
+        raise Problem(410, "map_gone", f"the plan's map {plan.map_id!r} was evicted from the store")
     try:
         return await anyio.to_thread.run_sync(state.executions.start, plan, entry.terrain, req)
     except ExecutionError as exc:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import time
 from typing import Any
 
 from fastapi import APIRouter
@@ -14,9 +13,7 @@ router = APIRouter()
 
 @router.get("/health")
 def health(state: StateDep) -> dict[str, Any]:
-    return {"status": "ok", "uptime_s": time.time() - state.started_at,
-            "maps": len(state.maps.all()), "zenoh": state.executions.session is not None,
-            "capability_provisional": state.capability.provisional}
+    return state.health()
 
 
 @router.get("/v1/models")

@@ -2,30 +2,18 @@
 
 from __future__ import annotations
 
-import base64
-import binascii
 import json
 
 from fastapi import APIRouter, Query, Request
+from pydantic import ValidationError
 
 from s3d_planner.api.deps import StateDep
 from s3d_planner.api.problems import Problem
 from s3d_planner.api.schemas import MapCreated, MapDetail, MapIn, MapSummary
-from s3d_shared.terrain import MapError, TerrainMap
+from s3d_planner.maps import terrain_from
+from s3d_shared.terrain import TerrainMap
 
 router = APIRouter(prefix="/v1/maps", tags=["maps"])
-
-
-def terrain_from(m: MapIn) -> TerrainMap:
-    """A validated TerrainMap from the wire form; raises ``MapError``."""
-    if m.heights is not None:
-        return TerrainMap.from_json({"resolution": m.resolution, "origin": list(m.origin), "heights": m.heights,
-                                     "name": m.name})
-    try:
-        data = base64.b64decode(m.png_base64 or "", validate=True)
-    except (binascii.Error, ValueError):
-        raise MapError("png_base64 is not valid base64") from None
-    return TerrainMap.from_png(data, m.resolution, float(m.z_min), float(m.z_max), m.origin, m.name)
 
 
 @router.post("", status_code=201, response_model=MapCreated)
@@ -46,8 +34,6 @@ async def create_map(request: Request, state: StateDep,
             obj = json.loads(body or b"null")
         except (json.JSONDecodeError, UnicodeDecodeError) as exc:
             raise Problem(422, "validation_error", f"body is not valid JSON: {exc}") from None
-        from pydantic import ValidationError
-
         try:
             m = MapIn.model_validate(obj)
         except ValidationError as exc:
@@ -69,4 +55,4 @@ def get_map(map_id: str, state: StateDep) -> MapDetail:
     entry = state.maps.get(map_id)
     if entry is None:
         raise Problem(404, "map_not_found", f"no map with id {map_id!r}")
-    return MapDetail(**entry.summary().model_dump(), heights=entry.terrain.to_json()["heights"])
+    return entry.detail()

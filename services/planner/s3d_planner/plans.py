@@ -1,0 +1,65 @@
+"""The plan service behind ``POST /v1/plans``: a validated request → the planner's query → the plan resource.
+
+Pure functions of their arguments (no app state, no I/O); the router only resolves the map, takes a plan slot and
+stores the result. Units: m, rad, J, s.
+"""
+
+from __future__ import annotations
+
+import time
+import uuid
+
+import numpy as np
+
+from s3d_planner.api.schemas import EdgeCostOut, PlanOut, PlanRequest, WaypointOut
+from s3d_planner.core.planner import PlanQuery, PlanResult, plan
+from s3d_shared.capability import CapabilitySpec
+from s3d_shared.costs.base import EdgeCostModel
+from s3d_shared.geometry import wrap_angle
+from s3d_shared.terrain import TerrainMap
+
+
+def plan_query(req: PlanRequest, max_time_budget_s: float) -> PlanQuery:
+    """The planner's query for ``req``; its time budget is the request's, capped at (default) ``max_time_budget_s``."""
+    budget = min(req.time_budget_s or max_time_budget_s, max_time_budget_s)
+    return PlanQuery(start=(req.start.x, req.start.y, req.start.heading), goal=(req.goal.x, req.goal.y),
+                     goal_heading=req.goal.heading, objective=req.objective, success_threshold=req.success_threshold,
+                     planner=req.planner, heuristic_weight=req.heuristic_weight, samples=req.samples, seed=req.seed,
+                     heading_bins=req.heading_bins, time_budget_s=budget)
+
+
+def plan_edges(res: PlanResult) -> list[EdgeCostOut]:
+    """One record per edge i → i + 1 of ``res``: length (m), turn from the previous heading (rad), predicted costs."""
+    wps = res.waypoints
+    edges = []
+    for i in range(len(wps) - 1):
+        x0, y0, h0 = wps[i]
+        x1, y1, h1 = wps[i + 1]
+        edges.append(EdgeCostOut(index=i, length_m=float(np.hypot(x1 - x0, y1 - y0)),
+                                 turn_rad=float(wrap_angle(h1 - h0)), energy_j=res.energy_j[i],
+                                 time_s=res.time_s[i], success_p=res.success_p[i]))
+    return edges
+
+
+def plan_response(req: PlanRequest, map_id: str, res: PlanResult, model: EdgeCostModel, cap: CapabilitySpec,
+                  plan_id: str | None = None, created_at: float | None = None) -> PlanOut:
+    """The plan resource of ``res``, planned for ``req`` on map ``map_id`` with ``model`` under ``cap``.
+
+    ``plan_id`` (default: a fresh ``plan-<12 hex>``) and ``created_at`` (default: now, Unix s) are the only
+    inputs not taken from the plan.
+    """
+    return PlanOut(
+        plan_id=plan_id or f"plan-{uuid.uuid4().hex[:12]}", map_id=map_id,
+        created_at=time.time() if created_at is None else created_at,
+        request=req.model_dump(exclude={"map"}) | {"map_id": map_id},
+        waypoints=[WaypointOut(x=x, y=y, heading=h) for x, y, h in res.waypoints], edges=plan_edges(res),
+        energy_j=res.energy_j, time_s=res.time_s, success_p=res.success_p, totals=res.totals,
+        objective_cost=res.objective_cost, stats=res.stats, cost_model=model.info(), capability=cap.model_dump(),
+    )
+
+
+def make_plan(terrain: TerrainMap, map_id: str, cap: CapabilitySpec, model: EdgeCostModel, req: PlanRequest,
+              max_time_budget_s: float) -> PlanOut:
+    """Plan ``req`` on ``terrain`` (stored as ``map_id``); raises ``PlanError`` like ``core.planner.plan``."""
+    res = plan(terrain, cap, model, plan_query(req, max_time_budget_s))
+    return plan_response(req, map_id, res, model, cap)
