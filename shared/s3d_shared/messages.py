@@ -35,6 +35,11 @@ EventKind = Literal["started", "waypoint_reached", "fell", "timeout", "finished"
 TERMINAL_KINDS = ("fell", "timeout", "finished", "cancelled", "error")
 
 
+#: Plan messages (the sim's untrusted input) are strict: no "0.1" → 0.1 or false → 0 coercion, and only finite
+#: numbers (no NaN/Infinity).
+_WIRE = ConfigDict(strict=True, allow_inf_nan=False)
+
+
 class _Msg(BaseModel):
     """Base: field ``schema`` on the wire (``schema_`` in Python); unknown fields are ignored (forward compatible)."""
 
@@ -53,6 +58,8 @@ class Waypoint(BaseModel):
     y: float
     heading: float | None = None
 
+    model_config = _WIRE
+
 
 class PlanMessage(_Msg):
     """A plan for one robot to execute.
@@ -61,9 +68,12 @@ class PlanMessage(_Msg):
     needs no map store; ``map_id`` is a label for logs. ``waypoints[0]`` is the start pose (the robot is placed
     there); edges run between consecutive waypoints. ``policy``: ``"default"`` (the committed trained policy),
     ``"stand"`` (hold the standing pose; for tests of the machinery), ``"trot"`` (a scripted flat-ground walker for
-    demos) or a path to a policy ``.npz``; None = the service's configured default. The remaining fields override
+    demos) or the name of a folder under ``models/`` holding a ``policy.npz`` (e.g. ``"policy-next"``), never a path;
+    None = the service's configured default. The remaining fields override
     executor settings (None = defaults).
     """
+
+    model_config = ConfigDict(populate_by_name=True, extra="ignore", **_WIRE)
 
     schema_: Literal["s3d.plan/1"] = Field(PLAN_SCHEMA, alias="schema")
     execution_id: str = Field(min_length=1, max_length=200)
@@ -72,10 +82,10 @@ class PlanMessage(_Msg):
     map_id: str | None = None
     map: dict[str, Any]
     waypoints: list[Waypoint] = Field(min_length=2, max_length=10_000)
-    policy: str | None = None
+    policy: str | None = Field(None, max_length=64)
     trials: int = Field(1, ge=1, le=50)
     start_offset_m: float = Field(SERVICE.start_offset_m, ge=0.0, le=2.0)
-    seed: int = 0
+    seed: int = Field(0, ge=0, le=2**32 - 1)
     require_heading: bool | None = None
     edge_timeout_base_s: float | None = Field(None, gt=0.0, le=600.0)
     edge_timeout_per_m_s: float | None = Field(None, ge=0.0, le=600.0)

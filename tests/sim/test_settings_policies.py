@@ -29,16 +29,37 @@ def test_stand_policy_outputs_zero_actions():
         p.act(np.ones((3, 5)))
 
 
-def test_resolve_policy(tmp_path):
+def test_resolve_policy_operator_default_may_be_a_path(tmp_path):
     assert isinstance(resolve_policy("stand"), StandPolicy)
-    with pytest.raises(PolicyError, match="not found"):
-        resolve_policy(str(tmp_path / "missing.npz"))
+    with pytest.raises(PolicyError, match="default policy"):
+        resolve_policy(None, default=str(tmp_path / "missing.npz"))
     bad = tmp_path / "bad.npz"
     bad.write_bytes(b"not a zip")
     with pytest.raises(PolicyError):
-        resolve_policy(str(bad))
+        resolve_policy(None, default=str(bad))
     pol = MLPPolicy([np.zeros((12, OBS_DIM), np.float32)], [np.zeros(12, np.float32)], np.zeros(OBS_DIM),
                     np.ones(OBS_DIM), {"action_clip": 1.0})
     path = pol.save(tmp_path / "p.npz")
-    got = resolve_policy(str(path))
+    got = resolve_policy(None, default=str(path))
     assert isinstance(got, MLPPolicy) and got.act(np.zeros((1, OBS_DIM), np.float32)).shape == (1, 12)
+
+
+def test_message_policy_names_only_with_one_uniform_error(tmp_path, monkeypatch):
+    """A plan message names a policy; a host path is refused, and a missing file, an unloadable file and a path
+    all give the same message (it must not tell whether a file exists)."""
+    monkeypatch.setenv("S3D_MODELS_DIR", str(tmp_path))
+    pol = MLPPolicy([np.zeros((12, OBS_DIM), np.float32)], [np.zeros(12, np.float32)], np.zeros(OBS_DIM),
+                    np.ones(OBS_DIM), {"action_clip": 1.0})
+    (tmp_path / "mine").mkdir()
+    pol.save(tmp_path / "mine" / "policy.npz")
+    assert isinstance(resolve_policy("mine"), MLPPolicy)
+    (tmp_path / "broken").mkdir()
+    (tmp_path / "broken" / "policy.npz").write_bytes(b"not a zip")
+    real_file = tmp_path / "mine" / "policy.npz"
+    messages = set()
+    for name in ("missing", "broken", str(real_file), "/etc/passwd", "../mine"):
+        with pytest.raises(PolicyError) as ei:
+            resolve_policy(name)
+        messages.add(str(ei.value).replace(name, "NAME"))
+    assert len({m.split(" is not available")[1] for m in messages}) == 1
+    assert all(str(tmp_path) not in m and "/etc" not in m for m in messages)

@@ -1,18 +1,22 @@
 """Policies the sim can run: ``StandPolicy`` (zero actions: holds the standing pose) and the trained policy.
 
-``resolve_policy(name)``: ``"stand"`` → ``StandPolicy``; ``"trot"`` → ``TrotPolicy`` (scripted flat-ground walker,
-a new instance each call); ``"default"`` → the committed policy
-(``models/policy/policy.npz`` via ``s3d_shared.policy.load_policy``); anything else → a path to a policy ``.npz``.
+``resolve_policy(name, default)``: ``"stand"`` → ``StandPolicy``; ``"trot"`` → ``TrotPolicy`` (scripted flat-ground
+walker, a new instance each call); ``"default"`` → the committed policy (``models/policy/policy.npz`` via
+``s3d_shared.policy.load_policy``); any other NAME (letters, digits, ``_``, ``-``) → ``models/NAME/policy.npz``.
+A plan message can only name policies (never a host path), and every failure gives the same message, so it cannot
+probe the host's files. Only the operator's ``default`` (``S3D_SIM_POLICY``) may be a path to a ``.npz``.
 Loaded policies are cached per name (they are stateless MLPs, safe to share between robots/threads).
 """
 
 from __future__ import annotations
 
+import re
 import threading
 from typing import Any
 
 import numpy as np
 
+from s3d_shared.capability import models_dir
 from s3d_shared.go1 import constants as C
 from s3d_shared.observation import OBS_DIM
 from s3d_shared.policy import MLPPolicy, load_policy
@@ -118,7 +122,7 @@ def _leg_ik(px: np.ndarray, pz: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t1, t2
 
 
-_cache: dict[str, Any] = {}
+_cache: dict[tuple[str, bool], Any] = {}
 _lock = threading.Lock()
 
 
@@ -126,24 +130,43 @@ class PolicyError(ValueError):
     """The requested policy cannot be loaded."""
 
 
+_NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
+
+
+def _unavailable(key: str) -> PolicyError:
+    shown = key if _NAME.match(key) else "(not a policy name)"
+    return PolicyError(f"policy {shown} is not available: name 'default', 'stand', 'trot' or a folder under "
+                       "models/ that holds a policy.npz")
+
+
+def _load(key: str, from_operator: bool) -> Any:
+    if key == "stand":
+        return StandPolicy()
+    if key == "default":
+        return load_policy()
+    if _NAME.match(key):
+        return MLPPolicy.load(models_dir() / key / "policy.npz")
+    if from_operator:  # S3D_SIM_POLICY may be a path
+        return MLPPolicy.load(key)
+    raise FileNotFoundError(key)
+
+
 def resolve_policy(name: str | None, default: str = "default") -> Any:
-    """A policy object for ``name`` (None → ``default``); raises ``PolicyError`` with the reason."""
+    """A policy object for ``name`` (a plan message's policy NAME; None → the operator's ``default``, which may be
+    a path). Raises ``PolicyError`` with one uniform message for any name that cannot be served."""
     key = name or default
+    from_operator = name is None
+    if key == "trot":
+        return TrotPolicy()  # stateful (gait phase): one per execution, never shared
     with _lock:
-        if key in _cache:
-            return _cache[key]
+        cache_key = (key, from_operator)
+        if cache_key in _cache:
+            return _cache[cache_key]
         try:
-            if key == "stand":
-                pol: Any = StandPolicy()
-            elif key == "trot":
-                return TrotPolicy()  # stateful (gait phase): one per execution, never shared
-            elif key == "default":
-                pol = load_policy()
-            else:
-                pol = MLPPolicy.load(key)
-        except FileNotFoundError as exc:
-            raise PolicyError(f"policy {key!r} not found ({exc.filename or exc})") from None
+            pol = _load(key, from_operator)
         except (OSError, ValueError, KeyError) as exc:
-            raise PolicyError(f"policy {key!r} cannot be loaded: {exc}") from None
-        _cache[key] = pol
+            if from_operator:
+                raise PolicyError(f"the sim's default policy {key!r} cannot be loaded: {exc}") from None
+            raise _unavailable(key) from None
+        _cache[cache_key] = pol
         return pol

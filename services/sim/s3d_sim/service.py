@@ -34,6 +34,7 @@ from s3d_shared.executor import (
     execute_plan,
 )
 from s3d_shared.go1.state import roll_pitch
+from s3d_shared.jsonguard import JsonGuardError, check_json
 from s3d_shared.messages import (
     PlanMessage,
     RobotEvent,
@@ -83,7 +84,7 @@ class RobotWorker(threading.Thread):
         self.settings = settings
         self.shutdown = shutdown
         self.session = session
-        self.plans: queue.Queue[bytes] = queue.Queue()
+        self.plans: queue.Queue[bytes | int] = queue.Queue()  # a payload, or the size of one refused as too large
         self.preempt = threading.Event()
         self.busy = threading.Event()
         self.state_seq = 0
@@ -104,7 +105,9 @@ class RobotWorker(threading.Thread):
 
     # ---- zenoh callbacks (zenoh threads: keep short) ----
     def _on_plan(self, sample: zenoh.Sample) -> None:
-        self.plans.put(sample.payload.to_bytes())
+        n = len(sample.payload)
+        # an oversized payload is never copied out of zenoh: the worker only learns its size and reports it
+        self.plans.put(n if n > self.settings.sim_max_payload_bytes else sample.payload.to_bytes())
         if self.busy.is_set():
             self.preempt.set()
 
@@ -129,6 +132,17 @@ class RobotWorker(threading.Thread):
 
     # ---- main loop ----
     def run(self) -> None:
+        """Serve plans until shutdown. No exception ends this loop; if the thread ends any other way, the robot's
+        liveliness token is withdrawn, so the planner sees the robot gone instead of a silent one."""
+        try:
+            self._serve()
+        finally:
+            if not self.shutdown.is_set():
+                log.critical("%s: worker thread ended unexpectedly; withdrawing its liveliness token", self.robot_id)
+                with contextlib.suppress(Exception):
+                    self.token.undeclare()
+
+    def _serve(self) -> None:
         period = 1.0 / self.settings.sim_idle_state_hz
         next_idle = time.monotonic()
         while not self.shutdown.is_set():
@@ -136,26 +150,49 @@ class RobotWorker(threading.Thread):
                 payload = self.plans.get(timeout=max(0.0, min(period, next_idle - time.monotonic())))
             except queue.Empty:
                 if time.monotonic() >= next_idle:
-                    self._idle_state()
+                    self._guarded(self._idle_state)
                     next_idle = time.monotonic() + period
                 continue
             self.preempt.clear()
             self.busy.set()
             try:
-                self.handle(payload)
-            except Exception as exc:  # a bug must not kill the robot: report it
-                log.exception("%s: execution crashed", self.robot_id)
-                self._error(self._peek_id(payload), None, f"internal error: {type(exc).__name__}: {exc}")
+                self._guarded(self._handle_payload, payload)
             finally:
                 self.busy.clear()
             next_idle = time.monotonic() + period
 
-    @staticmethod
-    def _peek_id(payload: bytes) -> str:
+    def _guarded(self, fn: Any, *args: Any) -> None:
+        """Run ``fn``; log any exception, and report a crashed plan as an error event (itself guarded)."""
         try:
+            fn(*args)
+        except Exception as exc:  # a bug or a hostile message must not kill the robot
+            log.exception("%s: %s crashed", self.robot_id, getattr(fn, "__name__", "task"))
+            if fn == self._handle_payload:
+                with contextlib.suppress(Exception):
+                    self._error(self._peek_id(args[0]), None, f"internal error: {type(exc).__name__}")
+
+    def _handle_payload(self, payload: bytes | int) -> None:
+        if isinstance(payload, int):
+            self._error("", None, f"invalid plan message: payload of {payload} bytes is over the limit of "
+                                  f"{self.settings.sim_max_payload_bytes} bytes")
+            return
+        try:
+            check_json(payload, self.settings.sim_max_payload_bytes, self.settings.sim_max_json_depth)
+        except JsonGuardError as exc:
+            self._error("", None, f"invalid plan message: {exc.detail}")
+            return
+        self.handle(payload)
+
+    def _peek_id(self, payload: bytes | int) -> str:
+        """The execution id of a payload if it can be read safely, else ""."""
+        if isinstance(payload, int):
+            return ""
+        try:
+            check_json(payload, self.settings.sim_max_payload_bytes, self.settings.sim_max_json_depth)
             obj = json.loads(payload)
-            return str(obj.get("execution_id", "")) if isinstance(obj, dict) else ""
-        except (ValueError, UnicodeDecodeError):
+            eid = obj.get("execution_id", "") if isinstance(obj, dict) else ""
+            return eid[:200] if isinstance(eid, str) else ""
+        except Exception:
             return ""
 
     def _scene(self, tmap: TerrainMap, trials: int) -> Scene:

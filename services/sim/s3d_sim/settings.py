@@ -3,7 +3,8 @@
 ``S3D_SIM_ROBOTS`` (robots in the process, ids ``{S3D_SIM_ROBOT_PREFIX}-{i}``, default ``go1-0``...),
 ``S3D_SIM_REALTIME`` (pace factor: 1 = real time, 0 = as fast as possible), ``S3D_SIM_POLICY`` (``default`` |
 ``stand`` | path to a policy ``.npz``), ``S3D_SIM_IDLE_STATE_HZ``, ``S3D_SIM_STATE_EVERY`` (publish every n-th control
-step while executing; 1 = 50 Hz), and zenoh: ``S3D_ZENOH_MODE``, ``S3D_ZENOH_CONNECT``, ``S3D_ZENOH_LISTEN``
+step while executing; 1 = 50 Hz), ``S3D_SIM_MAX_PAYLOAD_BYTES`` / ``S3D_SIM_MAX_JSON_DEPTH`` (plan message guards),
+and zenoh: ``S3D_ZENOH_MODE``, ``S3D_ZENOH_CONNECT``, ``S3D_ZENOH_LISTEN``
 (comma-separated), ``S3D_ZENOH_MULTICAST``, ``S3D_ZENOH_OPEN_WAIT_S`` (keep retrying to connect at start-up).
 """
 
@@ -26,6 +27,9 @@ class SimSettings(BaseSettings):
     sim_policy: str = "default"
     sim_idle_state_hz: float = Field(2.0, gt=0.0, le=50.0)
     sim_state_every: int = Field(1, ge=1, le=50)
+    #: plan messages over this size or nesting are refused (error event) before any JSON parser sees them
+    sim_max_payload_bytes: int = Field(32 * 1024 * 1024, ge=1024)
+    sim_max_json_depth: int = Field(32, ge=4, le=1000)
     zenoh_mode: str = "peer"
     zenoh_connect: str = ""
     zenoh_listen: str = ""
