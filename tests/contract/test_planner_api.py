@@ -4,6 +4,7 @@ import base64
 import io
 import json
 from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
 
 import httpx
 import numpy as np
@@ -11,6 +12,8 @@ import pytest
 from PIL import Image
 
 from tests.helpers import planner_server
+
+REPO = Path(__file__).resolve().parents[2]
 
 PROBLEM = "application/problem+json"
 BODY_LIMIT = 3_000_000
@@ -47,11 +50,21 @@ def plan_body(**kw):
 def test_health_and_models(client):
     h = client.get("/health").json()
     assert h["status"] == "ok" and h["zenoh"] is False
+    assert h["maps"] == len(client.get("/v1/maps").json())
     m = client.get("/v1/models").json()
     assert set(m["cost_models"]) == {"analytical", "predicted"}
+    # what the service reports is what the committed artifacts say (read here from the files, not the code)
+    models = REPO / "models"
+    pred = json.loads((models / "predictors" / "predictors.json").read_text())["outputs"]
+    assert m["cost_models"]["predicted"]["lb_energy_per_m"] == pytest.approx(pred["energy_j"]["lb_per_m"])
+    assert m["cost_models"]["predicted"]["lb_time_per_m"] == pytest.approx(pred["time_s"]["lb_per_m"])
     assert m["cost_models"]["predicted"]["lb_energy_per_m"] > 0
-    assert "max_climb_up_m" in m["capability"] and "provisional" in m["capability"]
-    assert "present" in m["policy"]
+    cap = json.loads((models / "capability.json").read_text())
+    for k in ("max_climb_up_m", "max_climb_down_m", "max_gap_m", "max_hurdle_m"):
+        assert m["capability"][k] == cap[k]
+    assert m["capability"]["provisional"] is cap.get("provisional", False) is h["capability_provisional"]
+    card = json.loads((models / "policy" / "card.json").read_text())
+    assert m["policy"] == {"present": True, **card}
 
 
 def test_builtin_maps_listed_and_fetched(client):
@@ -126,8 +139,22 @@ def test_plan_round_trip_and_fields(client):
     n = len(p["waypoints"]) - 1
     assert len(p["energy_j"]) == len(p["time_s"]) == len(p["success_p"]) == len(p["edges"]) == n
     assert p["totals"]["energy_j"] == pytest.approx(sum(p["energy_j"]))
-    for k in ("sampling_s", "node_generation_s", "cost_evaluation_s", "search_s", "nodes", "states", "expansions"):
-        assert k in p["stats"]
+    assert p["totals"]["success_p"] == pytest.approx(float(np.prod(p["success_p"])))
+    assert p["objective_cost"] == pytest.approx(p["totals"]["energy_j"], rel=1e-4)  # objective: energy
+    wps = p["waypoints"]
+    for i, e in enumerate(p["edges"]):
+        a, b = wps[i], wps[i + 1]
+        assert e["index"] == i and e["energy_j"] == p["energy_j"][i] and 0.0 < e["success_p"] <= 1.0
+        assert e["length_m"] == pytest.approx(np.hypot(b["x"] - a["x"], b["y"] - a["y"]))
+        assert 0.5 - 1e-9 <= e["length_m"] <= 2.5 + 1e-9  # the spec's edge range
+        turn = (b["heading"] - a["heading"] + np.pi) % (2 * np.pi) - np.pi
+        assert e["turn_rad"] == pytest.approx(turn, abs=1e-9) and abs(turn) <= np.deg2rad(120.0) + 1e-9
+    st = p["stats"]
+    assert st["nodes"] == 300 + st["crossing_samples"] + 2  # samples + crossings + start and goal
+    assert st["states"] == st["edges"] + 1 and st["edges"] > st["nodes"]
+    assert st["expansions"] >= n and st["transitions_evaluated"] >= n and st["heading_bins"] == 32
+    parts = ("sampling_s", "node_generation_s", "cost_evaluation_s", "search_s")
+    assert all(st[k] >= 0.0 for k in parts) and st["total_s"] >= sum(st[k] for k in parts) - 1e-6
     assert p["cost_model"]["name"] == "predicted"
     assert client.get(f"/v1/plans/{p['plan_id']}").json()["waypoints"] == p["waypoints"]
     assert_problem(client.get("/v1/plans/plan-nope"), 404, "plan_not_found")
@@ -163,6 +190,11 @@ def test_no_map_or_both(client):
     b = plan_body()
     del b["map_id"]
     assert_problem(client.post("/v1/plans", json=b), 422, "validation_error")
+    both = plan_body(map={"resolution": 0.1, "heights": np.zeros((100, 100)).tolist()})
+    assert "map_id" in both
+    body = assert_problem(client.post("/v1/plans", json=both), 422, "validation_error")
+    assert "exactly one of map_id or map" in body["detail"]
+    assert client.post("/v1/plans", json=plan_body()).status_code == 201  # map_id alone is fine
 
 
 def test_no_valid_path_and_timeout(client):
