@@ -7,7 +7,8 @@ wildcards over every robot.
 Session: ``ZenohSettings`` (mode, connect, listen, multicast scouting — OFF by default) read from the environment
 by ``ZenohSettings.from_env()``: ``S3D_ZENOH_MODE`` (peer | client | router, default peer),
 ``S3D_ZENOH_CONNECT`` and ``S3D_ZENOH_LISTEN`` (comma-separated endpoints such as ``tcp/127.0.0.1:7447``),
-``S3D_ZENOH_MULTICAST`` (1 to enable multicast scouting). ``open_session(settings)`` opens a session.
+``S3D_ZENOH_MULTICAST`` (1 to enable multicast scouting). ``open_session(settings)`` opens a session. A peer
+given no listen endpoints listens on 127.0.0.1 only (``LOOPBACK_PEER_LISTEN``), never on every interface.
 Embedded default: one process listens (``S3D_ZENOH_LISTEN=tcp/127.0.0.1:7447``) and the others connect to it, or
 all connect to a router of our own; in compose the services run in client mode against the ``eclipse/zenoh`` router.
 
@@ -31,6 +32,9 @@ ALL_STATES = f"{PREFIX}/*/state"
 ALL_ALIVE = f"{PREFIX}/*/alive"
 
 M = TypeVar("M", bound=BaseModel)
+#: Where a peer with no ``listen`` endpoints listens: loopback only, any free port (zenoh's default is every
+#: interface, which would let anyone on the network reach the robots).
+LOOPBACK_PEER_LISTEN = "tcp/127.0.0.1:0"
 
 
 def plan_key(robot_id: str) -> str:
@@ -97,6 +101,8 @@ class ZenohSettings:
             c.insert_json5("connect/endpoints", json.dumps(self.connect))
         if self.listen:
             c.insert_json5("listen/endpoints", json.dumps(self.listen))
+        elif self.mode == "peer":  # zenoh's own peer default listens on every interface
+            c.insert_json5("listen/endpoints", json.dumps([LOOPBACK_PEER_LISTEN]))
         c.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast_scouting))
         return c
 
