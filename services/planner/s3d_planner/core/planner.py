@@ -18,7 +18,7 @@ import numpy as np
 
 from s3d_planner.core.roadmap import Roadmap, RoadmapTooLarge, build_roadmap
 from s3d_planner.core.sampling import free_mask, in_mask, occupancy, sample_nodes
-from s3d_planner.core.search import NoPath, SearchTimeout, astar, backward_dijkstra
+from s3d_planner.core.search import NoPath, SearchResult, SearchTimeout, astar, backward_dijkstra
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, edge_features
 from s3d_shared.geometry import wrap_angle
@@ -190,28 +190,22 @@ class _CostEvaluator:
 
 
 def plan(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, q: PlanQuery) -> PlanResult:
-    """Plan from ``q.start`` to ``q.goal``; raises ``PlanError`` with a stable code on failure."""
+    """Plan from ``q.start`` to ``q.goal``; raises ``PlanError`` with a stable code on failure.
+
+    The phases, timed as the thesis's columns: check the query, sample, node generation (roadmap and heuristic),
+    the search with lazy cost evaluation, and the report of the chosen path's predicted costs.
+    """
     t_begin = time.perf_counter()
     deadline = t_begin + q.time_budget_s
-    sx, sy, sh = q.start
-    gx, gy = q.goal
-    check_endpoint(terrain, cap, sx, sy, "start")
-    check_endpoint(terrain, cap, gx, gy, "goal")
-    if np.hypot(gx - sx, gy - sy) < 1e-6:
-        raise PlanError("start_is_goal", "start and goal coincide")
+    check_query(terrain, cap, q)
 
     t0 = time.perf_counter()
     samples, n_cross = sample_nodes(terrain, cap, q.samples, q.seed)
     t_sampling = time.perf_counter() - t0
 
     t0 = time.perf_counter()
-    xy = np.concatenate([samples, [[sx, sy], [gx, gy]]])
-    start, goal = len(xy) - 2, len(xy) - 1
-    try:
-        rm = build_roadmap(terrain, xy, cap, baseline=(q.planner == "obstacle_avoidance"))
-    except RoadmapTooLarge as exc:
-        raise PlanError("roadmap_too_large", f"{exc}: use fewer samples for this map") from None
-    lb = {"energy": model.lb_energy_per_m, "time": model.lb_time_per_m, "success": 0.0}[q.objective]
+    rm, start, goal = _roadmap(terrain, cap, q, samples)
+    lb = objective_lower_bound(model, q.objective)
     h = backward_dijkstra(rm, goal, lb)
     t_nodegen = time.perf_counter() - t0
     if time.perf_counter() > deadline:
@@ -220,26 +214,16 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, q: Plan
         raise PlanError("no_valid_path", "the goal is not connected to the start on the roadmap "
                         "(walls, untraversable obstacles, or too few samples)")
 
-    sh = float(wrap_angle(sh))
+    sh = float(wrap_angle(q.start[2]))
     evaluator = _CostEvaluator(terrain, rm, model, q.objective, q.success_threshold, q.heading_bins, start, sh)
     t0 = time.perf_counter()
-    try:
-        res = astar(rm, start, sh, goal, h, q.heuristic_weight, evaluator,
-                    goal_heading=q.goal_heading, deadline=deadline, on_push=evaluator.on_push, lb_per_m=lb)
-    except SearchTimeout:
-        raise PlanError("timeout", f"planning exceeded its time budget of {q.time_budget_s:.1f} s",
-                        status=504) from None
-    except NoPath:
-        raise PlanError("no_valid_path", "no sequence of allowed transitions reaches the goal "
-                        "(turn, patch, traversability or success-threshold limits)") from None
+    res = _search(rm, start, sh, goal, h, lb, evaluator, q, deadline)
     t_search_total = time.perf_counter() - t0
 
     # report all three predicted costs of the chosen transitions
-    waypoints = [(float(sx), float(sy), sh)] + [
+    waypoints = [(float(q.start[0]), float(q.start[1]), sh)] + [
         (float(rm.xy[rm.dst[e], 0]), float(rm.xy[rm.dst[e], 1]), float(rm.heading[e])) for e in res.states[1:]]
-    states = [rm.n_edges] + res.states[1:]
-    costs = evaluator.report(states, sh)
-
+    costs = evaluator.report([rm.n_edges] + res.states[1:], sh)
     cost_eval = res.stats.cost_eval_s
     stats = {
         "sampling_s": t_sampling,
@@ -247,6 +231,55 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, q: Plan
         "cost_evaluation_s": cost_eval,
         "search_s": t_search_total - cost_eval,
         "total_s": time.perf_counter() - t_begin,
+        **_counts(terrain, cap, rm, res, evaluator, n_cross, q.heading_bins),
+    }
+    return PlanResult(waypoints=waypoints, energy_j=costs["energy_j"], time_s=costs["time_s"],
+                      success_p=costs["success_p"], objective_cost=res.total_cost, stats=stats)
+
+
+def check_query(terrain: TerrainMap, cap: CapabilitySpec, q: PlanQuery) -> None:
+    """Raise ``PlanError`` for a start or goal off the map or occupied, or a start that is the goal."""
+    sx, sy, _ = q.start
+    gx, gy = q.goal
+    check_endpoint(terrain, cap, sx, sy, "start")
+    check_endpoint(terrain, cap, gx, gy, "goal")
+    if np.hypot(gx - sx, gy - sy) < 1e-6:
+        raise PlanError("start_is_goal", "start and goal coincide")
+
+
+def _roadmap(terrain: TerrainMap, cap: CapabilitySpec, q: PlanQuery, samples: np.ndarray) -> tuple[Roadmap, int, int]:
+    """The roadmap over ``samples`` plus the start and goal nodes (the last two): (roadmap, start, goal)."""
+    xy = np.concatenate([samples, [[q.start[0], q.start[1]], [q.goal[0], q.goal[1]]]])
+    try:
+        rm = build_roadmap(terrain, xy, cap, baseline=(q.planner == "obstacle_avoidance"))
+    except RoadmapTooLarge as exc:
+        raise PlanError("roadmap_too_large", f"{exc}: use fewer samples for this map") from None
+    return rm, len(xy) - 2, len(xy) - 1
+
+
+def objective_lower_bound(model: EdgeCostModel, objective: str) -> float:
+    """The model's lower bound of the objective cost per metre (J/m, s/m; 0 for −log success)."""
+    return {"energy": model.lb_energy_per_m, "time": model.lb_time_per_m, "success": 0.0}[objective]
+
+
+def _search(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarray, lb: float,
+            evaluator: _CostEvaluator, q: PlanQuery, deadline: float) -> SearchResult:
+    """``astar`` for ``q`` with its errors as ``PlanError`` (timeout 504, no_valid_path 422)."""
+    try:
+        return astar(rm, start, start_heading, goal, h, q.heuristic_weight, evaluator, goal_heading=q.goal_heading,
+                     deadline=deadline, on_push=evaluator.on_push, lb_per_m=lb)
+    except SearchTimeout:
+        raise PlanError("timeout", f"planning exceeded its time budget of {q.time_budget_s:.1f} s",
+                        status=504) from None
+    except NoPath:
+        raise PlanError("no_valid_path", "no sequence of allowed transitions reaches the goal "
+                        "(turn, patch, traversability or success-threshold limits)") from None
+
+
+def _counts(terrain: TerrainMap, cap: CapabilitySpec, rm: Roadmap, res: SearchResult, evaluator: _CostEvaluator,
+            n_cross: int, heading_bins: int) -> dict[str, Any]:
+    """The stats besides the phase timings: encoding time, graph sizes and the search's work."""
+    return {
         "patch_encoding_s": evaluator.encode_s,
         "nodes": rm.n_nodes,
         "crossing_samples": n_cross,
@@ -255,9 +288,6 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, q: Plan
         "expansions": res.stats.expansions,
         "transitions_evaluated": res.stats.transitions,
         "patches_encoded": evaluator.n_ctx,
-        "heading_bins": q.heading_bins,
+        "heading_bins": heading_bins,
         "free_fraction": float(free_mask(terrain, cap).mean()),
     }
-    return PlanResult(waypoints=waypoints, energy_j=costs["energy_j"], time_s=costs["time_s"],
-                      success_p=costs["success_p"],
-                      objective_cost=res.total_cost, stats=stats)

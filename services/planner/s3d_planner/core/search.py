@@ -92,6 +92,15 @@ def _ranges(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return lo[owner] + (np.arange(int(counts.sum())) - starts[owner]), owner
 
 
+def goal_states(rm: Roadmap, goal: int, goal_heading: float | None = None) -> np.ndarray:
+    """(E + 1,) bool: the states that reach the goal, edges into ``goal`` (facing ``goal_heading`` within
+    ``GOAL_HEADING_TOL_RAD`` when one is given). The last state, the virtual start, never does."""
+    ok = rm.dst == goal
+    if goal_heading is not None:
+        ok &= np.abs(wrap_angle(rm.heading - goal_heading)) <= GOAL_HEADING_TOL_RAD
+    return np.append(ok, False)
+
+
 def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarray, weight: float,
           evaluate: Evaluator, goal_heading: float | None = None,
           deadline: float | None = None, on_push: Callable[[np.ndarray, np.ndarray], None] | None = None,
@@ -106,101 +115,139 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     transition that could not improve its successor's g (or beat the incumbent) even at that bound is never
     evaluated, which changes no result.
     """
-    n_states = rm.n_edges + 1
-    start_state = rm.n_edges  # index of the virtual start state
-    g = np.full(n_states, np.inf)
-    expanded_g = np.full(n_states, np.inf)
-    parent = np.full(n_states, -2, np.int64)
-    step = np.zeros(n_states)
-    g[start_state] = 0.0
-    heap: list[tuple[float, int]] = [(weight * float(h[start]), start_state)]
-    stats = SearchStats()
-    cos_max_turn = float(np.cos(MAX_TURN_RAD))
-    heading_of_state = np.append(rm.heading, start_heading)
-    node_of_state = np.append(rm.dst, start)
-    goal_ok = rm.dst == goal
-    if goal_heading is not None:
-        goal_ok &= np.abs(wrap_angle(rm.heading - goal_heading)) <= GOAL_HEADING_TOL_RAD
-    goal_ok = np.append(goal_ok, False)
-    best, best_state = np.inf, -1
-    while heap and heap[0][0] < best:
-        popped: list[int] = []
-        while heap and len(popped) < batch and heap[0][0] < best:
-            f, s = heapq.heappop(heap)
-            if g[s] >= expanded_g[s] or f > g[s] + weight * h[node_of_state[s]] + 1e-9:
-                continue  # stale entry, or already expanded with this g
-            expanded_g[s] = g[s]
-            popped.append(s)
+    search = _Search(rm, start, start_heading, h, weight, goal_states(rm, goal, goal_heading), lb_per_m)
+    while search.heap and search.heap[0][0] < search.best:
+        popped = search.pop_batch(batch)
         if not popped:
             continue
-        stats.expansions += len(popped)
+        search.stats.expansions += len(popped)
         if deadline is not None and time.perf_counter() > deadline:
             raise SearchTimeout
-        src = np.asarray(popped, np.int64)
-        nodes = node_of_state[src]
+        search.expand(np.asarray(popped, np.int64), evaluate, on_push)
+    if search.best_state < 0:
+        raise NoPath
+    return search.unwind()
+
+
+class _Search:
+    """The state of one ``astar`` run and its phases: ``pop_batch`` (the open list), ``expand`` = ``successors``
+    (the transition rule and the exact prune) → evaluation → ``relax`` (g, parents, incumbent, pushes), ``unwind``.
+
+    States are the roadmap's E directed edges plus the virtual start state (index E). Per state: ``g``, the g it
+    was last expanded with, its parent, the cost of the transition into it, its heading and the node it stands on.
+    """
+
+    def __init__(self, rm: Roadmap, start: int, start_heading: float, h: np.ndarray, weight: float,
+                 goal_ok: np.ndarray, lb_per_m: float) -> None:
+        self.rm, self.h, self.weight, self.goal_ok, self.lb_per_m = rm, h, weight, goal_ok, lb_per_m
+        n_states = rm.n_edges + 1
+        self.start_state = rm.n_edges
+        self.g = np.full(n_states, np.inf)
+        self.expanded_g = np.full(n_states, np.inf)
+        self.parent = np.full(n_states, -2, np.int64)
+        self.step = np.zeros(n_states)
+        self.g[self.start_state] = 0.0
+        self.heap: list[tuple[float, int]] = [(weight * float(h[start]), self.start_state)]
+        self.stats = SearchStats()
+        self.cos_max_turn = float(np.cos(MAX_TURN_RAD))
+        self.heading_of_state = np.append(rm.heading, start_heading)
+        self.node_of_state = np.append(rm.dst, start)
+        self.best, self.best_state = np.inf, -1  # the incumbent: cheapest goal state found so far
+
+    def pop_batch(self, batch: int) -> list[int]:
+        """Pop up to ``batch`` open states with f below the incumbent, skipping stale entries (a cheaper g was
+        pushed since) and states already expanded with their current g."""
+        g, h, heap = self.g, self.h, self.heap
+        popped: list[int] = []
+        while heap and len(popped) < batch and heap[0][0] < self.best:
+            f, s = heapq.heappop(heap)
+            if g[s] >= self.expanded_g[s] or f > g[s] + self.weight * h[self.node_of_state[s]] + 1e-9:
+                continue  # stale entry, or already expanded with this g
+            self.expanded_g[s] = g[s]
+            popped.append(s)
+        return popped
+
+    def successors(self, src: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The allowed, not pruned transitions out of states ``src``: (edge ids, index into ``src``, turn δ rad),
+        or None if there are none.
+
+        Allowed: |δ| ≤ MAX_TURN_RAD and the successor node inside the patch at the robot's pose. Pruned (exact,
+        since cost ≥ lb·d): transitions whose lower bound cannot improve the successor's g or beat the incumbent,
+        so the (expensive) cost model never sees them.
+        """
+        rm = self.rm
+        nodes = self.node_of_state[src]
         es, owner = _ranges(rm.out_ptr[nodes], rm.out_ptr[nodes + 1])
         if len(es) == 0:
-            continue
-        psi = heading_of_state[src]
+            return None
+        psi = self.heading_of_state[src]
         c, sn = np.cos(psi)[owner], np.sin(psi)[owner]
         dx, dy, length = rm.dx[es], rm.dy[es], rm.length[es]
         fwd = dx * c + dy * sn  # successor k in the robot frame at j: forward = d cos δ, lateral = d sin δ
         lat = dy * c - dx * sn
-        ok = (fwd >= cos_max_turn * length) & in_patch(fwd, lat)
+        ok = (fwd >= self.cos_max_turn * length) & in_patch(fwd, lat)
         if not ok.any():
-            continue
-        # exact prune: cost >= lb·d, so a transition whose lower bound cannot improve g (or the incumbent) is
-        # skipped before the (expensive) cost model sees it
-        g_lb = g[src][owner] + lb_per_m * length
-        ok &= (g_lb < g[es]) & (g_lb + weight * h[rm.dst[es]] < best)
+            return None
+        g_lb = self.g[src][owner] + self.lb_per_m * length
+        ok &= (g_lb < self.g[es]) & (g_lb + self.weight * self.h[rm.dst[es]] < self.best)
         if not ok.any():
-            continue
-        es, owner = es[ok], owner[ok]
-        delta = np.arctan2(lat[ok], fwd[ok])
+            return None
+        return es[ok], owner[ok], np.arctan2(lat[ok], fwd[ok])
+
+    def expand(self, src: np.ndarray, evaluate: Evaluator,
+               on_push: Callable[[np.ndarray, np.ndarray], None] | None) -> None:
+        """Expand the popped states ``src``: their successors, evaluated by ``evaluate``, relaxed."""
+        succ = self.successors(src)
+        if succ is None:
+            return
+        es, owner, delta = succ
         t0 = time.perf_counter()
         cost, keep = evaluate(src[owner], es, delta)
-        stats.cost_eval_s += time.perf_counter() - t0
-        stats.transitions += len(es)
-        es, owner, cost = es[keep], owner[keep], cost[keep]
-        gn = g[src][owner] + cost
+        self.stats.cost_eval_s += time.perf_counter() - t0
+        self.stats.transitions += len(es)
+        self.relax(src, es[keep], owner[keep], cost[keep], on_push)
+
+    def relax(self, src: np.ndarray, es: np.ndarray, owner: np.ndarray, cost: np.ndarray,
+              on_push: Callable[[np.ndarray, np.ndarray], None] | None) -> None:
+        """Apply the transitions src[owner] → es costing ``cost``: every successor reached more cheaply than
+        before gets its new g and parent, becomes the incumbent if it is a goal state (never pushed) and is
+        pushed otherwise if it can reach the goal at all."""
+        gn = self.g[src][owner] + cost
         # the same successor reached from two popped states: keep the cheaper (sort by state, then g)
         order = np.lexsort((gn, es))
         es, owner, cost, gn = es[order], owner[order], cost[order], gn[order]
         first = np.ones(len(es), bool)
         first[1:] = es[1:] != es[:-1]
         es, owner, cost, gn = es[first], owner[first], cost[first], gn[first]
-        better = gn < g[es]
+        better = gn < self.g[es]
         if not better.any():
-            continue
+            return
         es, owner, cost, gn = es[better], owner[better], cost[better], gn[better]
-        g[es] = gn
-        parent[es] = src[owner]
-        step[es] = cost
-        at_goal = goal_ok[es]
+        self.g[es] = gn
+        self.parent[es] = src[owner]
+        self.step[es] = cost
+        at_goal = self.goal_ok[es]
         if at_goal.any():
             i = int(np.argmin(np.where(at_goal, gn, np.inf)))
-            if gn[i] < best:
-                best, best_state = float(gn[i]), int(es[i])
-        hv = h[rm.dst[es]]
+            if gn[i] < self.best:
+                self.best, self.best_state = float(gn[i]), int(es[i])
+        hv = self.h[self.rm.dst[es]]
         push = np.isfinite(hv) & ~at_goal  # never push states that cannot reach the goal; goals are incumbents
-        fn = gn[push] + weight * hv[push]
+        fn = gn[push] + self.weight * hv[push]
         es = es[push]
         for fv, ev in zip(fn.tolist(), es.tolist()):
-            heapq.heappush(heap, (fv, ev))
+            heapq.heappush(self.heap, (fv, ev))
         if on_push is not None and len(es):
             on_push(es, fn)
-    if best_state < 0:
-        raise NoPath
-    return _unwind(best_state, parent, step, g, start_state, stats)
 
-
-def _unwind(s: int, parent: np.ndarray, step: np.ndarray, g: np.ndarray, start_state: int,
-            stats: SearchStats) -> SearchResult:
-    states, costs = [], []
-    while s != start_state:
-        states.append(s)
-        costs.append(float(step[s]))
-        s = int(parent[s])
-    states.reverse()
-    costs.reverse()
-    return SearchResult(states=[-1] + states, step_costs=costs, total_cost=float(sum(costs)), stats=stats)
+    def unwind(self) -> SearchResult:
+        """The path from the virtual start to the incumbent, by parents, with the cost of each transition."""
+        states, costs = [], []
+        s = self.best_state
+        while s != self.start_state:
+            states.append(s)
+            costs.append(float(self.step[s]))
+            s = int(self.parent[s])
+        states.reverse()
+        costs.reverse()
+        return SearchResult(states=[-1] + states, step_costs=costs, total_cost=float(sum(costs)), stats=self.stats)
