@@ -24,7 +24,7 @@ VARIANTS = [("s3d predicted w=1", "s3d", "predicted", 1.0), ("s3d predicted w=2"
             ("obstacle_avoidance w=1", "obstacle_avoidance", "analytical", 1.0)]
 
 
-def run_demo(out_dir: str | Path = "out/demo", samples: int | None = None) -> list[dict]:
+def run_demo(out_dir: str | Path = "out/demo", samples: int | None = None) -> None:
     torch.set_num_threads(1)
     out = Path(out_dir)
     cap = load_capability()
@@ -34,7 +34,6 @@ def run_demo(out_dir: str | Path = "out/demo", samples: int | None = None) -> li
     for k, m in models.items():
         i = m.info()
         print(f"cost model {k}: {'PROVISIONAL ' if i['provisional'] else ''}{i['source']}")
-    rows = []
     head = (f"{'map':13s} {'planner':24s} {'sampling':>9s} {'node-gen':>9s} {'cost-eval':>9s} {'search':>8s} "
             f"{'total':>7s} {'exp':>6s} {'wps':>4s} {'objective':>10s} {'energy_j':>9s} {'time_s':>7s}")
     print(head)
@@ -56,8 +55,6 @@ def run_demo(out_dir: str | Path = "out/demo", samples: int | None = None) -> li
                   f"{s['cost_evaluation_s']:9.3f} {s['search_s']:8.3f} {s['total_s']:7.3f} {s['expansions']:6d} "
                   f"{len(r.waypoints):4d} {objective + '=':>5s}{r.objective_cost:5.1f} {t['energy_j']:9.1f} "
                   f"{t['time_s']:7.1f}")
-            rows.append({"map": name, "planner": label, **s, "objective": objective, "cost": r.objective_cost,
-                         **t})
             paths[f"{label} ({objective} {r.objective_cost:.1f})"] = r.waypoints
             if label == VARIANTS[0][0]:  # the skilled plan, for `sim run --plan` (see `make render`)
                 out.mkdir(parents=True, exist_ok=True)
@@ -66,4 +63,3 @@ def run_demo(out_dir: str | Path = "out/demo", samples: int | None = None) -> li
                      "waypoints": [{"x": x, "y": y, "heading": h} for x, y, h in r.waypoints]}, indent=1))
         png = plot_plans(maps[name], paths, out / f"{name}.png", f"{name}: minimise {objective}")
         print(f"  -> {png}")
-    return rows

@@ -94,8 +94,7 @@ class _CostEvaluator:
         self.out = OBJECTIVE_OUTPUT[objective]
         self.threshold = threshold
         self.which = tuple(sorted({self.out} | ({"success_p"} if threshold is not None else set())))
-        self.bins = heading_bins
-        self.start_state = rm.n_edges
+        self.start_state, self.start_heading = rm.n_edges, start_heading
         if heading_bins > 0:
             ebin = np.floor((rm.heading + np.pi) / (2 * np.pi) * heading_bins + 0.5).astype(np.int64) % heading_bins
             sbin = int(np.floor((start_heading + np.pi) / (2 * np.pi) * heading_bins + 0.5)) % heading_bins
@@ -154,20 +153,15 @@ class _CostEvaluator:
             fresh = self.row[keys] < 0
             np.minimum.at(self.pending_f, keys[fresh], f[fresh])
 
-    def outputs(self, states: np.ndarray, es: np.ndarray, delta: np.ndarray,
-                which: tuple[str, ...]) -> dict[str, np.ndarray]:
-        """Requested outputs of transitions leaving ``states`` (n,) along edges ``es`` (n,) with turns ``delta``."""
-        feats = edge_features(self.rm.length[es], delta)
-        return self.model.transition_costs(self.contexts(states), feats, self.rm.obstacles[es], which)
-
-    def report(self, states: list[int], start_heading: float) -> dict[str, list[float]]:
+    def report(self, states: list[int]) -> dict[str, list[float]]:
         """All three predicted costs of a path's transitions (patches re-encoded with every net)."""
         rm = self.rm
         if len(states) < 2:
             return {k: [] for k in OUTPUTS}
         prev = np.array(states[:-1])
         nxt = np.array(states[1:])
-        prev_heading = np.where(prev == self.start_state, start_heading, rm.heading[np.minimum(prev, rm.n_edges - 1)])
+        prev_heading = np.where(prev == self.start_state, self.start_heading,
+                                rm.heading[np.minimum(prev, rm.n_edges - 1)])
         delta = wrap_angle(rm.heading[nxt] - prev_heading)
         feats = edge_features(rm.length[nxt], delta)
         if self.model.needs_patches:
@@ -181,7 +175,10 @@ class _CostEvaluator:
         return {k: [float(v) for v in o[k]] for k in OUTPUTS}
 
     def __call__(self, states: np.ndarray, es: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        o = self.outputs(states, es, delta, self.which)
+        """The search's ``Evaluator``: (objective cost (n,), kept by the success threshold (n,)) of the transitions
+        leaving ``states`` (n,) along edges ``es`` (n,) with turns ``delta`` (n,) rad."""
+        feats = edge_features(self.rm.length[es], delta)
+        o = self.model.transition_costs(self.contexts(states), feats, self.rm.obstacles[es], self.which)
         keep = np.ones(len(es), bool)
         if self.threshold is not None:
             keep = o["success_p"] >= self.threshold
@@ -223,7 +220,7 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, q: Plan
     # report all three predicted costs of the chosen transitions
     waypoints = [(float(q.start[0]), float(q.start[1]), sh)] + [
         (float(rm.xy[rm.dst[e], 0]), float(rm.xy[rm.dst[e], 1]), float(rm.heading[e])) for e in res.states[1:]]
-    costs = evaluator.report([rm.n_edges] + res.states[1:], sh)
+    costs = evaluator.report([rm.n_edges] + res.states[1:])
     cost_eval = res.stats.cost_eval_s
     stats = {
         "sampling_s": t_sampling,

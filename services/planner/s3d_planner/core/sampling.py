@@ -30,12 +30,13 @@ def occupancy(terrain: TerrainMap, cap: CapabilitySpec) -> tuple[np.ndarray, np.
     return terrain.cache[key], step_edges(terrain, cap.step_tolerance_m)
 
 
-def free_mask(terrain: TerrainMap, cap: CapabilitySpec, clearance_m: float = EDGE_CLEARANCE_M) -> np.ndarray:
-    """(H, W) bool: cells where a waypoint may be sampled (cached per map and spec)."""
-    key = f"free:{cap.model_dump_json()}:{clearance_m}"
+def free_mask(terrain: TerrainMap, cap: CapabilitySpec) -> np.ndarray:
+    """(H, W) bool: cells where a waypoint may be sampled, ``EDGE_CLEARANCE_M`` from obstacle edges (cached per map
+    and spec)."""
+    key = f"free:{cap.model_dump_json()}:{EDGE_CLEARANCE_M}"
     if key not in terrain.cache:
         occupied, edges = occupancy(terrain, cap)
-        near = dilate(edges, int(np.ceil(clearance_m / terrain.resolution)))
+        near = dilate(edges, int(np.ceil(EDGE_CLEARANCE_M / terrain.resolution)))
         terrain.cache[key] = ~(occupied | near)
     return terrain.cache[key]
 
