@@ -21,13 +21,27 @@ def test_env_steps_with_finite_obs_and_rewards(make_env_cfg):
         assert obs.shape == (8, observation.OBS_DIM) and critic.shape == (8, CRITIC_DIM)
         assert obs.dtype == np.float32 and np.isfinite(obs).all() and np.isfinite(critic).all()
         rng = np.random.default_rng(0)
+        joints0 = obs[:, 6:18].copy()
         for _ in range(30):
             obs, critic, rew, term, trunc, info = env.step(rng.standard_normal((8, 12)))
             assert obs.shape == (8, observation.OBS_DIM) and rew.shape == (8,)
             assert np.isfinite(obs).all() and np.isfinite(critic).all() and np.isfinite(rew).all()
             assert set(info["reward_terms"]) <= set(TERMS)
-        # the robots moved (physics runs) and stand on their tiles
-        assert np.all(env.state[:, 3] > 0.0)
+        # the physics runs: random targets moved every robot's joints (obs[6:18], angles - default)
+        assert np.all(np.abs(obs[:, 6:18] - joints0).max(axis=1) > 0.05)
+    finally:
+        env.close()
+
+
+def test_zero_actions_stand_upright_on_their_tiles(make_env_cfg):
+    """Holding the default pose for 0.6 s, no robot falls or leaves its tile, and each stays level: the gravity
+    direction in the body frame (obs[3:6]) within ~11 deg of straight down."""
+    env = Go1WaypointEnv(make_env_cfg(8))
+    try:
+        for _ in range(30):
+            obs, _, _, term, trunc, _ = env.step(np.zeros((8, 12)))
+            assert not term.any() and not trunc.any()
+        assert np.all(obs[:, 5] < -0.98)
     finally:
         env.close()
 
