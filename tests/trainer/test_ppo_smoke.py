@@ -3,6 +3,7 @@
 import json
 
 import numpy as np
+import pytest
 import torch
 
 from s3d_shared import maps
@@ -26,9 +27,10 @@ def test_two_ppo_iterations_checkpoint_roundtrip_and_export(tiny_stage, tmp_path
         card = json.loads((out / "card.json").read_text())
         assert card["stages"]["1"]["total_steps"] == 2 * 16 * 8
         obs = tr.env.get_observations()
-        tr.runner.alg.actor.eval()
+        actor = tr.runner.alg.actor
+        actor.eval()
         with torch.no_grad():
-            ref = tr.runner.alg.actor(obs).numpy()
+            ref = actor(obs).numpy()
     finally:
         tr.close()
 
@@ -48,7 +50,38 @@ def test_two_ppo_iterations_checkpoint_roundtrip_and_export(tiny_stage, tmp_path
     pol = MLPPolicy.load(out / "policy.npz")
     assert np.allclose(np.clip(ref, -5, 5), pol.act(obs["policy"].numpy()), atol=1e-5)
     plan = np.array([[1.0, 1.0, 0.0], [2.0, 1.0, 0.0]])
-    res = execute_plan(maps.flat(3.0, 2.0), plan, pol, ExecConfig(trials=2, approach=False, edge_timeout_base_s=0.5,
-                                                                   edge_timeout_per_m_s=0.1))
+    cfg = ExecConfig(trials=2, approach=False, edge_timeout_base_s=0.5, edge_timeout_per_m_s=0.1)
+    res = execute_plan(maps.flat(3.0, 2.0), plan, pol, cfg)
     assert res.n_trials == 2 and len(res.trials) == 2
-    assert all(t.status in ("finished", "fell", "timeout") for t in res.trials)
+    # closed loop, the export behaves as the torch actor it came from: the same outcome, step for step
+    torch_res = execute_plan(maps.flat(3.0, 2.0), plan, TorchActor(actor, pol.meta), cfg)
+    for a, b in zip(res.trials, torch_res.trials):
+        assert (a.status, a.fall_reason, a.failed_edge) == (b.status, b.fall_reason, b.failed_edge)
+        assert a.time_s == pytest.approx(b.time_s) and a.energy_j == pytest.approx(b.energy_j, rel=1e-3)
+    # 0.75 m to walk in the 0.5 s + 0.1 s/m = 0.6 s timeout is beyond a 2-iteration policy: each trial ends on edge
+    # 0 by that timeout, or earlier by a named fall
+    for t in res.trials:
+        assert t.status in ("fell", "timeout") and t.failed_edge == 0 and not t.success
+        e = t.edges[0]
+        if t.status == "timeout":
+            assert e.time_s == pytest.approx(0.6, abs=0.02 + 1e-9) and t.fall_reason == ""
+        else:
+            assert e.time_s <= 0.6 and t.fall_reason in ("trunk_contact", "roll", "pitch", "height")
+
+
+class TorchActor:
+    """The rsl-rl torch actor behind the executor's policy protocol (deterministic mean action)."""
+
+    def __init__(self, actor, meta) -> None:
+        self.actor, self.meta = actor, meta
+        self.obs_dim, self.action_dim = 181, 12
+
+    def act(self, obs):
+        from tensordict import TensorDict
+
+        td = TensorDict({"policy": torch.as_tensor(np.asarray(obs, np.float32))}, batch_size=[len(obs)])
+        with torch.no_grad():
+            return self.actor(td).numpy()
+
+    def reset(self, mask=None) -> None:
+        pass
