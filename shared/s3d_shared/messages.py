@@ -1,4 +1,4 @@
-"""Zenoh wire schemas (DESIGN.md "Zenoh"): JSON payloads, each with a ``schema`` version field.
+"""Zenoh wire schemas (docs/architecture.md §3.4): JSON payloads, each with a ``schema`` version field.
 
 Keys (helpers in ``s3d_shared.zenoh_io``): ``s3d/robots/{robot_id}/plan`` ← ``PlanMessage``;
 ``s3d/robots/{robot_id}/state`` → ``RobotState`` (50 Hz of sim time while executing, 2 Hz idle);
@@ -64,8 +64,8 @@ class Waypoint(BaseModel):
 class PlanMessage(_Msg):
     """A plan for one robot to execute.
 
-    ``map``: TerrainMap JSON (``{"resolution", "origin", "heights", "name"}``, DESIGN.md) — always inline, so the sim
-    needs no map store; ``map_id`` is a label for logs. ``waypoints[0]`` is the start pose (the robot is placed
+    ``map``: TerrainMap JSON (``{"resolution", "origin", "heights", "name"}``, docs/architecture.md §3.2) — always
+    inline, so the sim needs no map store; ``map_id`` is a label for logs. ``waypoints[0]`` is the start pose (the robot is placed
     there); edges run between consecutive waypoints. ``policy``: ``"default"`` (the committed trained policy),
     ``"stand"`` (hold the standing pose; for tests of the machinery), ``"trot"`` (a scripted flat-ground walker for
     demos) or the name of a folder under ``models/`` holding a ``policy.npz`` (e.g. ``"policy-next"``), never a path;

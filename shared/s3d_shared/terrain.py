@@ -1,4 +1,4 @@
-"""Terrain height maps (DESIGN.md "Terrain maps").
+"""Terrain height maps (docs/architecture.md §3.2).
 
 A map is a height grid ``heights[r, c]`` in metres with ``resolution`` m/cell and ``origin`` the world (x, y) of
 the grid's lower-left corner. Image convention: row 0 is the TOP (largest y), column 0 the left (smallest x), so

@@ -1,4 +1,4 @@
-"""Zenoh keys and session configuration shared by the sim and the planner (DESIGN.md "Zenoh").
+"""Zenoh keys and session configuration shared by the sim and the planner (docs/architecture.md §3.4).
 
 Keys: ``plan_key(id)``, ``state_key(id)``, ``events_key(id)``, ``alive_key(id)`` → ``s3d/robots/{id}/plan|state|
 events|alive``; ``robot_id_from_key(key)`` inverts them; ``ALL_EVENTS`` / ``ALL_STATES`` / ``ALL_ALIVE`` are the

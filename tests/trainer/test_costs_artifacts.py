@@ -74,3 +74,11 @@ def test_manifest_keeps_no_copy_of_the_capability_limits():
     entry = _manifest().get("capability", {})
     assert "limits" not in entry
     assert (MODELS / entry.get("file", "capability.json")).is_file()
+
+
+def test_manifest_policy_hash_is_the_committed_policy():
+    import hashlib
+
+    entry = _manifest().get("policy", {})
+    data = (MODELS / entry.get("file", "policy/policy.npz")).read_bytes()
+    assert entry.get("sha256") == hashlib.sha256(data).hexdigest()
