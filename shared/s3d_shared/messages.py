@@ -65,11 +65,11 @@ class PlanMessage(_Msg):
     """A plan for one robot to execute.
 
     ``map``: TerrainMap JSON (``{"resolution", "origin", "heights", "name"}``, docs/architecture.md §3.2) — always
-    inline, so the sim needs no map store; ``map_id`` is a label for logs. ``waypoints[0]`` is the start pose (the robot is placed
-    there); edges run between consecutive waypoints. ``policy``: ``"default"`` (the committed trained policy),
-    ``"stand"`` (hold the standing pose; for tests of the machinery), ``"trot"`` (a scripted flat-ground walker for
-    demos) or the name of a folder under ``models/`` holding a ``policy.npz`` (e.g. ``"policy-next"``), never a path;
-    None = the service's configured default. The remaining fields override
+    inline, so the sim needs no map store; ``map_id`` is a label for logs. ``waypoints[0]`` is the start pose (the
+    robot is placed there); edges run between consecutive waypoints. ``policy``: ``"default"`` (the committed
+    trained policy), ``"stand"`` (hold the standing pose; for tests of the machinery), ``"trot"`` (a scripted
+    flat-ground walker for demos) or the name of a folder under ``models/`` holding a ``policy.npz`` (e.g.
+    ``"policy-next"``), never a path; None = the service's configured default. The remaining fields override
     executor settings (None = defaults).
     """
 

@@ -2,13 +2,13 @@
 
 All functions are batched over N robots of a ``s3d_shared.scene.Scene`` (numpy arrays, SI units).
 
-Energy (docs/architecture.md §3.1): per physics step of ``dt`` seconds, ``energy_j += Σ_j |τ_j ω_j| dt``
-(mechanical work the 12 motors do, positive) and ``energy_signed_j += Σ_j τ_j ω_j dt`` (the thesis's Σ τ·ω Δt, negative work counted
-negative). τ is the torque the actuator really applied during the step and ω the mean of the joint velocities at
-the start and end of the step (trapezoid rule). With the implicit(fast) integrator MuJoCo applies the PD damping
-at the END velocity, so the applied torque is ``actuator_force − kv·(ω₁ − ω₀)`` (unless saturated at its limit).
-With both corrections the signed sum equals the kinetic-energy change to ~1 % (tests/shared/test_go1.py); the naive
-``actuator_force · ω₀`` is off by >100 % when targets jump. ``EnergyMeter`` does this around ``mj_step``.
+Energy (docs/architecture.md §3.1): per physics step of ``dt`` seconds, ``energy_j += Σ_j |τ_j ω_j| dt`` (mechanical
+work the 12 motors do, positive) and ``energy_signed_j += Σ_j τ_j ω_j dt`` (the thesis's Σ τ·ω Δt, negative work
+counted negative). τ is the torque the actuator really applied during the step and ω the mean of the joint
+velocities at the start and end of the step (trapezoid rule). With the implicit(fast) integrator MuJoCo applies the
+PD damping at the END velocity, so the applied torque is ``actuator_force − kv·(ω₁ − ω₀)`` (unless saturated at its
+limit). With both corrections the signed sum equals the kinetic-energy change to ~1 % (tests/shared/test_go1.py);
+the naive ``actuator_force · ω₀`` is off by >100 % when targets jump. ``EnergyMeter`` does this around ``mj_step``.
 """
 
 from __future__ import annotations
