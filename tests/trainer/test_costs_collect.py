@@ -6,10 +6,25 @@ import numpy as np
 import pytest
 
 from s3d_shared.capability import PROVISIONAL, models_dir
-from s3d_shared.patch import COLS, ROWS, extract_patches
 from s3d_shared.terrain import TerrainMap
 from s3d_trainer.costs.collect import STATUS_CODES, CollectConfig, collect, load_dataset
 from s3d_trainer.costs.datasheet import write_datasheet
+
+
+def reference_patches(t: TerrainMap, starts: np.ndarray) -> np.ndarray:
+    """The patch of thesis Fig 3.8 written out from its literal geometry, independently of ``extract_patches``:
+    40 x 32 cells of 0.086 m, row 0 the front (2.752 m ahead), column 0 the robot's left (1.376 m), heights of the
+    containing map cell relative to the ground under the robot (off the map: the robot's own ground)."""
+    fwd = 2.752 - (np.arange(40) + 0.5) * 0.086
+    left = 1.376 - (np.arange(32) + 0.5) * 0.086
+    out = []
+    for x, y, psi in starts.astype(np.float64):
+        f, lft = np.meshgrid(fwd, left, indexing="ij")
+        px = x + f * np.cos(psi) - lft * np.sin(psi)
+        py = y + f * np.sin(psi) + lft * np.cos(psi)
+        ground = float(t.height_at(np.array([x]), np.array([y]))[0])
+        out.append(t.height_at(px, py, outside=ground) - ground)
+    return np.asarray(out, np.float32)
 
 
 def _policy():
@@ -31,7 +46,7 @@ def test_collection_writes_a_valid_dataset(tiny):
     assert res["new_samples"] == 4 and res["shards"] == 2
     d = load_dataset(root)
     n, k = 4, 2
-    assert d["patch"].shape == (n, ROWS, COLS) and d["features"].shape == (n, 4) and d["obstacles"].shape == (n, 4)
+    assert d["patch"].shape == (n, 40, 32) and d["features"].shape == (n, 4) and d["obstacles"].shape == (n, 4)
     assert d["trial_status"].shape == (n, k) and set(np.unique(d["trial_status"])) <= set(STATUS_CODES.values())
     assert np.all(d["world"] == "block") and np.all(d["n_trials"] == k)
     ok = d["trial_status"] == STATUS_CODES["reached"]
@@ -54,7 +69,7 @@ def test_collection_writes_a_valid_dataset(tiny):
     np.testing.assert_allclose(d["features"][:, 2], np.sin(delta), atol=1e-5)
     with np.load(root / "block" / "layout_0.npz", allow_pickle=False) as z:
         t = TerrainMap(z["heights"], float(z["resolution"]), tuple(z["origin"]))
-    np.testing.assert_allclose(extract_patches(t, *d["start"].T.astype(np.float64)), d["patch"], atol=1e-6)
+    np.testing.assert_allclose(reference_patches(t, d["start"]), d["patch"], atol=1e-6)
     meta = json.loads((root / "block" / "meta.json").read_text())
     assert meta["total_tasks"] == n and meta["cfg"]["trials"] == k and meta["policy"]
 

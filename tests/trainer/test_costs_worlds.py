@@ -4,17 +4,18 @@ import numpy as np
 import pytest
 
 from s3d_shared.capability import PROVISIONAL, CapabilitySpec
-from s3d_shared.patch import in_patch
 from s3d_shared.traversal import segment_features, step_edges
-from s3d_trainer.costs.waypoints import (
-    CROSS_FEATURES,
-    EDGE_CLEARANCE_M,
-    MAX_D_M,
-    MAX_TURN_RAD,
-    MIN_D_M,
-    generate_tasks,
-)
+from s3d_trainer.costs.waypoints import CROSS_FEATURES, generate_tasks
 from s3d_trainer.costs.worlds import WORLD_KINDS, capability_limit, make_world, obstacle_sizes
+
+# the planner <-> trainer contract as the spec's literals (thesis 3.3, Fig 3.8), not the modules' constants
+MIN_D_M, MAX_D_M = 0.5, 2.5
+MAX_TURN_RAD = np.deg2rad(120.0)
+EDGE_CLEARANCE_M = 0.3
+
+
+def in_patch(forward, left):
+    return (forward >= -0.688) & (forward < 3.44 - 0.688) & (np.abs(left) < 2.752 / 2)
 
 
 @pytest.mark.parametrize("kind", WORLD_KINDS)
