@@ -174,3 +174,24 @@ def test_running_starts_spawn_with_forward_speed(make_env_cfg):
         np.testing.assert_allclose(along, speed, atol=1e-6)  # forward, along the spawn yaw
     finally:
         env.close()
+
+
+def test_env_fall_rule_is_fall_check(make_env_cfg, monkeypatch):
+    """The env flags falls through s3d_shared.go1.state.fall_check: a robot posed past the roll limit falls, and
+    replacing fall_check changes the env's verdict."""
+    from s3d_shared.go1 import state as st
+
+    env = Go1WaypointEnv(make_env_cfg(4, init_max_level=0))
+    try:
+        calls = []
+        real = st.fall_check
+        monkeypatch.setattr(go1_env, "fall_check", lambda *a, **k: (calls.append(1), real(*a, **k))[1])
+        q = env.state[:, env._qp]
+        r = env.cfg.fall.max_roll_rad + 0.2
+        q[0, 3:7] = [np.cos(r / 2), np.sin(r / 2), 0.0, 0.0]  # rolled past the limit
+        env.state[:, env._qp] = q
+        m = env._measure()
+        fell, _left, _bad = env._falls(m)
+        assert calls and fell[0] and not fell[1:].any()
+    finally:
+        env.close()

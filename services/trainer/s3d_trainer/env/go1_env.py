@@ -21,7 +21,7 @@ from mujoco import rollout
 
 from s3d_shared.go1 import constants as C
 from s3d_shared.go1.model import DEFAULT_OPTIONS, PhysicsOptions
-from s3d_shared.go1.state import DEFAULT_FALL, FallLimits, local_min_ground, roll_pitch
+from s3d_shared.go1.state import DEFAULT_FALL, FallLimits, fall_check, local_min_ground, roll_pitch
 from s3d_shared.observation import (
     OBS_DIM,
     WaypointTask,
@@ -34,12 +34,15 @@ from s3d_shared.scene import scene_xml
 from s3d_shared.terrain import TerrainMap
 
 from ..rewards import RewardConfig, RewardContext
+from .randomization import DRRanges, EpisodeDR, ModelPool
 from .terrains import (
+    RES_M,
     TILE_X_M,
     TILE_Y_M,
     CurriculumTerrain,
     TerrainConfig,
     build_curriculum,
+    tile_slices,
 )
 
 #: Privileged critic extras appended to the actor observation: body-frame linear velocity × 2 (3), foot contacts (4),
@@ -75,6 +78,8 @@ class EnvConfig:
     collision: str = "legs"
     fall: FallLimits = DEFAULT_FALL
     seed: int = 0
+    #: domain randomisation (stage 5); None = none (stages I–IV)
+    dr: DRRanges | None = None
 
 
 def _tile_map(ct: CurriculumTerrain, level: int, col: int) -> TerrainMap:
@@ -119,23 +124,72 @@ class SensorLayout:
             s.objtype, s.objname = mujoco.mjtObj.mjOBJ_ACTUATOR, j
 
 
+#: top-layer cells without a box on real-ground tiles sit this far below the base layer's lowest point
+_BOX_FLOOR_BELOW_M = 0.3
+HFIELD_NAME = "tile_hf"
+
+
+def _box_layer(ct: CurriculumTerrain, level: int, col: int) -> TerrainMap:
+    """The map the tile's boxes are built from: the whole tile on old kinds; on real-ground tiles only the top
+    layer (stones, steps, bars), empty cells sunk below the height field."""
+    t = _tile_map(ct, level, col)
+    if ct.hf_tile is None or not ct.hf_tile[level, col]:
+        return t
+    rs, cs = tile_slices(level, col, ct.terrain.shape[0])
+    top = ct.top[rs, cs]
+    floor = float(ct.base[rs, cs].min()) - _BOX_FLOOR_BELOW_M
+    return TerrainMap(np.where(np.isnan(top), floor, top).astype(np.float32), t.resolution, t.origin, name=t.name)
+
+
+def _add_hfield(spec: mujoco.MjSpec, ct: CurriculumTerrain, level: int, col: int) -> tuple[np.ndarray, bool]:
+    """One height-field geom per tile model (same vertex count everywhere: one per tile cell). Live on real-ground
+    tiles (the base layer, vertices at the cell centres like ``scene_xml``'s hfield mode); parked 50 m under the
+    floor without collisions elsewhere. Returns the normalised elevation data to write after compiling."""
+    ny, nx = round(TILE_Y_M / RES_M), round(TILE_X_M / RES_M)
+    live = ct.hf_tile is not None and bool(ct.hf_tile[level, col])
+    if live:
+        rs, cs = tile_slices(level, col, ct.terrain.shape[0])
+        h = ct.base[rs, cs].astype(np.float64)
+    else:
+        h = np.zeros((ny, nx))
+    zmin, zmax = float(h.min()), float(h.max())
+    top = max(zmax - zmin, 1e-3)
+    rx, ry = (nx - 1) * RES_M / 2, (ny - 1) * RES_M / 2
+    data = (h[::-1] - zmin) / top if zmax > zmin else np.zeros_like(h)
+    hf = spec.add_hfield()
+    hf.name, hf.nrow, hf.ncol, hf.size = HFIELD_NAME, ny, nx, [rx, ry, top, 0.3]
+    hf.userdata = data.ravel().tolist()
+    g = spec.worldbody.add_geom()
+    g.name, g.type, g.hfieldname = "terrain_hf", mujoco.mjtGeom.mjGEOM_HFIELD, HFIELD_NAME
+    ox, oy = col * TILE_X_M, level * TILE_Y_M
+    g.pos = [ox + RES_M / 2 + rx, oy + RES_M / 2 + ry, zmin if live else -50.0]
+    g.friction = [1.0, 0.005, 0.0001]
+    if live:
+        g.contype, g.conaffinity = 1, 0
+        g.condim = 3
+    else:
+        g.contype, g.conaffinity = 0, 0
+    return data.ravel(), live
+
+
 def build_tile_models(
     ct: CurriculumTerrain, options: PhysicsOptions = DEFAULT_OPTIONS, collision: str = "legs"
 ) -> list[list[mujoco.MjModel]]:
-    """One compiled model per tile ([level][col]), all with the same size signature (padded terrain geoms)."""
+    """One compiled model per tile ([level][col]), all with the same size signature (padded terrain boxes and one
+    height field of the tile's cell count each), so one ``mujoco.rollout`` call steps robots on any tile."""
     xmls = []
     n_max = 0
     for lv in range(ct.n_levels):
         row = []
         for c in range(ct.n_cols):
-            xml, _mode, n = scene_xml(_tile_map(ct, lv, c), 1, mode="boxes", options=options, collision=collision)
+            xml, _mode, n = scene_xml(_box_layer(ct, lv, c), 1, mode="boxes", options=options, collision=collision)
             row.append((xml, n))
             n_max = max(n_max, n)
         xmls.append(row)
     models = []
-    for row in xmls:
+    for lv, row in enumerate(xmls):
         mrow = []
-        for xml, n in row:
+        for c, (xml, n) in enumerate(row):
             spec = mujoco.MjSpec.from_string(xml)
             for k in range(n, n_max):
                 g = spec.worldbody.add_geom()
@@ -144,8 +198,16 @@ def build_tile_models(
                 g.size = [0.01, 0.01, 0.01]
                 g.pos = [0.0, 0.0, -50.0]
                 g.contype, g.conaffinity = 0, 0
+            data, live = _add_hfield(spec, ct, lv, c)
             SensorLayout.add_to(spec)
-            mrow.append(spec.compile())
+            m = spec.compile()
+            if live:  # same contact parameters as the terrain class
+                t0 = m.geom("terrain_0").id
+                hid = m.geom("terrain_hf").id
+                m.geom_solref[hid], m.geom_solimp[hid] = m.geom_solref[t0], m.geom_solimp[t0]
+                m.geom_condim[hid], m.geom_friction[hid] = m.geom_condim[t0], m.geom_friction[t0]
+            m.hfield_data[:] = data
+            mrow.append(m)
         models.append(mrow)
     return models
 
@@ -181,6 +243,14 @@ class Go1WaypointEnv:
         self._ctrl = np.zeros((self.n, self.decimation, 12))
         self._sout = np.zeros((self.n, self.decimation, self.nstate))
         self._dout = np.zeros((self.n, self.decimation, self.sens.size))
+        # domain randomisation (stage 5): pools of randomised tile-model copies + per-episode state
+        self.dr = cfg.dr
+        self.steps_done = 0.0  # env steps (all robots) of this stage so far: drives the DR ramp (trainer sets it)
+        self.pool = ModelPool(self.tile_models, cfg.dr, self.rng) if cfg.dr is not None else None
+        self.ep_dr = EpisodeDR(self.n, cfg.dr, self.dt, float(m0.opt.timestep), self.decimation) \
+            if cfg.dr is not None else None
+        self.model_copy = np.zeros(self.n, dtype=np.int64)
+        self._update_dr_strength()
 
         n = self.n
         self.state = np.tile(self._state0, (n, 1))
@@ -223,6 +293,8 @@ class Go1WaypointEnv:
         ).astype(np.float64)
         st = np.tile(self._state0, (idx.size, 1))
         q = st[:, self._qp]
+        if self.curriculum.hf_tile is not None:  # hfield surfaces interpolate between cells: a little more room
+            gz = gz + 0.04 * self.curriculum.hf_tile[lv, col]
         q[:, 0], q[:, 1], q[:, 2] = start[:, 0], start[:, 1], gz + C.STAND_HEIGHT + self.cfg.spawn_z_clear_m
         q[:, 3:7] = 0.0
         q[:, 3], q[:, 6] = np.cos(yaw / 2), np.sin(yaw / 2)
@@ -237,7 +309,12 @@ class Go1WaypointEnv:
         st[:, 0] = 0.0
         self.state[idx] = st
         for i, a, b in zip(idx, lv, col, strict=True):
-            self.models[i] = self.tile_models[a][b]
+            if self.pool is None:
+                self.models[i] = self.tile_models[a][b]
+            else:
+                self.models[i], self.model_copy[i] = self.pool.pick(int(a), int(b), self.rng)
+        if self.ep_dr is not None:
+            self.ep_dr.reset(idx, self.rng)
         self.tile_lo[idx] = self.curriculum.tile_origin(lv, col)
         self.last_action[idx] = 0.0
         self.joint_vel_prev[idx] = 0.0
@@ -257,14 +334,34 @@ class Go1WaypointEnv:
         self.level[top] = self.rng.integers(0, nl, size=int(top.sum()))
         self.level = np.clip(self.level, 0, nl - 1)
 
+    # ---- domain randomisation --------------------------------------------------------------------------------
+    def dr_strength(self) -> float:
+        """Current DR strength in [0, 1] (ramped over ``dr.ramp_steps`` env steps from ``dr.start_strength``)."""
+        if self.dr is None:
+            return 0.0
+        if self.dr.ramp_steps <= 0:
+            return 1.0
+        s0 = self.dr.start_strength
+        return float(min(1.0, s0 + (1.0 - s0) * self.steps_done / self.dr.ramp_steps))
+
+    def _update_dr_strength(self) -> None:
+        if self.dr is None:
+            return
+        s = round(self.dr_strength(), 2)  # model pools are rewritten only when the strength moves by 0.01
+        if self.pool is not None and abs(s - self.pool.strength) > 1e-9:
+            self.pool.apply(s)
+        self.ep_dr.strength = s
+
     # ---- observation -----------------------------------------------------------------------------------------
     def _observe(self, foot_contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(actor obs, critic obs): the critic gets the clean observation; the actor's carries the DR noise."""
         qpos, qvel = self.state[:, self._qp], self.state[:, self._qv]
-        obs = build_observation(qpos, qvel, self.last_action, C.Q_STAND, self.terrain, self.task)
+        clean = build_observation(qpos, qvel, self.last_action, C.Q_STAND, self.terrain, self.task)
+        obs = self.ep_dr.noisy(clean, self.rng) if self.ep_dr is not None else clean
         lin_b = quat_rotate_inverse(qpos[:, 3:7], qvel[:, 0:3])
         ground = self.terrain.height_at(qpos[:, 0], qpos[:, 1])
         critic = np.concatenate(
-            [obs, lin_b * 2.0, foot_contact.astype(np.float32), (qpos[:, 2:3] - ground[:, None])], axis=1
+            [clean, lin_b * 2.0, foot_contact.astype(np.float32), (qpos[:, 2:3] - ground[:, None])], axis=1
         ).astype(np.float32)
         return obs, critic
 
@@ -275,90 +372,132 @@ class Go1WaypointEnv:
     # ---- step ------------------------------------------------------------------------------------------------
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict]:
         """Advance one control step. Returns obs, critic_obs, reward, terminated, truncated, info (see class)."""
-        cfg = self.cfg
-        a = np.clip(np.asarray(actions, dtype=np.float64), -cfg.action_clip, cfg.action_clip)
+        a = np.clip(np.asarray(actions, dtype=np.float64), -self.cfg.action_clip, self.cfg.action_clip)
+        self._push()
+        self._physics(a)
+        m = self._measure()
+        self._task_update(m)
+        fell, left, bad = self._falls(m)
+        reward, parts = self._rewards(m, a, fell | left)
+        self.last_action = a
+        self.joint_vel_prev = m["qvel"][:, 6:18].copy()
+        self.episode_len += 1
+        info: dict = {"reward_terms": {k: float(v.mean()) for k, v in parts.items()}}
+        terminated, truncated, foot_contact = self._episode_ends(m, fell, left, info)
+        self._obs, self._critic = self._observe(foot_contact)
+        if bad.any():
+            self._obs = np.nan_to_num(self._obs)
+            self._critic = np.nan_to_num(self._critic)
+        self.steps_done += self.n
+        self._update_dr_strength()
+        return self._obs, self._critic, reward.astype(np.float32), terminated, truncated, info
+
+    def _push(self) -> None:
+        """DR pushes: a random horizontal velocity added to the base of robots whose push timer ran out."""
+        if self.ep_dr is None:
+            return
+        due, dv = self.ep_dr.pushes(self.rng)
+        if due.any():
+            qv = self.state[:, self._qv]
+            qv[:, 0:2] += dv
+            self.state[:, self._qv] = qv
+
+    def _physics(self, a: np.ndarray) -> None:
+        """Targets held for ``decimation`` physics steps (DR latency: the first k sub-steps keep the previous
+        target), all robots in one ``mujoco.rollout``."""
         self._ctrl[:] = C.action_to_target(a)[:, None, :]
+        if self.ep_dr is not None and self.ep_dr.latency_sub.any():
+            prev = C.action_to_target(self.last_action)
+            hold = np.arange(self.decimation)[None, :] < self.ep_dr.latency_sub[:, None]  # (N, D)
+            self._ctrl[hold] = np.broadcast_to(prev[:, None, :], self._ctrl.shape)[hold]
         self._pool.rollout(
             self.models, self._datas, self.state, self._ctrl, state=self._sout, sensordata=self._dout,
             nstep=self.decimation,
         )
         self.state[:] = self._sout[:, -1]
+
+    def _measure(self) -> dict:
+        """Sensors and base kinematics of the step just taken."""
         qpos, qvel = self.state[:, self._qp], self.state[:, self._qv]
         sd = self._dout
-        foot_contact = (sd[:, :, self.sens.foot_found] > 0).any(axis=1)  # (N, 4)
-        foot_force = sd[:, :, self.sens.foot_force].mean(axis=1)  # (N, 4, 3)
-        body_contact = (sd[:, :, self.sens.body_found] > 0).any(axis=1)  # (N, 5)
         tau_sub = sd[:, :, self.sens.torque]  # (N, D, 12)
         omega_sub = self._sout[:, :, self._qv][:, :, 6:]  # (N, D, 12)
         power = np.abs(tau_sub * omega_sub).sum(axis=2).mean(axis=1)  # (N,) W
         self.energy_j += power * self.dt
-
         quat = qpos[:, 3:7]
-        yaw = quat_yaw(quat)
-        xy = qpos[:, :2]
-        lin_b = quat_rotate_inverse(quat, qvel[:, 0:3])
-        ang_b = qvel[:, 3:6]
-        grav_b = -quat_rotate_inverse(quat, np.broadcast_to(np.array([0.0, 0.0, 1.0]), (self.n, 3)))
+        return {
+            "qpos": qpos, "qvel": qvel, "quat": quat, "yaw": quat_yaw(quat), "xy": qpos[:, :2],
+            "foot_contact": (sd[:, :, self.sens.foot_found] > 0).any(axis=1),  # (N, 4)
+            "foot_force": sd[:, :, self.sens.foot_force].mean(axis=1),  # (N, 4, 3)
+            "body_contact": (sd[:, :, self.sens.body_found] > 0).any(axis=1),  # (N, 5)
+            "torque": tau_sub.mean(axis=1), "power": power,
+            "lin_b": quat_rotate_inverse(quat, qvel[:, 0:3]), "ang_b": qvel[:, 3:6],
+            "grav_b": -quat_rotate_inverse(quat, np.broadcast_to(np.array([0.0, 0.0, 1.0]), (self.n, 3))),
+        }
 
-        # goal quantities of the step just taken (before advancing the task)
-        nxt = self.task.next_xy()
-        d = nxt - xy
+    def _task_update(self, m: dict) -> None:
+        """Goal quantities of the step just taken (before advancing the task), then advance the task."""
+        xy, yaw = m["xy"], m["yaw"]
+        d = self.task.next_xy() - xy
         dist = np.hypot(d[:, 0], d[:, 1])
-        goal_dir = d / np.maximum(dist, 1e-6)[:, None]
-        yaw_err_goal = wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - yaw)
-        yaw_err_target = wrap_angle(self.task.target_heading() - yaw)
-        near = dist <= self.task.reach_radius_m
-        reached = self.task.update(xy, yaw)
-        finished = self.task.finished
+        m["goal_dist"] = dist
+        m["goal_dir"] = d / np.maximum(dist, 1e-6)[:, None]
+        m["yaw_err_goal"] = wrap_angle(np.arctan2(d[:, 1], d[:, 0]) - yaw)
+        m["yaw_err_target"] = wrap_angle(self.task.target_heading() - yaw)
+        m["near"] = dist <= self.task.reach_radius_m
+        m["reached"] = self.task.update(xy, yaw)
+        m["finished"] = self.task.finished
 
-        # falls and leaving the tile
-        roll, pitch = roll_pitch(quat)
-        ground = local_min_ground(self.terrain, qpos[:, 0], qpos[:, 1], cfg.fall.ground_window_m)
-        fell = (
-            (body_contact[:, 0] & cfg.fall.trunk_contact)
-            | (np.abs(roll) > cfg.fall.max_roll_rad)
-            | (np.abs(pitch) > cfg.fall.max_pitch_rad)
-            | (qpos[:, 2] - ground < cfg.fall.min_height_m)
-        )
-        rel = xy - self.tile_lo
-        mg = cfg.tile_exit_margin_m
+    def _falls(self, m: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(fell, left the tile, non-finite state): the fall rule is ``s3d_shared.go1.state.fall_check``."""
+        lim = self.cfg.fall
+        qpos = m["qpos"]
+        roll, pitch = roll_pitch(m["quat"])
+        ground = local_min_ground(self.terrain, qpos[:, 0], qpos[:, 1], lim.ground_window_m)
+        fell, _code = fall_check(m["body_contact"][:, 0], roll, pitch, qpos[:, 2] - ground, lim)
+        rel = m["xy"] - self.tile_lo
+        mg = self.cfg.tile_exit_margin_m
         left = (rel[:, 0] < -mg) | (rel[:, 0] > TILE_X_M + mg) | (rel[:, 1] < -mg) | (rel[:, 1] > TILE_Y_M + mg)
         bad = ~np.all(np.isfinite(self.state), axis=1)
-        fell |= bad
+        return fell | bad, left, bad
 
-        # feet air time (legged_gym)
+    def _rewards(self, m: dict, a: np.ndarray, ended: np.ndarray) -> tuple[np.ndarray, dict]:
+        """Feet air time bookkeeping (legged_gym) and the reward terms."""
+        foot_contact = m["foot_contact"]
         contact_filt = foot_contact | self.last_contact
         self.last_contact = foot_contact
         first_contact = (self.air_time > 0.0) & contact_filt
         self.air_time += self.dt
         air_time_at_contact = self.air_time * first_contact
         self.air_time *= ~contact_filt
-
+        qpos, qvel = m["qpos"], m["qvel"]
         ctx = RewardContext(
-            dt=self.dt, lin_vel_b=lin_b, ang_vel_b=ang_b, gravity_b=grav_b, joint_pos=qpos[:, 7:19],
+            dt=self.dt, lin_vel_b=m["lin_b"], ang_vel_b=m["ang_b"], gravity_b=m["grav_b"], joint_pos=qpos[:, 7:19],
             joint_vel=qvel[:, 6:18], joint_vel_prev=self.joint_vel_prev, joint_pos_default=C.Q_STAND,
             joint_lower=C.JOINT_LOWER, joint_upper=C.JOINT_UPPER, action=a, last_action=self.last_action,
-            torque=tau_sub.mean(axis=1), power_w=power, goal_dir_w=goal_dir, goal_dist=dist, vel_w=qvel[:, 0:3],
-            yaw_err_goal=yaw_err_goal, yaw_err_target=yaw_err_target, near_goal=near, reached=reached,
-            finished=finished, fell=fell | left, foot_contact=foot_contact, foot_force=foot_force,
-            body_contact=body_contact, foot_first_contact=first_contact, foot_air_time=air_time_at_contact,
+            torque=m["torque"], power_w=m["power"], goal_dir_w=m["goal_dir"], goal_dist=m["goal_dist"],
+            vel_w=qvel[:, 0:3], yaw_err_goal=m["yaw_err_goal"], yaw_err_target=m["yaw_err_target"],
+            near_goal=m["near"], reached=m["reached"], finished=m["finished"], fell=ended,
+            foot_contact=foot_contact, foot_force=m["foot_force"], body_contact=m["body_contact"],
+            foot_first_contact=first_contact, foot_air_time=air_time_at_contact,
             edge_tile=self.curriculum.edge_column[self.col],
             time_left_s=(self.max_episode_length - self.episode_len - 1) * self.dt,
         )
-        reward, parts = cfg.rewards.compute(ctx)
-        reward = np.nan_to_num(reward, nan=0.0, posinf=0.0, neginf=0.0)
+        reward, parts = self.cfg.rewards.compute(ctx)
+        return np.nan_to_num(reward, nan=0.0, posinf=0.0, neginf=0.0), parts
 
-        self.last_action = a
-        self.joint_vel_prev = qvel[:, 6:18].copy()
-        self.episode_len += 1
+    def _episode_ends(
+        self, m: dict, fell: np.ndarray, left: np.ndarray, info: dict
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Terminations, time-outs, episode records, curriculum moves and resets; returns (terminated, truncated,
+        the foot-contact view for the next observation (cleared for reset robots))."""
+        finished, foot_contact = m["finished"], m["foot_contact"]
         truncated = (self.episode_len >= self.max_episode_length) & ~finished & ~fell & ~left
         terminated = finished | fell | left
         done = terminated | truncated
-
-        info: dict = {"reward_terms": {k: float(v.mean()) for k, v in parts.items()}}
         if np.any(done):
             progressed = self.task.index > 0
-            ep = {
+            info["episodes"] = {
                 "success": finished[done].astype(np.float32),
                 "fell": fell[done].astype(np.float32),
                 "left_tile": (left & ~fell)[done].astype(np.float32),
@@ -367,16 +506,10 @@ class Go1WaypointEnv:
                 "kind": self.col[done].copy(),
                 "level": self.play_level[done].copy(),
             }
-            info["episodes"] = ep
             self._update_curriculum(done, finished, progressed)
             self._reset(done)
-            # the reset robots' states are fresh: clear their contact view
-            foot_contact = np.where(done[:, None], False, foot_contact)
-        self._obs, self._critic = self._observe(foot_contact)
-        if bad.any():
-            self._obs = np.nan_to_num(self._obs)
-            self._critic = np.nan_to_num(self._critic)
-        return self._obs, self._critic, reward.astype(np.float32), terminated, truncated, info
+            foot_contact = np.where(done[:, None], False, foot_contact)  # the reset robots' states are fresh
+        return terminated, truncated, foot_contact
 
     def level_summary(self) -> dict[str, float]:
         """Mean curriculum level per terrain kind."""

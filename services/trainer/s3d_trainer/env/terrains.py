@@ -13,6 +13,18 @@ each tile is ``TILE_X_M`` × ``TILE_Y_M`` m and the robot crosses it along +x. K
 - ``block_edge`` / ``gap_edge``   half-width obstacles; the path runs along their edge (stage II)
 Tiles may carry ``distractors`` (stage III): random blocks, gaps and walls beside the task corridor.
 
+Real-ground kinds (stage 5, ``REAL_KINDS``): their continuous part (roughness, ramps) is a *base* layer that the
+physics gets as a MuJoCo height field (one vertex per map cell centre), their blocky part (stones, stair steps,
+hurdles, blocks) a *top* layer of exact boxes; the map height is ``max(base, top)``:
+
+- ``rough``         waypoints with turns (as ``flat``) on uniform ±a noise (0.1 m cells) plus 12 square stones
+                    (0.1–0.25 m) up to ``STONE_PER_AMP`` · a high (a = 0.01–0.07 m: stones to ~0.1 m)
+- ``slope``         a ramp up at angle θ (1.5 m long), a 0.6 m top, a ramp down (θ = 3–25°)
+- ``stairs``        ``STAIR_STEPS`` risers up to a 0.6 m landing, as many down; riser 0.05–0.18 m, tread
+                    0.45 → 0.25 m with the level
+- ``hurdle_var``    a bar of height h (0.05–0.4 m) and thickness U(0.08, 0.2) m on light rough ground
+- ``rough_block``   a step up of h (0.05–0.5 m) on rough ground (a = 0.01–0.04 m)
+
 Obstacle size at level l of L: ``lo + (hi − lo) · l / (L − 1)`` with the ranges in ``LEVEL_RANGES`` (m).
 """
 
@@ -44,9 +56,24 @@ LEVEL_RANGES: dict[str, tuple[float, float]] = {
     "wall": (WALL_HEIGHT_M, WALL_HEIGHT_M),
     "block_edge": (0.05, 0.5),
     "gap_edge": (0.1, 0.8),
+    # real ground (stage 5): roughness amplitude (m), slope angle (rad), stair riser (m), heights (m)
+    "rough": (0.01, 0.07),
+    "slope": (float(np.deg2rad(3.0)), float(np.deg2rad(25.0))),
+    "stairs": (0.05, 0.18),
+    "hurdle_var": (0.05, 0.4),
+    "rough_block": (0.05, 0.5),
 }
 KINDS = tuple(LEVEL_RANGES)
 EDGE_KINDS = frozenset({"wall", "block_edge", "gap_edge"})
+#: kinds with a height-field base layer (their tile models carry a live hfield geom)
+REAL_KINDS = frozenset({"rough", "slope", "stairs", "hurdle_var", "rough_block"})
+STONE_PER_AMP = 1.45  # stone height cap / roughness amplitude (0.07 m → 0.10 m stones)
+N_STONES = 12
+STAIR_STEPS = 5  # risers up (and down): 4 treads each side and a 0.6 m landing
+STAIR_X0_M = 1.4
+STAIR_TREAD_M = (0.45, 0.25)  # tread at level 0 → at the top level
+SLOPE_RAMP_M = 1.5
+HURDLE_THICK_M = (0.08, 0.2)
 
 
 @dataclass(frozen=True)
@@ -91,6 +118,13 @@ class CurriculumTerrain:
     kinds: tuple[str, ...]
     params: np.ndarray
     mirror: np.ndarray
+    #: real-ground layers over the whole map: ``base`` (hfield part, 0 elsewhere) and ``top`` (boxes drawn on
+    #: real-ground tiles, NaN where none); ``hf_tile`` (L, C) bool: the tile's model has a live height field.
+    base: np.ndarray | None = None
+    top: np.ndarray | None = None
+    hf_tile: np.ndarray | None = None
+    #: (L, C) per-tile extra size: hurdle thickness (m) on ``hurdle_var``, tread (m) on ``stairs``, else 0
+    extra: np.ndarray | None = None
     edge_column: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
@@ -131,7 +165,9 @@ class CurriculumTerrain:
             yc = Y_CENTRE + rng.uniform(-corridor, corridor)
             j = rng.uniform(-0.25, 0.25, size=2)
             y0 = rng.uniform(-0.3, 0.3)
-            if kind == "flat":
+            if kind in ("flat", "rough"):
+                if kind == "rough":  # turns grow with the level like on flat tiles
+                    p = level_param("flat", int(level[i]), self.n_levels)
                 u = rng.random()
                 r_app = self.cfg.approach_radius_m if u < self.cfg.approach_prob else 0.0
                 over = u >= 1.0 - self.cfg.overshoot_prob and r_app == 0.0
@@ -153,6 +189,17 @@ class CurriculumTerrain:
                 pts = [(min(2.8 + p + (0.8 if off is None else off), 5.0), yc + j[0]), (5.6, yc + j[1])]
             elif kind == "hurdle":
                 pts = [(4.3 if off is None else 3.15 + off, yc + j[0]), (5.4, yc + j[1])]
+            elif kind == "slope":  # on the top (3.3–3.9 m), then past the down ramp
+                pts = [(3.6 + 0.5 * j[0] if off is None else rng.uniform(3.4, 3.8), yc + j[0]),
+                       (5.7 if off is None else min(5.4 + 0.5 * off, 5.8), yc + j[1])]
+            elif kind == "stairs":  # on the landing, then past the last step down
+                x_land, x_end = _stairs_x(float(self.extra[level[i], col[i]]))
+                pts = [(x_land + 0.3 + rng.uniform(-0.15, 0.15), yc + j[0]), (min(x_end + 0.3, 5.8), yc + j[1])]
+            elif kind == "hurdle_var":
+                th = float(self.extra[level[i], col[i]])
+                pts = [(4.3 if off is None else 3.0 + th + off, yc + j[0]), (5.4, yc + j[1])]
+            elif kind == "rough_block":
+                pts = [(4.2 if off is None else 3.0 + off, yc + j[0]), (5.4, yc + j[1])]
             elif kind == "wall":
                 # wall covers y in [0, 2.1) (or mirrored [0.9, 3.0)): a planner's way round its open end, start and
                 # goal behind the covered part, two waypoints in the opening ~0.45 m from the wall's end
@@ -236,19 +283,106 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
     rng = np.random.default_rng(cfg.seed)
     nl, nc = cfg.n_levels, len(cfg.columns)
     can = MapCanvas(nc * TILE_X_M, nl * TILE_Y_M, RES_M)
+    base = np.zeros_like(can.heights)
+    top = MapCanvas(nc * TILE_X_M, nl * TILE_Y_M, RES_M)
+    top.heights[:] = np.nan
     params = np.zeros((nl, nc))
     mirror = np.zeros((nl, nc), dtype=bool)
+    hf = np.zeros((nl, nc), dtype=bool)
+    extra = np.zeros((nl, nc))
     for lv in range(nl):
+        frac = lv / max(nl - 1, 1)
         for c, kind in enumerate(cfg.columns):
             p = level_param(kind, lv, nl)
             params[lv, c] = p
             x0, y0 = c * TILE_X_M, lv * TILE_Y_M
             mirror[lv, c] = bool(rng.random() < 0.5)
+            if kind in REAL_KINDS:
+                hf[lv, c] = True
+                extra[lv, c] = _draw_real_tile(base, top, kind, p, frac, lv, c, rng)
+                continue
             _draw_tile(can, kind, p, x0, y0, mirror[lv, c])
             if cfg.distractors and kind not in ("flat", "wall"):  # a wall tile's opening stays open
-                _draw_distractors(can, x0, y0, lv / max(nl - 1, 1), rng)
-    t = can.build("curriculum", f"curriculum {nl} levels x {nc} columns: {','.join(cfg.columns)}")
-    return CurriculumTerrain(cfg, t, tuple(cfg.columns), params, mirror)
+                _draw_distractors(can, x0, y0, frac, rng)
+    h = can.heights + base
+    h = np.where(np.isnan(top.heights), h, np.maximum(h, np.nan_to_num(top.heights, nan=-9.0)))
+    t = TerrainMap(h.astype(np.float32), RES_M, (0.0, 0.0), name="curriculum",
+                   description=f"curriculum {nl} levels x {nc} columns: {','.join(cfg.columns)}")
+    return CurriculumTerrain(cfg, t, tuple(cfg.columns), params, mirror, base, top.heights, hf, extra)
+
+
+def tile_slices(level: int, col: int, map_rows: int) -> tuple[slice, slice]:
+    """(rows, cols) of tile (level, col) in a map grid of ``map_rows`` rows (image convention, row 0 = top)."""
+    ny, nx = round(TILE_Y_M / RES_M), round(TILE_X_M / RES_M)
+    r0 = map_rows - (level + 1) * ny
+    return slice(r0, r0 + ny), slice(col * nx, (col + 1) * nx)
+
+
+def _tile_xy(ny: int, nx: int) -> tuple[np.ndarray, np.ndarray]:
+    """Local cell-centre x (nx,) and y (ny,) of a tile grid (row 0 = top = highest y)."""
+    return (np.arange(nx) + 0.5) * RES_M, TILE_Y_M - (np.arange(ny) + 0.5) * RES_M
+
+
+def rough_noise(amp: float, ny: int, nx: int, rng: np.random.Generator, cell: int = 2) -> np.ndarray:
+    """Uniform ±``amp`` m noise on ``cell``×``cell`` map cells (0.1 m blocks at 0.05 m resolution), (ny, nx)."""
+    if amp <= 0.0:
+        return np.zeros((ny, nx), dtype=np.float32)
+    c = rng.uniform(-amp, amp, size=(-(-ny // cell), -(-nx // cell)))
+    return np.kron(c, np.ones((cell, cell)))[:ny, :nx].astype(np.float32)
+
+
+def _stairs_x(tread: float) -> tuple[float, float]:
+    """(landing start, end of the last step down) in local x of a stairs tile with ``tread``."""
+    x_land = STAIR_X0_M + (STAIR_STEPS - 1) * tread
+    return x_land, x_land + 0.6 + (STAIR_STEPS - 1) * tread
+
+
+def _draw_real_tile(base: np.ndarray, top: MapCanvas, kind: str, p: float, frac: float, lv: int, c: int,
+                    rng: np.random.Generator) -> float:
+    """Draw a real-ground tile into the base layer (hfield) and the top canvas (boxes); returns the tile's extra
+    size (hurdle thickness, stair tread) or 0."""
+    rs, cs = tile_slices(lv, c, base.shape[0])
+    ny, nx = rs.stop - rs.start, cs.stop - cs.start
+    xl, yl = _tile_xy(ny, nx)
+    x0, y0 = c * TILE_X_M, lv * TILE_Y_M
+    extra = 0.0
+
+    def stones(amp: float) -> None:
+        for _ in range(N_STONES):
+            s = rng.uniform(0.1, 0.25)
+            sx, sy = rng.uniform(0.3, TILE_X_M - 0.5), rng.uniform(0.2, TILE_Y_M - 0.45)
+            top.rect(x0 + sx, x0 + sx + s, y0 + sy, y0 + sy + s, float(rng.uniform(0.3, 1.0) * STONE_PER_AMP * amp))
+
+    if kind == "rough":
+        base[rs, cs] = rough_noise(p, ny, nx, rng)
+        stones(p)
+    elif kind == "slope":
+        t = np.tan(p)
+        a, b = 1.8, 1.8 + SLOPE_RAMP_M  # up ramp
+        d = b + 0.6 + SLOPE_RAMP_M  # end of the down ramp
+        z = np.clip(np.minimum(xl - a, d - xl), 0.0, SLOPE_RAMP_M) * t
+        base[rs, cs] = np.broadcast_to(z[None, :], (ny, nx)).astype(np.float32)
+    elif kind == "stairs":
+        tread = STAIR_TREAD_M[0] + (STAIR_TREAD_M[1] - STAIR_TREAD_M[0]) * frac
+        x_land, x_end = _stairs_x(tread)
+        for k in range(STAIR_STEPS):  # nested boxes: step k spans up-edge k to down-edge k
+            xa = STAIR_X0_M + k * tread
+            xb = x_end - k * tread
+            top.rect(x0 + xa, x0 + xb, y0, y0 + TILE_Y_M, float((k + 1) * p))
+        extra = tread
+    elif kind == "hurdle_var":
+        base[rs, cs] = rough_noise(0.02 * frac, ny, nx, rng)
+        th = float(rng.uniform(*HURDLE_THICK_M))
+        top.rect(x0 + 3.0, x0 + 3.0 + th, y0, y0 + TILE_Y_M, p)
+        extra = th
+    elif kind == "rough_block":
+        amp = 0.01 + 0.03 * frac
+        base[rs, cs] = rough_noise(amp, ny, nx, rng)
+        top.rect(x0 + 3.0, x0 + TILE_X_M, y0, y0 + TILE_Y_M, p)
+        stones(amp)
+    else:
+        raise ValueError(f"unknown real-ground kind {kind!r}")
+    return extra
 
 
 def _draw_tile(can: MapCanvas, kind: str, p: float, x0: float, y0: float, mirror: bool) -> None:
