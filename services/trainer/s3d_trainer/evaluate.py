@@ -7,6 +7,13 @@ rate, mean energy (J) and time (s) over successful trials; for turns also the he
 (|wrap(yaw − target heading)| when the waypoint was reached, without the ±5° rule) and the success rate WITH the
 ±5° rule (stage IV).
 
+Real-ground cells (issue 11, ``REAL_SIZES``; ``--cells real``): slope up / down (deg; a 2 m ramp), stairs up /
+down (riser m; 5 risers, 0.30 m treads), rough ground (amplitude m; uniform ±a on 0.1 m cells plus stones to
+1.45·a, 8 m of waypoints with ±45° turns), hurdles of 0.1 and 0.2 m thickness (height m), friction (flat with a
+90° turn; every geom's friction scaled), push recovery (m/s; a 5 m straight walk with two sideways kicks of that
+speed, applied as a 20 ms horizontal gravity pulse on the executor's scene). Their limits (``REAL_LIMITS``) are
+written into the report beside the old ones.
+
 ``models/capability.json`` keeps the four top-level keys the planner reads (``s3d_shared.capability``):
 ``max_climb_up_m``, ``max_climb_down_m``, ``max_gap_m``, ``max_hurdle_m`` = the largest tested size such that it and
 every smaller tested size reach ``SUCCESS_THRESHOLD``; 0.0 when even the smallest does not. Plus the curves.
@@ -28,6 +35,7 @@ from s3d_shared.maps import MapCanvas
 from s3d_shared.observation import quat_yaw, wrap_angle
 from s3d_shared.policy import MLPPolicy, load_policy
 from s3d_shared.rules import CAPABILITY
+from s3d_shared.scene import build_scene
 from s3d_shared.terrain import TerrainMap
 
 SUCCESS_THRESHOLD = 0.8
@@ -54,6 +62,94 @@ QUICK_SIZES: dict[str, list[float]] = {
     "turn_deg": [0.0, 90.0],
 }
 QUICK_HEADING_TURNS_DEG = [0.0]
+
+#: real-ground cells (issue 11): grids extend past the targets until the curves drop
+REAL_SIZES: dict[str, list[float]] = {
+    "slope_up_deg": [10.0, 15.0, 20.0, 25.0, 30.0, 35.0],
+    "slope_down_deg": [10.0, 15.0, 20.0, 25.0, 30.0, 35.0],
+    "stairs_up_m": [0.05, 0.1, 0.15, 0.18, 0.2, 0.25],
+    "stairs_down_m": [0.05, 0.1, 0.15, 0.18, 0.2, 0.25],
+    "rough_m": [0.02, 0.04, 0.05, 0.06, 0.08, 0.1],
+    "hurdle_t0.1_m": [0.1, 0.2, 0.25, 0.3, 0.35, 0.4],
+    "hurdle_t0.2_m": [0.1, 0.2, 0.25, 0.3, 0.35, 0.4],
+    "friction": [1.0, 0.6, 0.4, 0.3, 0.2, 0.15],  # run from easy to hard
+    "push_mps": [0.5, 1.0, 1.5, 2.0, 2.5, 3.0],
+}
+QUICK_REAL_SIZES: dict[str, list[float]] = {
+    "slope_up_deg": [20.0], "stairs_up_m": [0.15], "rough_m": [0.05], "hurdle_t0.1_m": [0.3], "friction": [0.4],
+    "push_mps": [0.5],
+}
+#: report key → (curve, sense): the largest size passing (every smaller one too); friction: the smallest passing
+REAL_LIMITS: dict[str, str] = {
+    "max_slope_up_deg": "slope_up_deg", "max_slope_down_deg": "slope_down_deg",
+    "max_stair_riser_up_m": "stairs_up_m", "max_stair_riser_down_m": "stairs_down_m",
+    "max_roughness_m": "rough_m", "max_hurdle_t0.1_m": "hurdle_t0.1_m", "max_hurdle_t0.2_m": "hurdle_t0.2_m",
+    "min_friction": "friction", "max_push_mps": "push_mps",
+}
+STAIR_TREAD_M = 0.30
+STAIR_RISERS = 5
+SLOPE_RAMP_M = 2.0
+PUSH_TIMES_S = (1.5, 3.5)
+PUSH_PULSE_S = 0.02
+
+
+def _plan(pts: list[tuple[float, float]]) -> np.ndarray:
+    p = np.asarray(pts, dtype=np.float64)
+    d = np.diff(p, axis=0)
+    h = np.arctan2(d[:, 1], d[:, 0])
+    return np.column_stack([p, np.concatenate([[h[0]], h])])
+
+
+def real_cell_map_and_plan(kind: str, size: float, seed: int = 0) -> tuple[TerrainMap, np.ndarray]:
+    """Map and plan of a real-ground cell (``REAL_SIZES`` kinds); crossings along +x at y = 1.5 m."""
+    from .env.terrains import STONE_PER_AMP, rough_noise
+
+    y = 1.5
+    if kind in ("slope_up_deg", "slope_down_deg"):
+        can = MapCanvas(7.0, 3.0)
+        xc = (np.arange(can.heights.shape[1]) + 0.5) * can.res
+        z = np.clip(xc - 2.0, 0.0, SLOPE_RAMP_M) * np.tan(np.deg2rad(size))
+        if kind == "slope_down_deg":
+            z = z[::-1]
+        can.heights[:] = z[None, :]
+        # up: ramp 2–4 m, then the top; down: start on the top, ramp 3–5 m, then flat
+        pts = [(1.0, y), (4.5, y), (5.8, y)] if kind == "slope_up_deg" else [(1.0, y), (5.5, y), (6.4, y)]
+    elif kind in ("stairs_up_m", "stairs_down_m"):
+        can = MapCanvas(6.0, 3.0)
+        for k in range(STAIR_RISERS):
+            if kind == "stairs_up_m":
+                can.rect(2.0 + k * STAIR_TREAD_M, 6.0, 0.0, 3.0, (k + 1) * size)
+            else:
+                can.rect(0.0, 2.0 + (STAIR_RISERS - 1 - k) * STAIR_TREAD_M, 0.0, 3.0, (k + 1) * size)
+        top = 2.0 + (STAIR_RISERS - 1) * STAIR_TREAD_M
+        pts = [(1.0, y), (top + 0.6, y), (5.4, y)]
+    elif kind == "rough_m":
+        can = MapCanvas(9.0, 8.0)
+        rng = np.random.default_rng(seed)
+        ny, nx = can.heights.shape
+        can.heights[:] = rough_noise(size, ny, nx, rng)
+        for _ in range(48):
+            sz = rng.uniform(0.1, 0.25)
+            sx, sy = rng.uniform(0.3, 8.5), rng.uniform(0.3, 7.5)
+            cur = can.heights.copy()
+            can.rect(sx, sx + sz, sy, sy + sz, float(rng.uniform(0.3, 1.0) * STONE_PER_AMP * size))
+            can.heights[:] = np.maximum(cur, can.heights)
+        pts = [(1.0, 3.0)]
+        for hd in (0.0, 45.0, 0.0, -45.0, 0.0):  # 5 legs of 1.6 m = 8 m with four 45° turns
+            a = np.deg2rad(hd)
+            pts.append((pts[-1][0] + 1.6 * np.cos(a), pts[-1][1] + 1.6 * np.sin(a)))
+    elif kind.startswith("hurdle_t"):
+        th = float(kind.split("_t")[1].split("_")[0])
+        can = MapCanvas(6.0, 3.0).rect(3.0, 3.0 + th, 0.0, 3.0, size)
+        pts = [(1.0, y), (3.0 + th + 1.15, y), (5.4, y)]
+    elif kind == "friction":
+        return cell_map_and_plan("turn_deg", 90.0)
+    elif kind == "push_mps":
+        can = MapCanvas(7.0, 4.0)
+        pts = [(1.0, 2.0), (3.5, 2.0), (6.0, 2.0)]
+    else:
+        raise ValueError(kind)
+    return can.build(f"eval_{kind}_{size:g}"), _plan(pts)
 
 
 def cell_map_and_plan(kind: str, size: float) -> tuple[TerrainMap, np.ndarray]:
@@ -88,7 +184,9 @@ def cell_map_and_plan(kind: str, size: float) -> tuple[TerrainMap, np.ndarray]:
 
 def run_cell(policy: Any, kind: str, size: float, trials: int, seed: int, require_heading: bool) -> dict[str, Any]:
     """One cell: success rate, energy/time means, and heading errors (rad) at reached waypoints."""
-    tmap, plan = cell_map_and_plan(kind, size)
+    real = kind in REAL_SIZES
+    tmap, plan = real_cell_map_and_plan(kind, size, seed) if real else cell_map_and_plan(kind, size)
+    scene_box: list[Any] = []
     pending: list[tuple[int, int]] = []
     head_err: list[float] = []
 
@@ -97,6 +195,10 @@ def run_cell(policy: Any, kind: str, size: float, trials: int, seed: int, requir
             pending.append((ev.trial, ev.waypoint))
 
     def on_step(info: StepInfo) -> None:
+        if kind == "push_mps" and scene_box:  # a sideways kick: horizontal gravity for one control step
+            g = scene_box[0].model.opt.gravity
+            on = any(t <= info.time_s < t + PUSH_PULSE_S - 1e-9 for t in PUSH_TIMES_S)
+            g[1] = (size / PUSH_PULSE_S) if on else 0.0
         if pending:
             yaw = quat_yaw(info.qpos[:, 3:7])
             for tr, w in pending:
@@ -110,7 +212,11 @@ def run_cell(policy: Any, kind: str, size: float, trials: int, seed: int, requir
     while done < trials:
         k = min(BATCH, trials - done)
         cfg = ExecConfig.of(CAPABILITY, trials=k, seed=seed * 1000 + b, require_heading=require_heading)
-        res = execute_plan(tmap, plan, policy, cfg, on_step=on_step, on_event=on_event)
+        scene = build_scene(tmap, k, mode=cfg.terrain_mode)
+        if kind == "friction":
+            scene.model.geom_friction[:, 0] *= size
+        scene_box[:] = [scene]
+        res = execute_plan(scene, plan, policy, cfg, on_step=on_step, on_event=on_event)
         trials_out.extend(res.trials)
         done += k
         b += 1
@@ -193,11 +299,19 @@ def run_eval(
     out_path: str | Path | None = None,
     quick: bool = False,
     log=print,
+    cells: str = "all",
 ) -> dict[str, Any]:
-    """Evaluate and write capability.json (+ capability.png beside it). Returns the report."""
+    """Evaluate and write capability.json (+ capability.png beside it). Returns the report. ``cells``: ``old``
+    (blocks, gaps, hurdles, turns), ``real`` (the real-ground cells only) or ``all``."""
+    if cells not in ("old", "real", "all"):
+        raise ValueError("cells must be old, real or all")
     policy = MLPPolicy.load(policy_path) if policy_path else load_policy()
     out = Path(out_path) if out_path else models_dir() / "capability.json"
-    sizes = QUICK_SIZES if quick else SIZES
+    sizes: dict[str, list[float]] = {}
+    if cells in ("old", "all"):
+        sizes.update(QUICK_SIZES if quick else SIZES)
+    if cells in ("real", "all"):
+        sizes.update(QUICK_REAL_SIZES if quick else REAL_SIZES)
     curves: dict[str, list[dict[str, Any]]] = {}
     t0 = time.time()
     seed = 0
@@ -216,7 +330,7 @@ def run_eval(
             log(f"[eval] {kind} {v:g}: success {c['success_rate']:.2f} energy {c['energy_j_mean']} "
                 f"time {c['time_s_mean']} ({c['wall_s']} s) {time.time() - t0:.0f} s total")
     curves["turn_deg_heading_rule"] = []
-    for v in QUICK_HEADING_TURNS_DEG if quick else HEADING_RULE_TURNS_DEG:
+    for v in [] if cells == "real" else QUICK_HEADING_TURNS_DEG if quick else HEADING_RULE_TURNS_DEG:
         seed += 1
         c = run_cell(policy, "turn_deg", v, trials, seed, require_heading=True)
         curves["turn_deg_heading_rule"].append(c)
@@ -225,9 +339,9 @@ def run_eval(
     out.with_name(out.stem + ".partial.json").unlink(missing_ok=True)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(report, indent=2) + "\n")
-    png = plot(report, out.with_suffix(".png"))
+    png = plot(report, out.with_suffix(".png")) if cells != "real" else None
     log(f"[eval] wrote {out} and {png}")
-    if policy_path is None:
+    if policy_path is None and cells != "real":
         _update_card(report, out)
     return report
 
@@ -261,8 +375,30 @@ def _report(curves: dict[str, list[dict[str, Any]]], policy: Any, trials: int, q
         "created_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
         "wall_s": round(time.time() - t0, 1),
     }
+    real = {}
+    for key, kind in REAL_LIMITS.items():
+        if curves.get(kind):
+            real[key] = (min_passing_desc(curves[kind]) if key.startswith("min_") else max_passing(curves[kind]))
+    if real:
+        report["real_ground"] = real
+        report["real_ground_cells"] = {
+            "stairs": f"{STAIR_RISERS} risers, {STAIR_TREAD_M} m treads", "slope": f"{SLOPE_RAMP_M} m ramp",
+            "rough": "uniform ±a on 0.1 m cells + 48 stones to 1.45·a on 9 × 8 m, 8 m of waypoints, 45° turns",
+            "friction": "flat, 1.5 m + 1.5 m turned 90°; every geom's friction × value",
+            "push": f"5 m straight, sideways kicks at {PUSH_TIMES_S} s ({PUSH_PULSE_S} s gravity pulse)"}
     report["complete"] = complete
     return report
+
+
+def min_passing_desc(curve: list[dict[str, Any]], threshold: float = SUCCESS_THRESHOLD) -> float | None:
+    """Smallest value (e.g. friction) whose success, and that of every larger tested value, is ≥ threshold."""
+    best = None
+    for c in sorted(curve, key=lambda c: -c["size"]):
+        if c["success_rate"] >= threshold:
+            best = float(c["size"])
+        else:
+            break
+    return best
 
 
 def _write_partial(curves, policy, trials, quick, t0, out: Path) -> None:

@@ -1,0 +1,147 @@
+"""Real-ground terrain kinds (stage 5): heights match their spec, tile models share one size signature and step
+together in one rollout, the map the policy scans is the map the physics uses."""
+
+from dataclasses import replace
+
+import mujoco
+import numpy as np
+import pytest
+
+from s3d_trainer.env import terrains as T
+from s3d_trainer.env.go1_env import Go1WaypointEnv, build_tile_models
+from s3d_trainer.env.terrains import TerrainConfig, build_curriculum, tile_slices
+
+COLS = ("flat", "rough", "slope", "stairs", "hurdle_var", "rough_block", "gap")
+
+
+@pytest.fixture(scope="module")
+def ct():
+    return build_curriculum(TerrainConfig(columns=COLS, n_levels=2, seed=0))
+
+
+def _tile(ct, kind, lv):
+    rs, cs = tile_slices(lv, COLS.index(kind), ct.terrain.shape[0])
+    return ct.terrain.heights[rs, cs].astype(np.float64), ct.base[rs, cs], ct.top[rs, cs]
+
+
+def test_every_kind_builds_and_only_real_kinds_have_a_live_hfield(ct):
+    for c, k in enumerate(COLS):
+        assert ct.hf_tile[:, c].all() == (k in T.REAL_KINDS)
+    assert np.isfinite(ct.terrain.heights).all()
+
+
+def test_rough_amplitude_and_stones(ct):
+    for lv in range(2):
+        h, base, top = _tile(ct, "rough", lv)
+        amp = T.level_param("rough", lv, 2)
+        assert np.abs(base).max() <= amp + 1e-6 and np.abs(base).max() > 0.8 * amp
+        stones = top[~np.isnan(top)]
+        assert stones.size > 0 and stones.max() <= T.STONE_PER_AMP * amp + 1e-6
+        assert np.allclose(h, np.where(np.isnan(top), base, np.maximum(base, np.nan_to_num(top, nan=-9))))
+
+
+def test_slope_angle(ct):
+    for lv in range(2):
+        h, *_ = _tile(ct, "slope", lv)
+        prof = h[h.shape[0] // 2]
+        ang = T.level_param("slope", lv, 2)
+        grad = np.diff(prof) / T.RES_M
+        assert np.isclose(grad.max(), np.tan(ang), rtol=1e-3) and np.isclose(grad.min(), -np.tan(ang), rtol=1e-3)
+        assert np.isclose(prof.max(), T.SLOPE_RAMP_M * np.tan(ang), atol=0.01)
+
+
+def test_stairs_risers_and_treads(ct):
+    for lv in range(2):
+        h, *_ = _tile(ct, "stairs", lv)
+        prof = h[h.shape[0] // 2]
+        riser = T.level_param("stairs", lv, 2)
+        tread = float(ct.extra[lv, COLS.index("stairs")])
+        steps = np.diff(prof)
+        ups, downs = steps[steps > 1e-6], steps[steps < -1e-6]
+        assert len(ups) == len(downs) == T.STAIR_STEPS
+        assert np.allclose(ups, riser, atol=1e-5) and np.allclose(downs, -riser, atol=1e-5)
+        edges = np.flatnonzero(steps > 1e-6) * T.RES_M
+        assert np.allclose(np.diff(edges), tread, atol=T.RES_M + 1e-9)
+        assert 0.25 - 1e-9 <= tread <= 0.45 + 1e-9
+
+
+def test_hurdle_thickness_and_height(ct):
+    for lv in range(2):
+        h, base, top = _tile(ct, "hurdle_var", lv)
+        th = float(ct.extra[lv, COLS.index("hurdle_var")])
+        assert T.HURDLE_THICK_M[0] <= th <= T.HURDLE_THICK_M[1]
+        bar = ~np.isnan(top)
+        assert np.allclose(top[bar], T.level_param("hurdle_var", lv, 2))
+        assert abs(bar[0].sum() * T.RES_M - th) <= T.RES_M + 1e-9
+
+
+def test_tile_models_share_a_signature_and_step_in_one_rollout(ct, make_env_cfg):
+    models = build_tile_models(ct)
+    flat = [m for row in models for m in row]
+    sig = {(m.nq, m.nv, m.nu, m.ngeom, m.nsensordata, m.nhfielddata) for m in flat}
+    assert len(sig) == 1
+    cfg = make_env_cfg(len(COLS) * 2)
+    env = Go1WaypointEnv(replace(cfg, terrain=TerrainConfig(columns=COLS, n_levels=2, seed=0)))
+    try:
+        assert len({id(m) for m in env.models}) > 1  # robots on different tile models, one rollout call
+        for _ in range(5):
+            obs, *_ = env.step(np.zeros((env.n, 12)))
+        assert np.isfinite(obs).all()
+    finally:
+        env.close()
+
+
+def test_physics_ground_is_the_scanned_map(ct):
+    """A ray cast down onto each real-ground tile model hits the map height the policy scans (within the hfield's
+    linear interpolation between cell centres)."""
+    models = build_tile_models(ct)
+    rng = np.random.default_rng(0)
+    for kind in ("rough", "slope", "stairs", "rough_block"):
+        c = COLS.index(kind)
+        m = models[1][c]
+        d = mujoco.MjData(m)
+        mujoco.mj_forward(m, d)
+        gid = np.zeros(1, np.int32)
+        x0, y0 = c * T.TILE_X_M, 1 * T.TILE_Y_M
+        for _ in range(20):
+            # at cell centres the hfield vertex equals the cell value
+            i, j = rng.integers(2, 118), rng.integers(2, 58)
+            x, y = x0 + (i + 0.5) * T.RES_M, y0 + (j + 0.5) * T.RES_M
+            dist = mujoco.mj_ray(m, d, np.array([x, y, 3.0]), np.array([0, 0, -1.0]), None, 1, -1, gid)
+            hz = float(ct.terrain.height_at(np.array([x]), np.array([y]))[0])
+            assert abs((3.0 - dist) - hz) < 1e-3, (kind, x, y, 3.0 - dist, hz)
+
+
+
+def test_real_ground_eval_cells_match_their_spec():
+    from s3d_trainer import evaluate as E
+
+    t, plan = E.real_cell_map_and_plan("slope_up_deg", 20.0)
+    prof = t.heights[t.shape[0] // 2].astype(np.float64)
+    assert np.isclose(np.diff(prof).max() / t.resolution, np.tan(np.deg2rad(20.0)), rtol=1e-3)
+    t, plan = E.real_cell_map_and_plan("stairs_down_m", 0.15)
+    steps = np.diff(t.heights[t.shape[0] // 2].astype(np.float64))
+    assert np.allclose(steps[np.abs(steps) > 1e-6], -0.15, atol=1e-5) and (np.abs(steps) > 1e-6).sum() == 5
+    t, plan = E.real_cell_map_and_plan("rough_m", 0.05, seed=3)
+    assert t.heights.min() >= -0.05 - 1e-6 and t.heights.max() <= 1.45 * 0.05 + 1e-6
+    assert np.isclose(np.hypot(*np.diff(plan[:, :2], axis=0).T).sum(), 8.0)
+    t, plan = E.real_cell_map_and_plan("hurdle_t0.1_m", 0.3)
+    row = t.heights[t.shape[0] // 2]
+    assert np.isclose(row.max(), 0.3) and np.isclose((row > 0).sum() * t.resolution, 0.1)
+
+
+def test_real_ground_eval_quick_writes_the_limits(tmp_path):
+    from s3d_shared.observation import OBS_DIM
+    from s3d_shared.policy import MLPPolicy
+    from s3d_trainer.evaluate import QUICK_REAL_SIZES, REAL_LIMITS, run_eval
+
+    rng = np.random.default_rng(0)
+    pol = MLPPolicy([rng.standard_normal((12, OBS_DIM)) * 0.01], [np.zeros(12)], np.zeros(OBS_DIM),
+                    np.ones(OBS_DIM), {"stage": 0})
+    p = pol.save(tmp_path / "p.npz")
+    rep = run_eval(trials=1, policy_path=p, out_path=tmp_path / "cap.json", quick=True, log=lambda s: None,
+                   cells="real")
+    assert set(rep["curves"]) >= set(QUICK_REAL_SIZES)
+    lim = rep["real_ground"]
+    assert {k for k, v in REAL_LIMITS.items() if v in QUICK_REAL_SIZES} == set(lim)
+    assert lim["max_slope_up_deg"] == 0.0 and lim["min_friction"] is None  # a standing policy passes nothing
