@@ -16,20 +16,27 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m s3d_trainer")
     sub = ap.add_subparsers(dest="cmd", required=True)
     p = sub.add_parser("policy", help="train one stage of the locomotion policy")
-    p.add_argument("--stage", type=int, required=True, choices=[1, 2, 3, 4])
+    p.add_argument("--stage", type=int, required=True, choices=[1, 2, 3, 4, 5])
     p.add_argument("--resume", action="store_true", help="continue this stage from its own checkpoint")
     p.add_argument("--budget-minutes", type=float, default=None, help="wall-clock budget (default: stage config)")
     p.add_argument("--num-envs", type=int, default=1024)
     p.add_argument("--checkpoint-every-s", type=float, default=180.0)
     p.add_argument("--max-iterations", type=int, default=None)
     p.add_argument("--max-std", type=float, default=None, help="clamp the loaded policy's action std to this")
+    p.add_argument("--init-from", default=None,
+                   help="checkpoint a new run starts from (default: the stage's; stage 5: models/policy/checkpoints/"
+                        "stage4.pt)")
+    p.add_argument("--out-dir", default=None,
+                   help="checkpoints/policy.npz/card.json folder (default: models/policy; stage 5: models/policy-next)")
     e = sub.add_parser("eval-policy", help="measure the committed policy in the sim executor -> capability.json")
     e.add_argument("--trials", type=int, default=200, help="trials per cell")
     e.add_argument("--policy", default=None, help="policy .npz (default models/policy/policy.npz)")
     e.add_argument("--out", default=None, help="capability.json path (default models/capability.json)")
     e.add_argument("--quick", action="store_true", help="fewer cells (smoke)")
+    e.add_argument("--cells", choices=["old", "real", "all"], default="all",
+                   help="old: blocks/gaps/hurdles/turns; real: slopes/stairs/rough/thick hurdles/friction/push")
     x = sub.add_parser("export-policy", help="re-export models/policy/policy.npz from a stage checkpoint")
-    x.add_argument("--stage", type=int, required=True, choices=[1, 2, 3, 4])
+    x.add_argument("--stage", type=int, required=True, choices=[1, 2, 3, 4, 5])
     from .costs import cli as costs_cli  # collect, fit-analytical, predictors, datasheet
 
     costs_cli.register(sub)
@@ -40,11 +47,11 @@ def main(argv: list[str] | None = None) -> int:
         from .train import train_stage
 
         train_stage(a.stage, a.resume, a.budget_minutes, a.num_envs, a.checkpoint_every_s,
-                    max_iterations=a.max_iterations, max_std=a.max_std)
+                    max_iterations=a.max_iterations, max_std=a.max_std, out_dir=a.out_dir, init_from=a.init_from)
     elif a.cmd == "eval-policy":
         from .evaluate import run_eval
 
-        run_eval(trials=a.trials, policy_path=a.policy, out_path=a.out, quick=a.quick)
+        run_eval(trials=a.trials, policy_path=a.policy, out_path=a.out, quick=a.quick, cells=a.cells)
     elif a.cmd == "export-policy":
         from .train import export_from_checkpoint
 

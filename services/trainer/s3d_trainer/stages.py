@@ -10,6 +10,12 @@ IV  heading control: a waypoint counts only with |yaw − target| ≤ 5° (``req
     execution as the sim does it: an over-speed penalty above 1.5 m/s, first waypoints 0.3–1.2 m past the obstacle
     (where planner nodes land), half the robots spawn running (up to 1.5 m/s), 35 % of flat tasks start up to
     1.5 m past waypoint 0 (an overshoot to recover from).
+V   real ground: rough ground, slopes, stairs, hurdles of varied thickness, rough ground under blocks (height
+    field + boxes, ``env.terrains.REAL_KINDS``) mixed with the old kinds (~half the columns), and domain
+    randomisation (``env.randomization.DRRanges``: friction, trunk mass/CoM, motor strength, Kp/Kd, observation
+    noise, latency, pushes) ramped in over the first 20M steps. Initialised from stage IV's checkpoint
+    (models/policy/checkpoints/stage4.pt, std clamped to 0.5); writes to models/policy-next/ (the service policy
+    in models/policy/ is replaced only after evaluation).
 """
 
 from __future__ import annotations
@@ -18,6 +24,7 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 from .env.go1_env import EnvConfig
+from .env.randomization import DRRanges
 from .env.terrains import TerrainConfig
 from .rewards import RewardConfig
 
@@ -45,6 +52,11 @@ BASE_WEIGHTS: dict[str, float] = {
 STAGE1_COLUMNS = ("flat", "flat", "block_up", "block_up", "block_down", "block", "gap", "gap", "hurdle")
 STAGE2_COLUMNS = ("flat", "block_up", "block_down", "gap", "hurdle", "wall", "wall", "block_edge", "gap_edge")
 STAGE4_COLUMNS = ("flat", "flat", "flat", "block_up", "block_down", "block", "gap", "hurdle", "wall", "block_edge")
+#: 8 old kinds (47 % of the robots) and 9 real-ground columns
+STAGE5_COLUMNS = ("flat", "block_up", "block_down", "block", "gap", "hurdle", "wall", "block_edge",
+                  "rough", "rough", "slope", "slope", "stairs", "stairs", "hurdle_var", "hurdle_var", "rough_block")
+#: stage V's domain randomisation: the ranges (each named once, in DRRanges) and their ramp
+STAGE5_DR = DRRanges()
 
 
 @dataclass(frozen=True)
@@ -63,6 +75,10 @@ class StageConfig:
     num_learning_epochs: int = 5
     num_mini_batches: int = 4
     init_std: float = 0.6
+    #: output folder under models/ (checkpoints/stageN.pt, policy.npz, card.json)
+    out_subdir: str = "policy"
+    #: checkpoint (relative to models/) a new run of this stage starts from; None: the previous stage's in out_subdir
+    init_from: str | None = None
 
     def runner_cfg(self) -> dict[str, Any]:
         """The rsl-rl 5.x ``OnPolicyRunner`` train config (obs groups: actor ← policy, critic ← critic)."""
@@ -148,9 +164,26 @@ def _stage4(num_envs: int) -> StageConfig:
     return replace(base, stage=4, name="heading control", env=env, budget_minutes=40.0, entropy_coef=0.002)
 
 
+def _stage5(num_envs: int) -> StageConfig:
+    base = _stage4(num_envs)
+    env = replace(
+        base.env,
+        # 8 levels: 17 columns × 10 levels would exceed TerrainMap's 1M-cell limit
+        terrain=replace(base.env.terrain, columns=STAGE5_COLUMNS, n_levels=8, seed=5),
+        dr=STAGE5_DR,
+    )
+    # PPO: 3 epochs × 2 minibatches instead of 5 × 4 (the update was ~2/3 of the iteration time on one core)
+    return replace(base, stage=5, name="real ground", env=env, budget_minutes=60.0, init_std=0.5,
+                   learning_rate=5e-4, num_learning_epochs=3, num_mini_batches=2,
+                   out_subdir="policy-next", init_from="policy/checkpoints/stage4.pt")
+
+
+STAGES = (1, 2, 3, 4, 5)
+
+
 def stage_config(stage: int, num_envs: int = 1024) -> StageConfig:
-    """The config of stage 1..4."""
-    makers = {1: _stage1, 2: _stage2, 3: _stage3, 4: _stage4}
+    """The config of stage 1..5."""
+    makers = {1: _stage1, 2: _stage2, 3: _stage3, 4: _stage4, 5: _stage5}
     if stage not in makers:
-        raise ValueError("stage must be 1, 2, 3 or 4")
+        raise ValueError("stage must be 1, 2, 3, 4 or 5")
     return makers[stage](num_envs)

@@ -56,7 +56,7 @@ class Trainer:
         torch.set_num_threads(int(os.environ.get("S3D_TORCH_THREADS", "1")))
         self.sc = sc
         self.log = log or (lambda msg: print(msg, flush=True))
-        self.out_dir = Path(out_dir) if out_dir is not None else policy_dir()
+        self.out_dir = Path(out_dir) if out_dir is not None else models_dir() / sc.out_subdir
         self.command = command or " ".join(shlex.quote(a) for a in ["python", "-m", "s3d_trainer", *sys.argv[1:]])
         self.env = RslGo1VecEnv(sc.env)
         self.run_dir = Path(run_dir) if run_dir is not None else REPO_ROOT / "runs" / "policy" / f"stage{sc.stage}"
@@ -66,6 +66,9 @@ class Trainer:
         self.steps_per_it = sc.num_steps_per_env * sc.env.num_envs
         self.progress: dict[str, Any] = {"stage": sc.stage, "iterations": 0, "total_steps": 0, "wall_s": 0.0}
         self.history: list[dict[str, Any]] = []
+        self.init_from: str | None = None
+        self.segment: dict[str, Any] = {"started_utc": _now(), "command": self.command, "start_steps": 0,
+                                        "start_wall_s": 0.0}
 
     # ---- checkpoints -----------------------------------------------------------------------------------------
     def ckpt_path(self) -> Path:
@@ -103,6 +106,8 @@ class Trainer:
             lv = obj.get("levels")
             if lv is not None and lv.numel() == self.env.num_envs:
                 self.env.core.level[:] = lv.numpy()
+            self.env.core.steps_done = float(self.progress["total_steps"])  # the DR ramp goes on where it was
+            self.env.core._update_dr_strength()
         else:  # a new stage: keep the skills, restart exploration noise no higher than this stage's init_std
             self.clamp_std(self.sc.init_std)
 
@@ -136,7 +141,7 @@ class Trainer:
         p = self.out_dir / "card.json"
         card: dict[str, Any] = json.loads(p.read_text()) if p.is_file() else {}
         card.setdefault("what", "Go1 goal-conditioned locomotion policy (thesis 3.2.1), rsl-rl PPO in MuJoCo on CPU")
-        card["policy_file"] = "policy/policy.npz"
+        card["policy_file"] = f"{self.out_dir.name}/policy.npz"
         card["obs_version"] = OBS_VERSION
         card["latest_stage"] = self.sc.stage
         card["updated_utc"] = _now()
@@ -150,7 +155,15 @@ class Trainer:
             "total_steps": self.progress["total_steps"],
             "wall_s": round(self.progress["wall_s"], 1),
             "steps_per_s": round(self.progress["total_steps"] / max(self.progress["wall_s"], 1e-9), 1),
-            "checkpoint": f"policy/checkpoints/stage{self.sc.stage}.pt",
+            "checkpoint": f"{self.out_dir.name}/checkpoints/stage{self.sc.stage}.pt",
+            "initialised_from": self.init_from,
+            "columns": list(self.sc.env.terrain.columns),
+            "ppo": {"num_learning_epochs": self.sc.num_learning_epochs, "num_mini_batches": self.sc.num_mini_batches,
+                    "learning_rate_start": self.sc.learning_rate, "entropy_coef": self.sc.entropy_coef,
+                    "torch_threads": torch.get_num_threads()},
+            "domain_randomization": None if self.sc.env.dr is None else self.sc.env.dr.to_dict(),
+            "dr_strength_now": self.env.core.dr_strength(),
+            "segments": self._segments(stages.get(str(self.sc.stage), {}).get("segments", [])),
             "training_metrics_last_iteration": last,
             "curriculum_mean_level_by_kind": self.env.core.level_summary(),
             "n_levels": self.sc.env.terrain.n_levels,
@@ -160,6 +173,14 @@ class Trainer:
         p.parent.mkdir(parents=True, exist_ok=True)
         p.write_text(json.dumps(card, indent=2, sort_keys=True) + "\n")
         return p
+
+    def _segments(self, old: list[dict[str, Any]]) -> list[dict[str, Any]]:
+        """The card's training segments of this stage: earlier runs' entries plus this run's (updated in place)."""
+        seg = dict(self.segment, ended_utc=_now(), end_steps=self.progress["total_steps"],
+                   end_iterations=self.progress["iterations"], wall_s=round(self.progress["wall_s"]
+                                                                            - self.segment["start_wall_s"], 1))
+        kept = [s for s in old if s.get("started_utc") != seg["started_utc"]]
+        return [*kept, seg]
 
     # ---- logging ---------------------------------------------------------------------------------------------
     def _on_iteration(self, st: IterationStats) -> None:
@@ -191,8 +212,11 @@ class Trainer:
             f"steps {self.progress['total_steps'] / 1e6:.2f}M | {rec['steps_per_s']:.0f} steps/s "
             f"(collect {rec['collect_steps_per_s']:.0f}) | rew {rew:.2f} len {eplen:.0f} | "
             f"succ {rec['success_rate']:.2f} fall {rec['fall_rate']:.2f} lvl {rec['mean_level']:.2f} "
-            f"std {rec['action_std']:.2f} | ETA {dt.timedelta(seconds=int(eta))}"
+            f"std {rec['action_std']:.2f}{self._dr_text()} | ETA {dt.timedelta(seconds=int(eta))}"
         )
+
+    def _dr_text(self) -> str:
+        return "" if self.sc.env.dr is None else f" dr {self.env.core.dr_strength():.2f}"
 
     # ---- main loop -------------------------------------------------------------------------------------------
     def train(self, budget_minutes: float, checkpoint_every_s: float = 180.0, chunk_iters: int = 5,
@@ -242,14 +266,21 @@ def train_stage(
     run_dir: Path | None = None,
     max_iterations: int | None = None,
     max_std: float | None = None,
+    init_from: Path | None = None,
 ) -> dict[str, Any]:
-    """Train stage ``stage``: resume its own checkpoint with ``resume``, else start from the previous stage's
-    checkpoint (stage 1: from scratch). ``max_std``: clamp the loaded policy's action std to at most this (restart
-    exploration that the entropy bonus inflated). Returns the progress dict."""
+    """Train stage ``stage``: resume its own checkpoint (in ``out_dir``, default models/<stage's out_subdir>) with
+    ``resume``, else start from ``init_from`` (default: the stage config's ``init_from``, else the previous stage's
+    checkpoint in ``out_dir``; stage 1: from scratch). ``max_std``: clamp the loaded policy's action std to at most
+    this (restart exploration that the entropy bonus inflated). Returns the progress dict."""
     sc = stage_config(stage, num_envs)
     tr = Trainer(sc, run_dir=run_dir, out_dir=out_dir)
     own = tr.ckpt_path()
-    prev = tr.out_dir / "checkpoints" / f"stage{stage - 1}.pt"
+    if init_from is not None:
+        prev = Path(init_from)
+    elif sc.init_from is not None:
+        prev = models_dir() / sc.init_from
+    else:
+        prev = tr.out_dir / "checkpoints" / f"stage{stage - 1}.pt"
     if resume and own.is_file():
         tr.load_checkpoint(own, full=True)
         tr.log(f"[stage {stage}] resumed {own} at iteration {tr.progress['iterations']}")
@@ -257,7 +288,13 @@ def train_stage(
         if not prev.is_file():
             raise FileNotFoundError(f"stage {stage} starts from {prev}; train stage {stage - 1} first")
         tr.load_checkpoint(prev, full=False)
+        tr.init_from = str(prev.relative_to(REPO_ROOT)) if prev.is_relative_to(REPO_ROOT) else str(prev)
         tr.log(f"[stage {stage}] initialised from {prev}")
+    tr.segment.update(start_steps=tr.progress["total_steps"], start_wall_s=tr.progress["wall_s"])
+    if resume and own.is_file():
+        card = tr.out_dir / "card.json"
+        if card.is_file():
+            tr.init_from = json.loads(card.read_text()).get("stages", {}).get(str(stage), {}).get("initialised_from")
     if max_std is not None and tr.clamp_std(max_std):
         tr.log(f"[stage {stage}] action std clamped to <= {max_std}")
     budget = sc.budget_minutes if budget_minutes is None else budget_minutes
@@ -269,9 +306,9 @@ def train_stage(
 
 def export_from_checkpoint(stage: int, out_dir: Path | None = None) -> Path:
     """Write ``policy.npz`` from a stage checkpoint (no env needed; ``weights_only=True`` load)."""
-    out = Path(out_dir) if out_dir is not None else policy_dir()
-    obj = torch.load(out / "checkpoints" / f"stage{stage}.pt", weights_only=True, map_location="cpu")
     sc = stage_config(stage)
+    out = Path(out_dir) if out_dir is not None else models_dir() / sc.out_subdir
+    obj = torch.load(out / "checkpoints" / f"stage{stage}.pt", weights_only=True, map_location="cpu")
     prog = json.loads(obj["progress"])
     meta = {
         "obs_version": OBS_VERSION,
