@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from s3d_shared.go1 import constants as C
-from s3d_shared.go1.state import EnergyMeter, fallen
+from s3d_shared.go1.state import EnergyMeter, fallen, foot_contacts
 from s3d_shared.messages import EdgeRecord
 from s3d_shared.observation import WaypointTask, build_observation, quat_yaw
 from s3d_shared.rules import SERVICE, ExecutionRules
@@ -135,6 +135,8 @@ class StepInfo:
     energy_j: np.ndarray  # (K,) cumulative Σ|τω|Δt since the policy started
     energy_signed_j: np.ndarray  # (K,)
     active: np.ndarray  # (K,) bool, trial still running
+    foot_pos: np.ndarray | None = None  # (K, 4, 3) world foot positions (m), FOOT_NAMES order
+    foot_contact: np.ndarray | None = None  # (K, 4) bool, foot touching the terrain
 
 
 @dataclass
@@ -367,7 +369,7 @@ def execute_plan(
         if on_step is not None:
             on_step(StepInfo(t, q.copy(), d.qvel[scene.qvel_idx].copy(), d.actuator_force[scene.ctrl_idx].copy(),
                              trials.task.index + trials.first, meter.energy_j.copy(), meter.energy_signed_j.copy(),
-                             trials.active.copy()))
+                             trials.active.copy(), d.geom_xpos[scene.foot_geom].copy(), foot_contacts(scene, d)))
     for i in np.flatnonzero(trials.active).tolist():  # cancelled (or step budget exhausted: treat as timeout)
         trials.fail(i, "cancelled" if cancelled else "timeout", t)
     return _summarise(wp, starts, trials, t, cancelled)

@@ -2,7 +2,7 @@
 
     sim serve [--robots N] [--realtime F] [--policy default|stand|trot|PATH]
     sim run --map M --plan P [--trials K] [--policy stand] [--start-offset 0.5] [--seed 0]
-            [--render out.png|out.mp4] [--json result.json]
+            [--render out.png|out.mp4] [--record out.rrd] [--json result.json]
 
 ``--map``: a built-in map name (``flat``, ``min_energy``, ``min_time``, ``long_horizon``) or a TerrainMap ``.json``
 file, or a grayscale ``.png`` with ``--resolution``, ``--z-min``, ``--z-max``. ``--plan``: a JSON file (or inline
@@ -67,8 +67,8 @@ def cmd_run(a: argparse.Namespace) -> int:
 
     tmap = load_map(a.map, a.resolution, a.z_min, a.z_max)
     wps = waypoints_array(load_plan(a.plan))
-    try:
-        policy = resolve_policy(a.policy)
+    try:  # the operator's command line may name a policy or give a path to one
+        policy = resolve_policy(None, default=a.policy or "default")
     except PolicyError as exc:
         raise SystemExit(str(exc)) from None
     cfg_kw: dict[str, Any] = {"trials": a.trials, "seed": a.seed}
@@ -83,10 +83,21 @@ def cmd_run(a: argparse.Namespace) -> int:
         from .render import Recorder
 
         rec = Recorder(scene, wps, a.render)
-    res = execute_plan(scene, wps, policy, cfg, on_step=rec.on_step if rec else None)
+    rrd = None
+    if a.record:
+        from .record import RrdRecorder
+
+        rrd = RrdRecorder(a.record, tmap, wps)
+    from .record import combine
+
+    res = execute_plan(scene, wps, policy, cfg, on_step=combine(rec.on_step if rec else None,
+                                                                rrd.on_step if rrd else None),
+                       on_event=rrd.on_event if rrd else None)
     out = res.to_dict()
     if rec is not None:
         out["render"] = str(rec.finish())
+    if rrd is not None:
+        out["recording"] = str(rrd.finish(res))
     if a.json:
         Path(a.json).write_text(json.dumps(out, indent=1))
     brief = {k: v for k, v in out.items() if k not in ("trials", "edges")}
@@ -140,6 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     r.add_argument("--seed", type=int, default=0)
     r.add_argument("--edge-timeout", type=float, help="fixed per-edge timeout (s)")
     r.add_argument("--render", help="out.png (overview) or out.mp4 (follows robot 0)")
+    r.add_argument("--record", help="out.rrd: a Rerun recording of trial 0 (open with `rerun out.rrd`)")
     r.add_argument("--json", help="write the full result here")
     r.add_argument("--resolution", type=float)
     r.add_argument("--z-min", type=float)

@@ -19,7 +19,7 @@ import numpy as np
 from s3d_shared.rules import DEFAULT_FALL, FallLimits
 
 __all__ = ["DEFAULT_FALL", "FallLimits", "FALL_REASONS", "fall_check", "fallen", "roll_pitch",
-           "local_min_ground", "trunk_contacts", "energy_increment", "EnergyMeter"]
+           "local_min_ground", "trunk_contacts", "foot_contacts", "energy_increment", "EnergyMeter"]
 
 
 
@@ -47,6 +47,25 @@ def trunk_contacts(scene, d: mujoco.MjData) -> np.ndarray:
     if np.any(hit):
         gg = np.where(is_trunk[g[hit, 0]], g[hit, 0], g[hit, 1])
         out[scene.geom_robot[gg]] = True
+    return out
+
+
+def foot_contacts(scene, d: mujoco.MjData) -> np.ndarray:
+    """(N, 4) bool: each robot's feet (``FOOT_NAMES`` order) touching the terrain."""
+    out = np.zeros((scene.n_robots, 4), dtype=bool)
+    if d.ncon == 0:
+        return out
+    lut = getattr(scene, "_foot_lut", None)
+    if lut is None:  # geom id -> flat (robot * 4 + foot) index, -1 for other geoms
+        lut = np.full(scene.model.ngeom, -1, dtype=np.int64)
+        lut[scene.foot_geom.ravel()] = np.arange(scene.foot_geom.size)
+        scene._foot_lut = lut
+    g = d.contact.geom[: d.ncon]
+    terrain = scene.geom_robot[g] < 0  # (ncon, 2)
+    for a, b in ((0, 1), (1, 0)):
+        idx = lut[g[:, a]]
+        hit = (idx >= 0) & terrain[:, b]
+        out.reshape(-1)[idx[hit]] = True
     return out
 
 
