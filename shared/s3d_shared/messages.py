@@ -86,6 +86,8 @@ class PlanMessage(_Msg):
     trials: int = Field(1, ge=1, le=50)
     start_offset_m: float = Field(SERVICE.start_offset_m, ge=0.0, le=2.0)
     seed: int = Field(0, ge=0, le=2**32 - 1)
+    #: write a Rerun .rrd of trial 0 into the sim's recordings folder (named in the final event's summary)
+    record: bool = False
     require_heading: bool | None = None
     edge_timeout_base_s: float | None = Field(None, gt=0.0, le=600.0)
     edge_timeout_per_m_s: float | None = Field(None, ge=0.0, le=600.0)

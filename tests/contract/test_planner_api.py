@@ -49,7 +49,7 @@ def plan_body(**kw):
 
 def test_health_and_models(client):
     h = client.get("/health").json()
-    assert h["status"] == "ok" and h["zenoh"] is False
+    assert h["status"] == "ok" and h["zenoh"] == {"enabled": False, "connected": False}
     assert h["maps"] == len(client.get("/v1/maps").json())
     m = client.get("/v1/models").json()
     assert set(m["cost_models"]) == {"analytical", "predicted"}

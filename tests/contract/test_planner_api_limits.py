@@ -135,6 +135,6 @@ def test_an_unexpected_error_is_a_500_problem_and_the_service_survives():
         assert r.status_code == 500 and r.headers["content-type"].startswith(PROBLEM)
         p = r.json()
         assert p["code"] == "internal_error" and p["status"] == 500 and p["instance"] == "/v1/plans"
-        assert "RuntimeError" in p["detail"] and "kaboom" in p["detail"]
+        assert "RuntimeError" not in p["detail"] and "kaboom" not in p["detail"]  # internals stay in the log
         app.state.planner.models["analytical"] = good
         assert c.post("/v1/plans", json=body).status_code == 201

@@ -1,7 +1,13 @@
-"""Plan executions: publish a plan to a robot over zenoh and follow its events (DESIGN.md "Zenoh").
+"""Plan executions: publish a plan to a robot over zenoh and follow its events (docs/architecture.md §2.3).
 
 One ``ExecutionManager`` per service holds the zenoh session, one events subscriber per robot (created on first
-use) and the execution records, updated from zenoh's callback threads under a lock.
+use), a liveliness subscriber over every robot, and the execution records, updated from zenoh's callback threads
+under a lock. Every execution ends:
+- with its final event (succeeded | failed | error);
+- as ``error`` / ``robot_lost`` when the robot's liveliness token goes (sim killed, worker dead, network gone);
+- as ``error`` / ``timeout`` past its deadline: the plan's edge timeouts under the service rules, scaled by
+  ``DEADLINE_FACTOR``, plus ``DEADLINE_MARGIN_S`` (the final event was lost, or the sim hangs).
+Events after an execution's terminal state are ignored (a late or forged event cannot rewrite a result).
 """
 
 from __future__ import annotations
@@ -17,10 +23,35 @@ import zenoh
 
 from s3d_planner.api.schemas import ExecutionOut, ExecutionRequest, PlanOut
 from s3d_shared.messages import PlanMessage, RobotEvent, Waypoint
+from s3d_shared.rules import SERVICE
 from s3d_shared.terrain import TerrainMap
-from s3d_shared.zenoh_io import ZenohSettings, alive_key, decode, events_key, open_session, plan_key, put_json
+from s3d_shared.zenoh_io import (
+    ALL_ALIVE,
+    ZenohSettings,
+    alive_key,
+    decode,
+    events_key,
+    open_session,
+    plan_key,
+    put_json,
+    robot_id_from_key,
+)
 
 log = logging.getLogger("s3d.planner.executions")
+TERMINAL = frozenset({"succeeded", "failed", "error"})
+#: Wall-clock deadline = DEADLINE_FACTOR × the plan's sim-time budget + DEADLINE_MARGIN_S (the sim may run slower
+#: than real time with many trials on a loaded machine, so the factor is generous: it is a backstop for a lost
+#: final event; a dead robot is caught at once by its liveliness token).
+DEADLINE_FACTOR = 3.0
+DEADLINE_MARGIN_S = 30.0
+
+
+def execution_deadline_s(plan: PlanOut, req: ExecutionRequest) -> float:
+    """Seconds after publishing by which the execution of ``plan`` must have ended (see ``DEADLINE_FACTOR``)."""
+    lengths = [e.length_m for e in plan.edges]
+    sim_budget = (SERVICE.settle_s + SERVICE.edge_timeout_s(req.start_offset_m)
+                  + sum(SERVICE.edge_timeout_s(x) for x in lengths))
+    return DEADLINE_FACTOR * sim_budget + DEADLINE_MARGIN_S
 
 
 class ExecutionError(Exception):
@@ -33,20 +64,74 @@ class ExecutionManager:
     def __init__(self, settings: ZenohSettings | None, alive_timeout_s: float, max_records: int = 1000,
                  open_wait_s: float = 30.0) -> None:
         self.alive_timeout_s = alive_timeout_s
+        self._mode = settings.mode if settings is not None else ""
         # a router starting beside us (compose, make serve) may not listen yet: retry for a while
         self.session: zenoh.Session | None = (open_session(settings, wait_s=open_wait_s)
                                               if settings is not None else None)
         self._lock = threading.Lock()
         self._records: OrderedDict[str, ExecutionOut] = OrderedDict()
+        self._deadlines: dict[str, float] = {}  # execution id -> time.time() deadline, while not terminal
         self._subs: dict[str, Any] = {}
         self.max_records = max_records
+        self._stop = threading.Event()
+        self._alive_sub = None
+        self._watchdog: threading.Thread | None = None
+        if self.session is not None:
+            self._alive_sub = self.session.liveliness().declare_subscriber(ALL_ALIVE, self._on_alive)
+            self._watchdog = threading.Thread(target=self._watch, name="execution-watchdog", daemon=True)
+            self._watchdog.start()
 
     def close(self) -> None:
+        self._stop.set()
         if self.session is not None:
-            for sub in self._subs.values():
+            for sub in [*self._subs.values(), *([self._alive_sub] if self._alive_sub is not None else [])]:
                 sub.undeclare()
             self.session.close()
             self.session = None
+
+    def zenoh_status(self) -> dict[str, Any]:
+        """Whether executions can reach robots now: ``enabled``, the session's mode, the routers and peers it is
+        connected to, and ``connected`` (a client needs a router; a peer counts as connected while open)."""
+        if self.session is None:
+            return {"enabled": False, "connected": False}
+        try:
+            info = self.session.info
+            routers, peers = len(list(info.routers_zid())), len(list(info.peers_zid()))
+        except Exception:  # a closed or broken session
+            return {"enabled": True, "connected": False, "routers": 0, "peers": 0}
+        mode = self._mode
+        return {"enabled": True, "mode": mode, "routers": routers, "peers": peers,
+                "connected": routers > 0 if mode == "client" else True}
+
+    # ---- ending executions that lost their robot or their final event ----
+    def _end(self, rec: ExecutionOut, outcome: str, message: str) -> None:
+        """Mark a non-terminal record ``error`` with ``outcome`` (caller holds the lock)."""
+        rec.status, rec.outcome, rec.message, rec.updated_at = "error", outcome, message, time.time()
+        self._deadlines.pop(rec.execution_id, None)
+        log.warning("execution %s on %s ended: %s (%s)", rec.execution_id, rec.robot_id, outcome, message)
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        if sample.kind != zenoh.SampleKind.DELETE:
+            return
+        try:
+            robot = robot_id_from_key(str(sample.key_expr))
+        except ValueError:
+            return
+        with self._lock:
+            for rec in self._records.values():
+                if rec.robot_id == robot and rec.status not in TERMINAL:
+                    self._end(rec, "robot_lost", f"robot {robot!r} lost its liveliness token during the execution")
+
+    def _watch(self, period_s: float = 0.5) -> None:
+        while not self._stop.wait(period_s):
+            now = time.time()
+            with self._lock:
+                late = [eid for eid, t in self._deadlines.items() if now > t]
+                for eid in late:
+                    rec = self._records.get(eid)
+                    if rec is not None and rec.status not in TERMINAL:
+                        self._end(rec, "timeout", "no final event from the robot before the execution's deadline")
+                    self._deadlines.pop(eid, None)
 
     def robot_alive(self, robot_id: str) -> bool:
         assert self.session is not None
@@ -62,18 +147,22 @@ class ExecutionManager:
                                  f"robot {req.robot_id!r} has no liveliness token on {alive_key(req.robot_id)}")
         self._ensure_subscriber(req.robot_id)
         now = time.time()
-        rec = ExecutionOut(execution_id=f"exec-{uuid.uuid4().hex[:12]}", plan_id=plan.plan_id,
-                           robot_id=req.robot_id, status="pending", created_at=now, updated_at=now,
-                           predicted_totals=plan.totals)
-        accepted = rec.model_copy(deep=True)  # the 202 answer: events may update the live record at once
-        with self._lock:
-            self._records[rec.execution_id] = rec
-            while len(self._records) > self.max_records:
-                self._records.popitem(last=False)
-        msg = PlanMessage(execution_id=rec.execution_id, plan_id=plan.plan_id, robot_id=req.robot_id,
+        eid = f"exec-{uuid.uuid4().hex[:12]}"
+        # the message first: if it cannot be built, no record is left pending forever
+        msg = PlanMessage(execution_id=eid, plan_id=plan.plan_id, robot_id=req.robot_id,
                           map_id=plan.map_id, map=terrain.to_json(),
                           waypoints=[Waypoint(**w.model_dump()) for w in plan.waypoints], policy=req.policy,
-                          trials=req.trials, start_offset_m=req.start_offset_m, seed=req.seed)
+                          trials=req.trials, start_offset_m=req.start_offset_m, seed=req.seed, record=req.record)
+        rec = ExecutionOut(execution_id=eid, plan_id=plan.plan_id, robot_id=req.robot_id, status="pending",
+                           created_at=now, updated_at=now, predicted_totals=plan.totals,
+                           deadline_s=execution_deadline_s(plan, req))
+        accepted = rec.model_copy(deep=True)  # the 202 answer: events may update the live record at once
+        with self._lock:
+            self._records[eid] = rec
+            self._deadlines[eid] = now + rec.deadline_s
+            while len(self._records) > self.max_records:
+                old, _ = self._records.popitem(last=False)
+                self._deadlines.pop(old, None)
         put_json(self.session, msg, plan_key(req.robot_id))
         return accepted
 
@@ -97,7 +186,10 @@ class ExecutionManager:
             return
         with self._lock:
             rec = self._records.get(ev.execution_id)
-            if rec is None:
+            if rec is None or rec.robot_id != ev.robot_id:
+                return
+            if rec.status in TERMINAL:  # a late or forged event cannot rewrite a result
+                log.info("ignoring %s event for ended execution %s", ev.kind, ev.execution_id)
                 return
             rec.events += 1
             rec.updated_at = time.time()
@@ -105,7 +197,7 @@ class ExecutionManager:
                 rec.status = "running"
             if ev.kind == "waypoint_reached" and ev.edge is not None and (ev.trial or 0) == 0:
                 rec.waypoints_reached = max(rec.waypoints_reached, (ev.waypoint or 0))
-                rec.edges.append(ev.edge.model_dump())
+                rec.edges.append(ev.edge)
             if ev.final:
                 if ev.kind == "error":
                     rec.status = "error"
@@ -113,8 +205,9 @@ class ExecutionManager:
                 else:
                     rec.status = "succeeded" if ev.success else "failed"
                 rec.outcome = ev.kind if ev.kind != "finished" or ev.success else (ev.reason or ev.kind)
+                self._deadlines.pop(rec.execution_id, None)
                 if ev.edges:
-                    rec.edges = [e.model_dump() for e in ev.edges]
+                    rec.edges = list(ev.edges)
                 rec.totals = ev.totals.model_dump() if ev.totals is not None else None
                 rec.summary = ev.summary
                 rec.message = rec.message or ev.reason

@@ -12,6 +12,11 @@ class PlannerSettings(BaseSettings):
     planner_port: int = 8080
     #: Largest request body accepted (bytes); larger bodies get 413.
     max_body_bytes: int = 16 * 1024 * 1024
+    #: Deepest JSON nesting accepted in a body (a map is 3 deep inside a plan request); deeper gets 422.
+    max_json_depth: int = 64
+    #: Bearer token every route but /health requires (``Authorization: Bearer ...``); unset = no authentication,
+    #: the loopback default. compose sets one.
+    api_token: str | None = None
     #: Plans computed at once; further requests wait for a slot (each plan is single-threaded numpy/torch).
     max_concurrent_plans: int = 2
     #: Default and largest time budget of one plan (s); past it the request fails with code ``timeout``.

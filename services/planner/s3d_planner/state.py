@@ -52,9 +52,12 @@ class PlannerState:
                    plan_slots=asyncio.Semaphore(settings.max_concurrent_plans), started_at=time.time())
 
     def health(self) -> dict[str, Any]:
-        """``GET /health``: up since when, how many maps, whether zenoh (executions) is on, the spec's status."""
-        return {"status": "ok", "uptime_s": time.time() - self.started_at,
-                "maps": len(self.maps.all()), "zenoh": self.executions.session is not None,
+        """``GET /health``: up since when, how many maps, whether zenoh can reach robots now (``zenoh``: enabled,
+        mode, routers and peers connected, ``connected``), the spec's status. ``status`` is ``degraded`` while zenoh
+        is enabled but not connected (e.g. the router is down)."""
+        z = self.executions.zenoh_status()
+        return {"status": "degraded" if z["enabled"] and not z["connected"] else "ok",
+                "uptime_s": time.time() - self.started_at, "maps": len(self.maps.all()), "zenoh": z,
                 "capability_provisional": self.capability.provisional}
 
     def models_info(self) -> dict[str, Any]:

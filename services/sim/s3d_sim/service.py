@@ -276,8 +276,25 @@ class RobotWorker(threading.Thread):
                     return
             self.publish_event(ev)
 
+        rrd = None
+        if msg.record:
+            from .record import RrdRecorder
+
+            rrd = RrdRecorder(self.settings.record_dir() / f"{msg.execution_id or 'execution'}.rrd", scene.terrain,
+                              np.asarray(wps, dtype=np.float64), recording_id=msg.execution_id or None)
+
+        def on_step_all(s: StepInfo) -> None:
+            on_step(s)
+            if rrd is not None:
+                rrd.on_step(s)
+
+        def on_event_all(e: ExecEvent) -> None:
+            if rrd is not None:
+                rrd.on_event(e)
+            on_event(e)
+
         res: ExecutionResult = execute_plan(
-            scene, wps, policy, cfg, on_step=on_step, on_event=on_event,
+            scene, wps, policy, cfg, on_step=on_step_all, on_event=on_event_all,
             should_stop=lambda: self.shutdown.is_set() or self.preempt.is_set(),
         )
         t0 = res.trials[0]
@@ -294,6 +311,8 @@ class RobotWorker(threading.Thread):
             {k: v for k, v in (vars(tr)).items() if k != "edges"} for tr in res.trials
         ]
         final.summary["wall_s"] = time.monotonic() - wall0
+        if rrd is not None:
+            final.summary["recording"] = str(rrd.finish(res))
         self.publish_event(final)
         log.info("%s: execution %s %s (%d/%d trials ok, %.1f s sim)", self.robot_id, msg.execution_id,
                  final.kind, res.n_success, res.n_trials, res.sim_time_s)

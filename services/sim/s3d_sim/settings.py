@@ -1,18 +1,21 @@
-"""Sim service settings from environment variables with the ``S3D_`` prefix (pydantic-settings).
-
-``S3D_SIM_ROBOTS`` (robots in the process, ids ``{S3D_SIM_ROBOT_PREFIX}-{i}``, default ``go1-0``...),
-``S3D_SIM_REALTIME`` (pace factor: 1 = real time, 0 = as fast as possible), ``S3D_SIM_POLICY`` (``default`` |
-``stand`` | path to a policy ``.npz``), ``S3D_SIM_IDLE_STATE_HZ``, ``S3D_SIM_STATE_EVERY`` (publish every n-th control
-step while executing; 1 = 50 Hz), ``S3D_SIM_MAX_PAYLOAD_BYTES`` / ``S3D_SIM_MAX_JSON_DEPTH`` (plan message guards),
-and zenoh: ``S3D_ZENOH_MODE``, ``S3D_ZENOH_CONNECT``, ``S3D_ZENOH_LISTEN``
-(comma-separated), ``S3D_ZENOH_MULTICAST``, ``S3D_ZENOH_OPEN_WAIT_S`` (keep retrying to connect at start-up).
+"""Sim service settings from environment variables with the ``S3D_`` prefix (pydantic-settings).  ``S3D_SIM_ROBOTS``
+(robots in the process, ids ``{S3D_SIM_ROBOT_PREFIX}-{i}``, default ``go1-0``...), ``S3D_SIM_REALTIME`` (pace factor:
+1 = real time, 0 = as fast as possible), ``S3D_SIM_POLICY`` (``default`` | ``stand`` | path to a policy ``.npz``),
+``S3D_SIM_IDLE_STATE_HZ``, ``S3D_SIM_STATE_EVERY`` (publish every n-th control step while executing; 1 = 50 Hz),
+``S3D_SIM_MAX_PAYLOAD_BYTES`` / ``S3D_SIM_MAX_JSON_DEPTH`` (plan message guards), ``S3D_SIM_RECORD_DIR`` (``record:
+true`` executions write ``<execution_id>.rrd`` there), and zenoh: ``S3D_ZENOH_MODE``, ``S3D_ZENOH_CONNECT``,
+``S3D_ZENOH_LISTEN`` (comma-separated), ``S3D_ZENOH_MULTICAST``, ``S3D_ZENOH_OPEN_WAIT_S`` (keep retrying to connect
+at start-up).
 """
 
 from __future__ import annotations
 
+from pathlib import Path
+
 from pydantic import Field
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from s3d_shared.capability import REPO_ROOT
 from s3d_shared.zenoh_io import ZenohSettings
 
 
@@ -30,11 +33,18 @@ class SimSettings(BaseSettings):
     #: plan messages over this size or nesting are refused (error event) before any JSON parser sees them
     sim_max_payload_bytes: int = Field(32 * 1024 * 1024, ge=1024)
     sim_max_json_depth: int = Field(32, ge=4, le=1000)
+    #: where executions with ``record: true`` write ``<execution_id>.rrd`` (relative paths: to the repo root)
+    sim_record_dir: str = "runs/recordings"
     zenoh_mode: str = "peer"
     zenoh_connect: str = ""
     zenoh_listen: str = ""
     zenoh_multicast: bool = False
     zenoh_open_wait_s: float = Field(30.0, ge=0.0, description="retry connecting this long at start-up")
+
+    def record_dir(self) -> Path:
+        """``sim_record_dir`` as an absolute path."""
+        p = Path(self.sim_record_dir)
+        return p if p.is_absolute() else REPO_ROOT / p
 
     def robot_ids(self) -> list[str]:
         """``["go1-0", "go1-1", ...]``."""

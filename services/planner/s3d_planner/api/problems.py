@@ -27,6 +27,11 @@ class Problem(Exception):
         self.extra = extra
 
 
+def shown_id(value: str, limit: int = 80) -> str:
+    """An id echoed back in an error detail: quoted, and cut to ``limit`` characters (a 400 KB id is not echoed)."""
+    return repr(value if len(value) <= limit else value[:limit] + "…")
+
+
 def problem_response(request: Request, status: int, code: str, detail: str, title: str | None = None,
                      **extra: Any) -> JSONResponse:
     body = {"type": f"https://s3d-owns.dev/problems/{code}", "title": title or code.replace("_", " ").capitalize(),
@@ -64,5 +69,5 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
-        log.exception("unexpected error on %s", request.url.path)
-        return problem_response(request, 500, "internal_error", f"{type(exc).__name__}: {exc}")
+        log.exception("unexpected error on %s", request.url.path)  # the details stay in the log, not the answer
+        return problem_response(request, 500, "internal_error", "the planner hit an unexpected error; it is logged")

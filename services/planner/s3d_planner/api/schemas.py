@@ -1,7 +1,8 @@
-"""HTTP wire schemas of the planner API v1 (DESIGN.md "Planner HTTP API"). Units: m, rad, J, s.
+"""HTTP wire schemas of the planner API v1 (docs/architecture.md §3.3). Units: m, rad, J, s.
 
 Only the planner's HTTP API (and its stores) use these models, so they live with it; the zenoh wire schemas the
-planner shares with the sim are ``s3d_shared.messages``.
+planner shares with the sim are ``s3d_shared.messages``. Request models are strict (``_REQUEST``): no "0.1" → 0.1
+or false → 0 coercion, finite numbers only, unknown fields refused; angles within ±``MAX_ANGLE_RAD``.
 """
 
 from __future__ import annotations
@@ -10,6 +11,14 @@ import math
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator, model_validator
+
+from s3d_shared.messages import EdgeRecord
+from s3d_shared.rules import SERVICE
+
+#: What every request body model is: strict types, finite numbers, no unknown fields.
+_REQUEST = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+#: Headings beyond this are refused (any angle is wrapped, but 1e308 rad has lost its meaning).
+MAX_ANGLE_RAD = 100.0
 
 Objective = Literal["energy", "time", "success"]
 PlannerKind = Literal["s3d", "obstacle_avoidance"]
@@ -25,10 +34,10 @@ def _finite(v: float) -> float:
 class Pose2D(BaseModel):
     """World pose: x, y (m), heading (rad, from +x counter-clockwise)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = _REQUEST
     x: float
     y: float
-    heading: float = 0.0
+    heading: float = Field(0.0, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
 
     _fin = field_validator("x", "y", "heading")(_finite)
 
@@ -36,10 +45,10 @@ class Pose2D(BaseModel):
 class Goal(BaseModel):
     """Goal position (m); ``heading`` (rad) optional: when given, the final approach must face it (±15°)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = _REQUEST
     x: float
     y: float
-    heading: float | None = None
+    heading: float | None = Field(None, ge=-MAX_ANGLE_RAD, le=MAX_ANGLE_RAD)
 
     _fin = field_validator("x", "y")(_finite)
 
@@ -47,7 +56,7 @@ class Goal(BaseModel):
 class MapIn(BaseModel):
     """A map as JSON (``heights`` rows, row 0 = top) or as a base64 PNG with ``z_min``/``z_max``."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = _REQUEST
     name: str = Field("", max_length=100)
     resolution: float = Field(gt=0.0, description="m per cell")
     origin: tuple[float, float] = (0.0, 0.0)
@@ -91,7 +100,7 @@ class MapCreated(BaseModel):
 class PlanRequest(BaseModel):
     """``POST /v1/plans``. Give ``map_id`` or an inline ``map``."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = _REQUEST
     map_id: str | None = None
     map: MapIn | None = None
     start: Pose2D
@@ -166,16 +175,23 @@ class PlanOut(BaseModel):
 
 
 class ExecutionRequest(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    """``POST /v1/plans/{id}/executions``: the robot, the policy NAME (``default``, ``stand``, ``trot`` or a folder
+    under the sim's ``models/``; None = the sim's default), K trials (trial 0 on the start, the others within
+    ``start_offset_m``; default: the service rules' 0.5 m), the seed of those offsets, and ``record`` (the sim writes
+    a Rerun .rrd of trial 0 into its recordings folder and names it in the execution's ``summary.recording``)."""
+
+    model_config = _REQUEST
     robot_id: str = Field("go1-0", min_length=1, max_length=100, pattern=r"^[A-Za-z0-9_.-]+$")
-    policy: str | None = Field(None, max_length=300, description='"default", "stand", or None for the sim default')
+    policy: str | None = Field(None, max_length=64, pattern=r"^[A-Za-z0-9][A-Za-z0-9_-]*$")
     trials: int = Field(1, ge=1, le=50)
-    start_offset_m: float = Field(0.0, ge=0.0, le=2.0)
-    seed: int = 0
+    start_offset_m: float = Field(SERVICE.start_offset_m, ge=0.0, le=2.0)
+    seed: int = Field(0, ge=0, le=2**32 - 1)
+    record: bool = False
 
 
 class ExecutionOut(BaseModel):
-    """``status``: pending → running → succeeded | failed | error (``outcome`` says how: finished, fell, ...)."""
+    """``status``: pending → running → succeeded | failed | error (``outcome`` says how: finished, fell, timeout,
+    cancelled, robot_lost, ...)."""
 
     execution_id: str
     plan_id: str
@@ -185,9 +201,12 @@ class ExecutionOut(BaseModel):
     created_at: float
     updated_at: float
     waypoints_reached: int = 0
-    edges: list[dict[str, Any]] = Field(default_factory=list)
+    #: trial 0's measured edges: the executor's and the sim's own record (``s3d_shared.messages.EdgeRecord``)
+    edges: list[EdgeRecord] = Field(default_factory=list)
     totals: dict[str, float] | None = None
     predicted_totals: dict[str, float]
     summary: dict[str, Any] | None = None
     message: str = ""
     events: int = 0
+    #: seconds after creation by which the execution ends; past it, with no final event, it ends error/timeout
+    deadline_s: float = 0.0

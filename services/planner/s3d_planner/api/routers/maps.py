@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import json
-
 from fastapi import APIRouter, Query, Request
 from pydantic import ValidationError
 
 from s3d_planner.api.deps import StateDep
-from s3d_planner.api.problems import Problem
+from s3d_planner.api.problems import Problem, shown_id
 from s3d_planner.api.schemas import MapCreated, MapDetail, MapIn, MapSummary
 from s3d_planner.maps import terrain_from
 from s3d_shared.terrain import TerrainMap
@@ -30,12 +28,8 @@ async def create_map(request: Request, state: StateDep,
             raise Problem(422, "validation_error", "a PNG map needs resolution, z_min and z_max query parameters")
         terrain = TerrainMap.from_png(body, resolution, z_min, z_max, (origin_x, origin_y), name)
     else:
-        try:
-            obj = json.loads(body or b"null")
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-            raise Problem(422, "validation_error", f"body is not valid JSON: {exc}") from None
-        try:
-            m = MapIn.model_validate(obj)
+        try:  # the request guard has bounded the body's size, content type and nesting
+            m = MapIn.model_validate_json(body or b"null")
         except ValidationError as exc:
             errs = [{"loc": list(e["loc"]), "msg": e["msg"], "type": e["type"]} for e in exc.errors()]
             raise Problem(422, "validation_error", "; ".join(
@@ -54,5 +48,5 @@ def list_maps(state: StateDep) -> list[MapSummary]:
 def get_map(map_id: str, state: StateDep) -> MapDetail:
     entry = state.maps.get(map_id)
     if entry is None:
-        raise Problem(404, "map_not_found", f"no map with id {map_id!r}")
+        raise Problem(404, "map_not_found", f"no map with id {shown_id(map_id)}")
     return entry.detail()
