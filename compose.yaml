@@ -1,8 +1,10 @@
 # S3D-OWNS stack: the eclipse/zenoh router, the planner (HTTP :8080) and the sim (MuJoCo Go1); the trainer is
 # a batch job under the `trainer` profile.
 #
+#   export S3D_API_TOKEN=$(openssl rand -hex 16)
 #   docker compose up --build                      # zenoh + planner + sim
-#   curl http://127.0.0.1:8080/health
+#   curl http://127.0.0.1:8080/health              # open; every other route needs the token:
+#   curl -H "Authorization: Bearer $S3D_API_TOKEN" http://127.0.0.1:8080/v1/maps
 #   docker compose --profile trainer run --rm trainer python -m s3d_trainer eval-policy --quick
 #
 # The services run as zenoh clients of the router (multicast scouting off: Docker networks drop UDP multicast).
@@ -16,11 +18,10 @@ services:
   zenoh:
     # Same release as the eclipse-zenoh Python package the services use (requirements.lock).
     image: eclipse/zenoh:1.10.2
-    command: ["--listen", "tcp/0.0.0.0:7447", "--rest-http-port", "8000", "--no-multicast-scouting"]
+    # Reachable only on the compose network: no port is published to the host, and the REST plugin (which lets
+    # any HTTP client put on any key) is not started. Robots and planners outside join through a planner/sim here.
+    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
     init: true
-    ports:
-      - "7447:7447"   # zenoh protocol (TCP)
-      - "8000:8000"   # REST admin / API, e.g. curl 'http://127.0.0.1:8000/s3d/robots/*/alive'
     restart: unless-stopped
 
   planner:
@@ -32,6 +33,8 @@ services:
     environment:
       S3D_PLANNER_HOST: 0.0.0.0
       S3D_PLANNER_PORT: "8080"
+      # every route but /health needs "Authorization: Bearer $S3D_API_TOKEN" (compose refuses to start without it)
+      S3D_API_TOKEN: ${S3D_API_TOKEN:?set S3D_API_TOKEN, e.g. S3D_API_TOKEN=$(openssl rand -hex 16) docker compose up}
       S3D_MODELS_DIR: /app/models
       S3D_ZENOH_MODE: client
       S3D_ZENOH_CONNECT: tcp/zenoh:7447

@@ -237,10 +237,10 @@ def test_zenoh_router(compose):
     assert image == "eclipse/zenoh"
     # the router is the same release as the Python client library the services use
     assert tag == importlib.metadata.version("eclipse-zenoh")
-    assert {"7447:7447", "8000:8000"} <= {str(p) for p in z["ports"]}
+    assert "ports" not in z, "the router must not be published to the host (anyone could drive the robots)"
     cmd = z["command"]
     assert cmd[cmd.index("--listen") + 1] == "tcp/0.0.0.0:7447"
-    assert cmd[cmd.index("--rest-http-port") + 1] == "8000"
+    assert "--rest-http-port" not in cmd, "the REST plugin lets any HTTP client put on any key"
     assert "--no-multicast-scouting" in cmd
 
 
@@ -250,6 +250,7 @@ def test_planner_service(compose):
     assert "8080:8080" in [str(x) for x in p["ports"]]
     env = env_of(p)
     assert env["S3D_PLANNER_HOST"] == "0.0.0.0" and env["S3D_PLANNER_PORT"] == "8080"
+    assert env["S3D_API_TOKEN"].startswith("${S3D_API_TOKEN:?"), "compose must require a token, not default one"
     assert {k: env[k] for k in ZENOH_ENV} == ZENOH_ENV
     cmd = healthcheck_cmd(p["healthcheck"])
     assert cmd[:2] == ["python", "-c"], "slim images have no curl: the health check is python"
