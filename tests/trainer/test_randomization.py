@@ -119,3 +119,35 @@ def test_noise_reaches_actor_not_critic(dr_env, make_env_cfg):
     finally:
         env.close()
         clean.close()
+
+
+def test_stage5_starts_from_init_checkpoint_writes_out_dir_and_resumes(tmp_path):
+    """policy --stage 5 --init-from X --out-dir D: a first segment from X, then --resume adds a second segment
+    and continues the DR ramp where it stopped (tiny: 8 robots, one iteration each)."""
+    import json
+
+    import torch
+
+    from s3d_trainer.stages import stage_config
+    from s3d_trainer.train import Trainer, train_stage
+
+    sc = stage_config(5, 8)
+    src = Trainer(sc, run_dir=tmp_path / "r0", out_dir=tmp_path / "src", log=lambda m: None)
+    try:
+        init = src.save_checkpoint()
+    finally:
+        src.close()
+    out = tmp_path / "next"
+    kw = dict(num_envs=8, out_dir=out, run_dir=tmp_path / "run", max_iterations=1, budget_minutes=5.0)
+    train_stage(5, init_from=init, **kw)
+    card = json.loads((out / "card.json").read_text())["stages"]["5"]
+    assert card["initialised_from"] == str(init) and len(card["segments"]) == 1
+    assert card["domain_randomization"]["friction"] == [0.3, 1.25]
+    steps1 = card["total_steps"]
+    train_stage(5, resume=True, **kw)
+    card = json.loads((out / "card.json").read_text())["stages"]["5"]
+    assert len(card["segments"]) == 2 and card["total_steps"] == 2 * steps1
+    assert card["segments"][1]["start_steps"] == steps1
+    ck = torch.load(out / "checkpoints" / "stage5.pt", weights_only=True)
+    assert json.loads(ck["progress"])["total_steps"] == 2 * steps1
+    assert (out / "policy.npz").is_file()
