@@ -35,8 +35,29 @@ class CapabilitySpec(BaseModel):
         default=0.05, ge=0.0, description="height change treated as flat (the obstacle-avoidance baseline's limit)"
     )
     gap_depth_m: float = Field(default=0.15, gt=0.0, description="a drop below the lower end this deep is a gap")
+    # ---- real ground (issue 12): what the planner reads about slopes, stairs and rough ground. Until eval-policy
+    # measures them (its report's "real_ground" block), they hold the PROVISIONAL values below and are listed in
+    # ``provisional_limits``.
+    max_slope_up_deg: float = Field(default=15.0, ge=0.0, le=60.0, description="steepest slope walked up")
+    max_slope_down_deg: float = Field(default=15.0, ge=0.0, le=60.0, description="steepest slope walked down")
+    max_stair_riser_up_m: float = Field(default=0.10, ge=0.0, description="highest riser in a flight of stairs up")
+    max_stair_riser_down_m: float = Field(default=0.10, ge=0.0, description="highest riser in stairs down")
+    min_stair_tread_m: float = Field(default=0.25, ge=0.0, description="shortest tread a flight may have")
+    max_roughness_m: float = Field(default=0.03, ge=0.0,
+                                   description="roughest ground walked: amplitude a of ±a uniform relief")
+    measured_limits: tuple[str, ...] = Field(default=(), description="limits measured by eval-policy")
     provisional: bool = True
     source: str = "provisional default (no models/capability.json yet)"
+
+    @property
+    def provisional_limits(self) -> list[str]:
+        """The limit fields eval-policy has not measured (their values are the provisional defaults)."""
+        return [k for k in LIMIT_FIELDS if k not in self.measured_limits]
+
+
+#: Every limit field of the spec (the ones a report can measure).
+LIMIT_FIELDS = ("max_climb_up_m", "max_climb_down_m", "max_gap_m", "max_hurdle_m", "max_slope_up_deg",
+                "max_slope_down_deg", "max_stair_riser_up_m", "max_stair_riser_down_m", "max_roughness_m")
 
 
 PROVISIONAL = CapabilitySpec(
@@ -56,4 +77,9 @@ def load_capability(path: str | Path | None = None) -> CapabilitySpec:
     obj: dict[str, Any] = json.loads(p.read_text())
     obj.setdefault("provisional", False)
     obj.setdefault("source", str(p))
+    real = obj.get("real_ground") or {}
+    for k in LIMIT_FIELDS:  # eval-policy's real-ground block: a measured limit (None = not even the smallest size)
+        if k in real and k not in obj:
+            obj[k] = real[k] if real[k] is not None else 0.0
+    obj["measured_limits"] = tuple(k for k in LIMIT_FIELDS if k in obj)
     return CapabilitySpec.model_validate(obj)

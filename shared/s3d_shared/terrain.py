@@ -3,6 +3,11 @@
 A map is a height grid ``heights[r, c]`` in metres with ``resolution`` m/cell and ``origin`` the world (x, y) of
 the grid's lower-left corner. Image convention: row 0 is the TOP (largest y), column 0 the left (smallest x), so
 cell (r, c) has its centre at ``x = ox + (c + 0.5)·res``, ``y = oy + (H − r − 0.5)·res``.
+
+Unknown cells (where the sensor saw nothing) come as NaN, JSON ``null`` or PNG alpha 0. The map keeps them in
+``unknown`` ((H, W) bool) and fills ``heights`` there with the nearest known cell's height, so every consumer
+(physics, height scans, patches) reads finite numbers; what unknown cells MEAN is the planner's choice
+(``avoid``: ``with_unknown_as_walls()``; ``traversable``: the filled heights as they are).
 """
 
 from __future__ import annotations
@@ -40,6 +45,8 @@ class TerrainMap:
     description: str = field(default="", compare=False)
     #: Derived grids computed once per map (padded heights, masks); never part of the map's value.
     cache: dict[str, Any] = field(default_factory=dict, compare=False, repr=False)
+    #: (H, W) bool, True where the height is unknown (NaN on input); None when every cell is known.
+    unknown: np.ndarray | None = field(default=None, compare=False, repr=False)
 
     def __post_init__(self) -> None:
         h = np.asarray(self.heights, dtype=np.float32)
@@ -47,8 +54,19 @@ class TerrainMap:
             raise MapError(f"heights must be a 2-D grid of at least 2x2 cells, got shape {h.shape}")
         if h.size > MAX_CELLS:
             raise MapError(f"map has {h.size} cells, the limit is {MAX_CELLS}", code="map_too_large")
-        if not np.all(np.isfinite(h)):
-            raise MapError("heights contain NaN or infinite values")
+        if np.isinf(h).any():
+            raise MapError("heights contain infinite values")
+        nan = np.isnan(h)
+        if self.unknown is not None:
+            nan = nan | np.asarray(self.unknown, dtype=bool)
+        if nan.all():
+            raise MapError("every height is unknown")
+        if nan.any():
+            h = _fill_nearest(np.where(nan, np.nan, h), nan)
+            nan.setflags(write=False)
+            object.__setattr__(self, "unknown", nan)
+        else:
+            object.__setattr__(self, "unknown", None)
         if np.abs(h).max() > MAX_ABS_HEIGHT_M:
             raise MapError(f"heights must lie within ±{MAX_ABS_HEIGHT_M} m")
         if not (isinstance(self.resolution, (int, float)) and 0.005 <= self.resolution <= 1.0):
@@ -60,6 +78,33 @@ class TerrainMap:
         object.__setattr__(self, "heights", h)
         object.__setattr__(self, "resolution", float(self.resolution))
         object.__setattr__(self, "origin", (ox, oy))
+
+    @property
+    def unknown_cells(self) -> int:
+        """Number of unknown cells."""
+        return 0 if self.unknown is None else int(self.unknown.sum())
+
+    def with_unknown_as_walls(self, rise_m: float = 2.0) -> TerrainMap:
+        """A copy where unknown cells are walls ``rise_m`` above the highest known cell (never stood on, never
+        crossed, never passed within the clearance): the planner's ``unknown: "avoid"``. Cached."""
+        if self.unknown is None:
+            return self
+        if "unknown_as_walls" not in self.cache:
+            top = float(self.heights[~self.unknown].max()) + rise_m
+            h = np.where(self.unknown, np.float32(min(top, MAX_ABS_HEIGHT_M)), self.heights)
+            t = TerrainMap(h, self.resolution, self.origin, self.name, self.description)
+            t.cache["source_unknown"] = self.unknown
+            self.cache["unknown_as_walls"] = t
+        return self.cache["unknown_as_walls"]
+
+    def with_unknown_known(self) -> TerrainMap:
+        """A copy that treats the filled heights as known (the planner's ``unknown: "traversable"``)."""
+        if self.unknown is None:
+            return self
+        if "unknown_known" not in self.cache:
+            self.cache["unknown_known"] = TerrainMap(self.heights, self.resolution, self.origin, self.name,
+                                                     self.description)
+        return self.cache["unknown_known"]
 
     # ---- geometry ----------------------------------------------------------------------------------------------
     @property
@@ -129,16 +174,18 @@ class TerrainMap:
     # ---- I/O -------------------------------------------------------------------------------------------------
     def to_json(self) -> dict[str, Any]:
         """JSON-able dict: ``{"resolution", "origin", "heights", "name"}`` (heights rounded to 0.1 mm)."""
-        return {
-            "name": self.name,
-            "resolution": self.resolution,
-            "origin": list(self.origin),
-            "heights": np.round(self.heights.astype(np.float64), 4).tolist(),
-        }
+        rows = np.round(self.heights.astype(np.float64), 4)
+        if self.unknown is not None:
+            rows = np.where(self.unknown, np.nan, rows)
+            heights = [[None if v != v else v for v in row] for row in rows.tolist()]  # NaN -> null
+        else:
+            heights = rows.tolist()
+        return {"name": self.name, "resolution": self.resolution, "origin": list(self.origin), "heights": heights}
 
     @classmethod
     def from_json(cls, obj: dict[str, Any], name: str = "") -> TerrainMap:
-        """Parse ``{"resolution", "origin", "heights"}``; raises ``MapError`` with a clear message."""
+        """Parse ``{"resolution", "origin", "heights"}`` (``null`` = unknown); raises ``MapError`` with a clear
+        message."""
         if not isinstance(obj, dict):
             raise MapError("map must be a JSON object with resolution, origin and heights")
         missing = [k for k in ("resolution", "heights") if k not in obj]
@@ -153,9 +200,12 @@ class TerrainMap:
         if len(heights) * next(iter(widths)) > MAX_CELLS:
             raise MapError(f"map has more than {MAX_CELLS} cells", code="map_too_large")
         try:
-            arr = np.asarray(heights, dtype=np.float32)
+            if any(isinstance(v, bool) or not (v is None or isinstance(v, (int, float))) for row in heights
+                   for v in row):
+                raise TypeError("a height is neither a number nor null")
+            arr = np.asarray(heights, dtype=np.float64).astype(np.float32)  # null -> NaN (unknown)
         except (TypeError, ValueError) as exc:
-            raise MapError(f"heights must be numbers: {exc}") from None
+            raise MapError(f"heights must be numbers (or null for unknown): {exc}") from None
         origin = obj.get("origin", (0.0, 0.0))
         if not (isinstance(origin, (list, tuple)) and len(origin) == 2):
             raise MapError("origin must be [x, y]")
@@ -178,7 +228,8 @@ class TerrainMap:
         origin: tuple[float, float] = (0.0, 0.0),
         name: str = "",
     ) -> TerrainMap:
-        """Decode a grayscale 8- or 16-bit PNG: pixel 0 → ``z_min``, the format's max pixel → ``z_max``."""
+        """Decode a grayscale 8- or 16-bit PNG: pixel 0 → ``z_min``, the format's max pixel → ``z_max``; with an
+        alpha channel (8-bit ``LA``), alpha 0 marks unknown cells."""
         from PIL import Image, UnidentifiedImageError
 
         if not z_max > z_min:
@@ -198,8 +249,13 @@ class TerrainMap:
         elif img.mode == "L":
             arr = np.asarray(img, dtype=np.float64)
             full = 255.0
+        elif img.mode == "LA":
+            la = np.asarray(img, dtype=np.float64)
+            arr = np.where(la[..., 1] == 0, np.nan, la[..., 0])
+            full = 255.0
         else:
-            raise MapError(f"PNG must be 8- or 16-bit grayscale, got mode {img.mode}")
+            raise MapError(f"PNG must be 8- or 16-bit grayscale (8-bit with alpha for unknown cells), got mode "
+                           f"{img.mode}")
         heights = z_min + (arr / full) * (z_max - z_min)
         return cls(heights.astype(np.float32), resolution, origin, name=name)
 
@@ -215,3 +271,11 @@ class TerrainMap:
         buf = io.BytesIO()
         Image.fromarray(pix).save(buf, format="PNG")
         return buf.getvalue(), z_min, z_max
+
+
+def _fill_nearest(h: np.ndarray, nan: np.ndarray) -> np.ndarray:
+    """``h`` with each NaN cell set to its nearest known cell's height (float32)."""
+    from scipy import ndimage
+
+    _, (ri, ci) = ndimage.distance_transform_edt(nan, return_indices=True)
+    return h[ri, ci].astype(np.float32)

@@ -16,7 +16,18 @@ and the two footprint edge lines. From the height profile we read, per directed 
   ``CLEARANCE_M`` of its width; above anything it can climb or cross (a wall), the segment is not traversable
   (executed baseline plans whose segment passed a wall corner 0.18 m from the centre line fell on trunk contact)
 
-``z_start``/``z_end`` are the heights under the endpoints.
+``z_start``/``z_end`` are the heights under the endpoints. Those seven are what the cost models were trained on.
+What the robot meets along the way, for the traversability test on real ground (issue 12), comes on top:
+
+- ``riser_up_m`` / ``riser_down_m`` = the largest single riser crossed up / down: a run of cells along the centre
+  line each steeper than ``STEEP_DEG``, summed, counted when at least ``RISER_MIN_M``. A block's face is one riser
+  (its height), a ramp has none, stairs have one per step.
+- ``stair_up_m`` / ``stair_down_m`` = the largest riser in a flight (two or more risers of the same direction less
+  than ``STAIR_SPACING_M`` apart), 0 without one; ``min_tread_m`` = the shortest spacing inside a flight (inf).
+- ``slope_up_deg`` / ``slope_down_deg`` / ``slope_across_deg`` = the steepest local surface (a plane fitted over
+  the footprint, ``s3d_shared.semantics.surface``) along the segment uphill, downhill and across it, away from
+  risers (within ``semantics.FOOT_RADIUS_M`` + one cell of a riser the fit straddles the step and is skipped).
+- ``roughness_m`` = the roughest local surface along it, away from risers (``semantics.surface``'s amplitude).
 """
 
 from __future__ import annotations
@@ -29,6 +40,12 @@ from s3d_shared.capability import CapabilitySpec
 from s3d_shared.terrain import TerrainMap
 
 HALF_WIDTH_M = 0.15
+#: A cell-to-cell rise steeper than this is part of a riser, not of a slope (deg).
+STEEP_DEG = 35.0
+#: Risers lower than this are relief, not steps (m).
+RISER_MIN_M = 0.05
+#: Two risers of the same direction closer than this make a flight of stairs (m).
+STAIR_SPACING_M = 0.6
 #: Margin (m) either side of the footprint kept from walls (and, for the baseline, from every obstacle).
 CLEARANCE_M = 0.1
 #: Number of obstacle features and their order in ``SegmentFeatures.as_array``.
@@ -46,6 +63,7 @@ class SegmentFeatures:
     deviation_m: np.ndarray
     deviation_end_m: np.ndarray
     clear_rise_m: np.ndarray | None = None  # None: not measured (treated as 0)
+    ground: GroundFeatures | None = None  # real-ground features (module docstring); None: not measured
 
     def as_array(self) -> np.ndarray:
         """(N, 4) in ``OBSTACLE_FEATURES`` order."""
@@ -54,7 +72,34 @@ class SegmentFeatures:
     def reversed(self) -> SegmentFeatures:
         """The same segments walked end → start (deviation is then measured from the other end)."""
         return SegmentFeatures(self.climb_down_m, self.climb_up_m, self.gap_m, self.hurdle_m,
-                               self.deviation_end_m, self.deviation_m, self.clear_rise_m)
+                               self.deviation_end_m, self.deviation_m, self.clear_rise_m,
+                               None if self.ground is None else self.ground.reversed())
+
+
+@dataclass(frozen=True)
+class GroundFeatures:
+    """What a directed segment meets on real ground (module docstring), each (N,) float32 (m or deg)."""
+
+    riser_up_m: np.ndarray
+    riser_down_m: np.ndarray
+    stair_up_m: np.ndarray
+    stair_down_m: np.ndarray
+    min_tread_m: np.ndarray
+    slope_up_deg: np.ndarray
+    slope_down_deg: np.ndarray
+    slope_across_deg: np.ndarray
+    roughness_m: np.ndarray
+
+    @classmethod
+    def zeros(cls, n: int) -> GroundFeatures:
+        z = [np.zeros(n, np.float32) for _ in range(9)]
+        z[4] = np.full(n, np.inf, np.float32)
+        return cls(*z)
+
+    def reversed(self) -> GroundFeatures:
+        return GroundFeatures(self.riser_down_m, self.riser_up_m, self.stair_down_m, self.stair_up_m,
+                              self.min_tread_m, self.slope_down_deg, self.slope_up_deg, self.slope_across_deg,
+                              self.roughness_m)
 
 
 def step_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
@@ -136,6 +181,8 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
     x0, y0, x1, y1 = (np.asarray(a, dtype=np.float64) for a in (x0, y0, x1, y1))
     n = x0.shape[0]
     outs = [np.zeros(n, np.float32) for _ in range(7)]
+    ground = GroundFeatures.zeros(n)
+    surf = _surface_flat(terrain)
     res = terrain.resolution
     flat_h = terrain.padded().ravel()
     fp_max, fp_min = footprint_extrema(terrain)
@@ -168,6 +215,13 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
         outs[6][sel] = np.maximum(0.0, wtop - zmax)
         outs[0][sel] = np.maximum(0.0, z_end - z_start)
         outs[1][sel] = np.maximum(0.0, z_start - z_end)
+        nonflat = (top - hmin.min(axis=1)) > RISER_MIN_M
+        near = np.zeros(idx.shape, bool)  # coarse samples within a footprint of a riser
+        if nonflat.any():
+            k = np.flatnonzero(nonflat)
+            zfloor = np.minimum(z_start, z_end)[k, None]
+            near[k] = _risers(terrain, flat_h, a0[k], b0[k], dx[k], dy[k], length[k], zfloor, mc, ground, sel[k])
+        _slopes(surf, idx, near, dx[:, 0], dy[:, 0], length, ground, sel)
         pit = (hmin < zlo).any(axis=1)
         if pit.any():
             k = np.flatnonzero(pit)
@@ -181,7 +235,101 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
                 prof = np.where(np.isnan(prof), zs[k], prof)
                 gap = np.maximum(gap, _longest_run(prof < zlo[k]))
             outs[2][sel[k]] = gap * (length[k] / (mf - 1))
-    return SegmentFeatures(*outs)
+    return SegmentFeatures(*outs, ground=ground)
+
+
+def _surface_flat(terrain: TerrainMap) -> dict[str, np.ndarray]:
+    """``semantics.surface`` grids padded like ``terrain.padded()`` and flattened (lookup by ``lookup_index``)."""
+    key = "surface_flat"
+    if key not in terrain.cache:
+        from s3d_shared.semantics import surface
+
+        s = surface(terrain)
+        terrain.cache[key] = {k: np.pad(s[k].astype(np.float32), 1, mode="edge").ravel()
+                              for k in ("gx", "gy", "roughness_m")}
+    return terrain.cache[key]
+
+
+def _risers(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zfloor, mc: int, g: GroundFeatures,
+            out_idx: np.ndarray) -> np.ndarray:
+    """Risers along the centre lines of K segments (one sample per cell): fills ``g`` at ``out_idx`` and returns
+    (K, mc) bool, the coarse samples within a footprint of a riser. The profile is clamped at ``zfloor`` (K, 1), the
+    lower end's height: what lies below it is a gap (the gap rule's business), not a climb down and back up."""
+    res = terrain.resolution
+    mf = max(2, int(np.ceil(length.max() / res)) + 1)
+    px, py = _samples(a0, b0, dx, dy, mf)
+    prof = flat_h[terrain.lookup_index(px, py)]
+    raw = np.where(np.isnan(prof), zfloor, prof).astype(np.float64)
+    prof = np.maximum(raw, zfloor)
+    step = (length / (mf - 1))[:, None]  # m between samples, per segment
+    tan_steep = np.tan(np.radians(STEEP_DEG)) * np.maximum(step, 1e-9)
+    d = np.diff(prof, axis=1)  # (K, mf - 1)
+    steep = np.abs(d) > tan_steep
+    kk = len(a0)
+    for sign, riser, stair in ((1.0, g.riser_up_m, g.stair_up_m), (-1.0, g.riser_down_m, g.stair_down_m)):
+        m = steep & (np.sign(d) == sign)
+        mp = np.pad(m, ((0, 0), (1, 0)))  # runs never cross rows
+        start = mp[:, 1:] & ~mp[:, :-1]
+        lab = np.cumsum(start.ravel()) * m.ravel()
+        if not lab.any():
+            continue
+        nrun = int(lab.max())
+        height = np.bincount(lab, weights=np.abs(d).ravel(), minlength=nrun + 1)[1:]
+        first = np.flatnonzero(start.ravel())
+        row, pos = first // d.shape[1], first % d.shape[1]
+        ok = height >= RISER_MIN_M
+        row, pos, height = row[ok], pos[ok], height[ok]
+        if row.size == 0:
+            continue
+        best = np.zeros(kk)
+        np.maximum.at(best, row, height)
+        riser[out_idx] = np.maximum(riser[out_idx], best.astype(np.float32))
+        # flights: consecutive risers (same row) closer than STAIR_SPACING_M
+        spacing = (pos[1:] - pos[:-1]) * step[row[1:], 0]
+        pair = (row[1:] == row[:-1]) & (spacing < STAIR_SPACING_M)
+        if pair.any():
+            sb = np.zeros(kk)
+            np.maximum.at(sb, row[1:][pair], np.maximum(height[1:], height[:-1])[pair])
+            tb = np.full(kk, np.inf)
+            np.minimum.at(tb, row[1:][pair], spacing[pair])
+            stair[out_idx] = np.maximum(stair[out_idx], sb.astype(np.float32))
+            g.min_tread_m[out_idx] = np.minimum(g.min_tread_m[out_idx], tb.astype(np.float32))
+    # coarse samples within a footprint (+ a cell) of any steep cell (a riser, a gap's edge) are skipped by the
+    # surface features: there the fit straddles the step
+    from s3d_shared.semantics import FOOT_RADIUS_M
+
+    rows_, cols_ = np.nonzero(np.abs(np.diff(raw, axis=1)) > tan_steep)
+    near = np.zeros((kk, mc), bool)
+    if rows_.size:
+        reach = (FOOT_RADIUS_M + res) / np.maximum(length[rows_], 1e-9)  # as a fraction of the segment
+        t = cols_ / (mf - 1)
+        lo = np.clip(np.floor((t - reach) * (mc - 1)), 0, mc - 1).astype(np.int64)
+        hi = np.clip(np.ceil((t + reach) * (mc - 1)), 0, mc - 1).astype(np.int64)
+        diff = np.zeros((kk, mc + 1), np.int64)
+        np.add.at(diff, (rows_, lo), 1)
+        np.add.at(diff, (rows_, hi + 1), -1)
+        near = np.cumsum(diff, axis=1)[:, :mc] > 0
+    return near
+
+
+def _slopes(surf: dict[str, np.ndarray], idx: np.ndarray, near: np.ndarray, dx: np.ndarray, dy: np.ndarray,
+            length: np.ndarray, g: GroundFeatures, out_idx: np.ndarray) -> None:
+    """Slope (along up/down, across) and roughness at the coarse samples ``idx`` (N, mc) away from risers."""
+    ln = np.maximum(length, 1e-9)
+    ux, uy = (dx / ln)[:, None], (dy / ln)[:, None]
+    gx, gy, rough = surf["gx"][idx], surf["gy"][idx], surf["roughness_m"][idx]
+    along = gx * ux + gy * uy
+    across = np.abs(-gx * uy + gy * ux)
+    use = ~near
+    deg = np.degrees
+
+    def mx(v: np.ndarray) -> np.ndarray:
+        return np.where(use, v, 0.0).max(axis=1).astype(np.float32)
+
+    g.slope_up_deg[out_idx] = deg(np.arctan(mx(along)))
+    g.slope_down_deg[out_idx] = deg(np.arctan(mx(-along)))
+    g.slope_across_deg[out_idx] = deg(np.arctan(mx(across)))
+    g.roughness_m[out_idx] = mx(rough)
 
 
 def _longest_run(mask: np.ndarray) -> np.ndarray:
@@ -196,9 +344,22 @@ def _longest_run(mask: np.ndarray) -> np.ndarray:
 
 
 def traversable(f: SegmentFeatures, cap: CapabilitySpec, baseline: bool = False) -> np.ndarray:
-    """(N,) bool: the skill-aware test against ``cap``, or (``baseline``) flat ground only within the step tolerance."""
-    skilled = ((f.climb_up_m <= cap.max_climb_up_m) & (f.climb_down_m <= cap.max_climb_down_m)
-            & (f.gap_m <= cap.max_gap_m) & (f.hurdle_m <= cap.max_hurdle_m))
+    """(N,) bool: the skill-aware test against ``cap``, or (``baseline``) flat ground only within the step tolerance.
+
+    With real-ground features (``f.ground``) a climb is judged per riser (a flight of stairs is many small climbs,
+    each within the spec's stair risers and treads, not one climb of its full height, and a ramp is judged by its
+    slope); without them by the net height change of the segment, as the cost datasets were made."""
+    gr = f.ground
+    if gr is None:
+        climbs = (f.climb_up_m <= cap.max_climb_up_m) & (f.climb_down_m <= cap.max_climb_down_m)
+    else:
+        climbs = ((gr.riser_up_m <= cap.max_climb_up_m) & (gr.riser_down_m <= cap.max_climb_down_m)
+                  & (gr.stair_up_m <= cap.max_stair_riser_up_m) & (gr.stair_down_m <= cap.max_stair_riser_down_m)
+                  & (gr.min_tread_m >= cap.min_stair_tread_m)
+                  & (gr.slope_up_deg <= cap.max_slope_up_deg) & (gr.slope_down_deg <= cap.max_slope_down_deg)
+                  & (gr.slope_across_deg <= min(cap.max_slope_up_deg, cap.max_slope_down_deg))
+                  & (gr.roughness_m <= cap.max_roughness_m))
+    skilled = climbs & (f.gap_m <= cap.max_gap_m) & (f.hurdle_m <= cap.max_hurdle_m)
     if f.clear_rise_m is not None:  # no wall within the clearance margin
         skilled &= f.clear_rise_m <= max(cap.max_climb_up_m, cap.max_hurdle_m)
     if baseline:  # the conjunction makes the baseline's roadmap a subgraph of the skilled one by construction

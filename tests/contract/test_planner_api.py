@@ -199,11 +199,11 @@ def test_no_map_or_both(client):
 
 def test_no_valid_path_and_timeout(client):
     h = np.zeros((60, 60))
-    h[20:50, 20:50] = 5.0  # walls no capability spec climbs
-    h[26:44, 26:44] = 0.0  # an enclosed courtyard
+    h[10:58, 10:58] = 5.0  # walls no capability spec climbs
+    h[16:52, 16:52] = 0.0  # an enclosed 3.6 m courtyard (wider than a pit: its walls are > 1 m from its centre)
     mid = client.post("/v1/maps", json={"resolution": 0.1, "heights": h.tolist()}).json()["map_id"]
     assert_problem(client.post("/v1/plans", json=plan_body(map_id=mid, start={"x": 0.5, "y": 0.5},
-                                                           goal={"x": 3.5, "y": 2.5})), 422, "no_valid_path")
+                                                           goal={"x": 3.4, "y": 2.6})), 422, "no_valid_path")
     r = client.post("/v1/plans", json=plan_body(map_id="long_horizon", start={"x": 7.5, "y": 1, "heading": 1.57},
                                                 goal={"x": 7.5, "y": 19}, planner="obstacle_avoidance",
                                                 cost_model="analytical", objective="time", samples=1400,

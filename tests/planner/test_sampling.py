@@ -15,7 +15,13 @@ def test_samples_respect_free_space_and_clearance(cap):
         xy, n_cross = sample_nodes(m, cap, 600, seed=1)
         assert len(xy) >= 600 and n_cross > 0
         z = m.height_at(xy[:, 0], xy[:, 1])
-        assert np.all(z <= cap.max_climb_up_m) and np.all(z >= -cap.gap_depth_m)  # not on walls or in gaps
+        assert np.all(z >= -cap.gap_depth_m)  # never in a gap
+        # standable where sampled: the ground under the 0.2 m footprint disc is flat (no step inside it)
+        r, c = m.world_to_cell(xy[:, 0], xy[:, 1])
+        k = 4
+        pad = np.pad(m.heights, k, mode="edge")
+        span = np.array([np.ptp(pad[ri:ri + 2 * k + 1, ci:ci + 2 * k + 1]) for ri, ci in zip(r, c, strict=True)])
+        assert span.max() <= 0.05
         er, ec = np.nonzero(step_edges(m, cap.step_tolerance_m))
         ex, ey = m.cell_centre(er, ec)
         d = np.sqrt(((xy[:, None, 0] - ex[None]) ** 2 + (xy[:, None, 1] - ey[None]) ** 2).min(axis=1))

@@ -172,8 +172,17 @@ def test_endpoint_errors(start, goal, code, cap, analytical):
     assert e.value.code == code
 
 
-def test_enclosed_goal_has_no_valid_path(cap, analytical):
+def test_goal_in_a_walled_pit_is_occupied(cap, analytical):
+    """A 1.2 m courtyard inside 1 m walls: a pit (walls higher than the 0.2 m climb on every side within 1 m)."""
     m = MapCanvas(6, 6).rect(3.0, 5.0, 3.0, 5.0, 1.0).rect(3.4, 4.6, 3.4, 4.6, 0.0).build("box")
     with pytest.raises(PlanError) as e:
         plan(m, cap, analytical, PlanQuery(start=(1, 1, 0), goal=(4.0, 4.0), samples=200))
+    assert e.value.code == "goal_occupied" and "pit" in e.value.detail
+
+
+def test_enclosed_goal_has_no_valid_path(cap, analytical):
+    """A 3 m courtyard inside 1 m walls: standable and no pit by the 1 m rule, but no way in."""
+    m = MapCanvas(8, 8).rect(2.5, 7.5, 2.5, 7.5, 1.0).rect(3.0, 7.0, 3.0, 7.0, 0.0).build("box")
+    with pytest.raises(PlanError) as e:
+        plan(m, cap, analytical, PlanQuery(start=(1, 1, 0), goal=(5.0, 5.0), samples=300))
     assert e.value.code == "no_valid_path"

@@ -57,7 +57,9 @@ def test_png_round_trip_builtin():
     ({"resolution": 0.1, "heights": [[0, 0], [0]]}, "same length"),
     ({"resolution": 0.1, "heights": [[0, "a"], [0, 0]]}, "numbers"),
     ({"resolution": 0.0, "heights": [[0, 0], [0, 0]]}, "resolution"),
-    ({"resolution": 0.1, "heights": [[0, float("nan")], [0, 0]]}, "NaN"),
+    ({"resolution": 0.1, "heights": [[0, float("inf")], [0, 0]]}, "infinite"),
+    ({"resolution": 0.1, "heights": [[None, None], [None, None]]}, "every height is unknown"),
+    ({"resolution": 0.1, "heights": [[0, True], [0, 0]]}, "numbers"),
     ({"resolution": 0.1, "heights": [[0]]}, "2x2"),
 ])
 def test_invalid_maps_raise_clear_errors(obj, msg):
@@ -82,3 +84,25 @@ def test_canvas_rect_in_world_coordinates():
     assert m.height_at(1.25, 0.25) == pytest.approx(0.3)
     assert m.height_at(1.25, 0.75) == pytest.approx(0.0)
     assert m.height_at(0.95, 0.25) == pytest.approx(0.0)
+
+
+def test_unknown_cells_from_nan_null_and_png_alpha():
+    import io
+
+    from PIL import Image
+
+    t = TerrainMap.from_json({"resolution": 0.1, "heights": [[0.0, None, 0.5], [0.0, 0.0, 0.5]]})
+    assert t.unknown_cells == 1 and t.unknown[0, 1] and np.isfinite(t.heights).all()
+    assert t.heights[0, 1] in (0.0, 0.5)  # the nearest known cell's height
+    assert t.to_json()["heights"][0] == [0.0, None, 0.5]  # unknown stays unknown on the way out
+    walls = t.with_unknown_as_walls()
+    assert walls.heights[0, 1] == 2.5 and walls.unknown is None  # 2 m above the highest known cell
+    assert t.with_unknown_known().heights[0, 1] == t.heights[0, 1] and t.with_unknown_known().unknown is None
+    arr = np.zeros((3, 4, 2), np.uint8)
+    arr[..., 0], arr[..., 1] = 128, 255
+    arr[1, 2, 1] = 0  # alpha 0: unknown
+    buf = io.BytesIO()
+    Image.fromarray(arr, mode="LA").save(buf, format="PNG")
+    p = TerrainMap.from_png(buf.getvalue(), 0.1, 0.0, 1.0)
+    assert p.unknown_cells == 1 and p.unknown[1, 2]
+    assert TerrainMap(np.array([[0, np.nan], [0, 0]], np.float32), 0.1).unknown_cells == 1

@@ -23,6 +23,7 @@ from s3d_shared.capability import CapabilitySpec
 from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, edge_features
 from s3d_shared.geometry import wrap_angle
 from s3d_shared.patch import extract_patches
+from s3d_shared.semantics import in_pit, on_ledge, why_not_standable
 from s3d_shared.terrain import TerrainMap
 
 ENCODE_BATCH = 384
@@ -52,6 +53,8 @@ class PlanQuery:
     seed: int = 0
     heading_bins: int = 32
     time_budget_s: float = 30.0
+    #: what unknown map cells mean: "avoid" (walls: never stood on or crossed) or "traversable" (filled heights)
+    unknown: str = "avoid"
 
 
 @dataclass
@@ -77,8 +80,12 @@ def check_endpoint(terrain: TerrainMap, cap: CapabilitySpec, x: float, y: float,
         raise PlanError(f"{which}_outside_map", f"{which} ({x:.3f}, {y:.3f}) lies outside the map extent "
                         f"{tuple(round(v, 3) for v in terrain.extent)}")
     occupied, _ = occupancy(terrain, cap)
-    if bool(in_mask(terrain, occupied, np.array([x]), np.array([y]))[0]):
-        raise PlanError(f"{which}_occupied", f"{which} ({x:.3f}, {y:.3f}) is on a wall or in a gap")
+    why = "" if bool(in_mask(terrain, occupied, np.array([x]), np.array([y]))[0]) else None
+    if why is None and (in_pit(terrain, cap, x, y) or on_ledge(terrain, cap, x, y)):
+        why = ""
+    if why is not None:
+        why = why_not_standable(terrain, cap, x, y) or "not a place to stand"
+        raise PlanError(f"{which}_occupied", f"{which} ({x:.3f}, {y:.3f}) is not standable: {why}")
 
 
 class _CostEvaluator:
@@ -194,6 +201,8 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, q: Plan
     """
     t_begin = time.perf_counter()
     deadline = t_begin + q.time_budget_s
+    unknown_cells = terrain.unknown_cells
+    terrain = planning_terrain(terrain, q.unknown)
     check_query(terrain, cap, q)
 
     t0 = time.perf_counter()
@@ -229,9 +238,20 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, q: Plan
         "search_s": t_search_total - cost_eval,
         "total_s": time.perf_counter() - t_begin,
         **_counts(terrain, cap, rm, res, evaluator, n_cross, q.heading_bins),
+        "unknown_cells": unknown_cells,
     }
     return PlanResult(waypoints=waypoints, energy_j=costs["energy_j"], time_s=costs["time_s"],
                       success_p=costs["success_p"], objective_cost=res.total_cost, stats=stats)
+
+
+def planning_terrain(terrain: TerrainMap, unknown: str) -> TerrainMap:
+    """The map the planner plans on: unknown cells as walls (``avoid``) or as their filled heights
+    (``traversable``); the map itself when every cell is known."""
+    if unknown not in ("avoid", "traversable"):
+        raise PlanError("validation_error", f"unknown must be 'avoid' or 'traversable', got {unknown!r}")
+    if terrain.unknown is None:
+        return terrain
+    return terrain.with_unknown_as_walls() if unknown == "avoid" else terrain.with_unknown_known()
 
 
 def check_query(terrain: TerrainMap, cap: CapabilitySpec, q: PlanQuery) -> None:

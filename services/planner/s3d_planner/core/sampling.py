@@ -1,10 +1,11 @@
 """PRM sampling in 2-D (thesis 3.2.3 step 1, 4.0.2): free-space rules and seeded samples.
 
-Free space for waypoints: not on a wall (higher than the spec lets the robot climb from the floor), not in a
-gap (deeper than the spec's gap depth below the floor), and at least ``EDGE_CLEARANCE_M`` (the contract constant
-of ``s3d_shared.rules``) from any obstacle edge (a height step larger than the step tolerance). The floor is the
-map's median height.
-Extra samples are placed on both sides of the edges of traversable obstacles so that crossings exist.
+Free space for waypoints is judged locally (``s3d_shared.semantics``), never against a global floor: a cell is free
+when the robot can stand there (known ground, slope and roughness within the spec over its footprint) and it lies
+at least ``EDGE_CLEARANCE_M`` (the contract constant of ``s3d_shared.rules``) from any obstacle edge. An edge is a
+cell whose 3×3 neighbourhood spans more height than flat, sloped or rough ground can (``edge_tolerance_m``: the
+step tolerance, or ±roughness plus two cells of the steepest allowed slope, whichever is larger).
+Extra samples are placed on both sides of obstacle edges so that crossings exist.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import numpy as np
 
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.rules import EDGE_CLEARANCE_M
+from s3d_shared.semantics import standable
 from s3d_shared.terrain import TerrainMap
 from s3d_shared.traversal import dilate, step_edges
 
@@ -20,14 +22,16 @@ from s3d_shared.traversal import dilate, step_edges
 CROSSING_OFFSET_M = 0.4
 
 
+def edge_tolerance_m(terrain: TerrainMap, cap: CapabilitySpec) -> float:
+    """Height span (m) of a 3×3 neighbourhood above which its centre is an obstacle edge: what flat ground (the
+    step tolerance), or ground at the spec's roughness and steepest slope, can span."""
+    slope = np.tan(np.radians(max(cap.max_slope_up_deg, cap.max_slope_down_deg)))
+    return float(max(cap.step_tolerance_m, 2.0 * cap.max_roughness_m + 2.0 * terrain.resolution * slope))
+
+
 def occupancy(terrain: TerrainMap, cap: CapabilitySpec) -> tuple[np.ndarray, np.ndarray]:
-    """(H, W) bool masks: (walls or gaps, obstacle-edge cells), cached per map and spec."""
-    key = f"occupied:{cap.max_climb_up_m}:{cap.gap_depth_m}"
-    if key not in terrain.cache:
-        h = terrain.heights
-        floor = float(np.median(h))
-        terrain.cache[key] = (h - floor > cap.max_climb_up_m) | (h - floor < -cap.gap_depth_m)
-    return terrain.cache[key], step_edges(terrain, cap.step_tolerance_m)
+    """(H, W) bool masks: (not standable, obstacle-edge cells), cached per map and spec."""
+    return ~standable(terrain, cap), step_edges(terrain, edge_tolerance_m(terrain, cap))
 
 
 def free_mask(terrain: TerrainMap, cap: CapabilitySpec) -> np.ndarray:
