@@ -49,6 +49,10 @@ class CapabilitySpec(BaseModel):
     provisional: bool = True
     source: str = "provisional default (no models/capability.json yet)"
 
+    def report(self) -> dict[str, Any]:
+        """The spec as JSON, with ``provisional_limits``: the limits not measured yet (provisional values)."""
+        return {**self.model_dump(), "provisional_limits": self.provisional_limits}
+
     @property
     def provisional_limits(self) -> list[str]:
         """The limit fields eval-policy has not measured (their values are the provisional defaults)."""

@@ -46,6 +46,9 @@ def surface(terrain: TerrainMap, radius_m: float = FOOT_RADIUS_M) -> dict[str, n
         return terrain.cache[key]
     h = np.asarray(terrain.heights, dtype=np.float64)
     nan = ~np.isfinite(h)
+    for mask in (terrain.unknown, terrain.cache.get("source_unknown")):  # the map's own, or the one it stands for
+        if mask is not None:
+            nan = nan | mask
     z = np.where(nan, 0.0, h)
     res = terrain.resolution
     r = max(1, int(round(radius_m / res)))

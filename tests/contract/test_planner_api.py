@@ -244,3 +244,35 @@ def test_concurrent_burst_is_consistent(url):
     for wps in by_req.values():
         assert all(w == wps[0] for w in wps)
     assert len({r.json()["plan_id"] for r in rs}) == 12
+
+
+def test_unknown_cells_in_json_and_png_maps(client):
+    """null heights (JSON) and alpha 0 (PNG) are unknown cells; plans avoid them by default, trust them on request,
+    and say how many there were."""
+    heights = [[0.0] * 120 for _ in range(60)]
+    for row in heights:
+        row[50:70] = [None] * 20  # a 1 m unknown band across a 6 x 3 m map
+    mid = client.post("/v1/maps", json={"name": "holes", "resolution": 0.05, "heights": heights}).json()["map_id"]
+    detail = client.get(f"/v1/maps/{mid}").json()
+    assert detail["heights"][0][50] is None and detail["heights"][0][49] == 0.0
+    body = plan_body(map_id=mid, start={"x": 1.0, "y": 1.5}, goal={"x": 5.0, "y": 1.5}, samples=300,
+                     cost_model="analytical")
+    assert_problem(client.post("/v1/plans", json=body), 422, "no_valid_path")
+    r = client.post("/v1/plans", json={**body, "unknown": "traversable"})
+    assert r.status_code == 201, r.text
+    assert r.json()["stats"]["unknown_cells"] == 1200
+    r = client.post("/v1/plans", json={**body, "start": {"x": 3.0, "y": 1.5}})
+    assert_problem(r, 422, "start_occupied")
+    assert "unknown" in r.json()["detail"]
+    assert_problem(client.post("/v1/plans", json={**body, "unknown": "maybe"}), 422, "validation_error")
+    arr = np.zeros((60, 120, 2), np.uint8)
+    arr[..., 1] = 255
+    arr[:, 50:70, 1] = 0  # alpha 0: unknown
+    buf = io.BytesIO()
+    Image.fromarray(arr, mode="LA").save(buf, format="PNG")
+    r = client.post("/v1/maps?resolution=0.05&z_min=0&z_max=1&name=pngholes", content=buf.getvalue(),
+                    headers={"content-type": "image/png"})
+    assert r.status_code == 201, r.text
+    pid = r.json()["map_id"]
+    r = client.post("/v1/plans", json={**body, "map_id": pid, "unknown": "traversable"})
+    assert r.status_code == 201 and r.json()["stats"]["unknown_cells"] == 1200

@@ -59,7 +59,8 @@ def test_plan_response_is_the_plan_resource(cap, analytical):
     assert [w.model_dump() for w in out.waypoints][2] == {"x": 1.0, "y": 2.0, "heading": np.pi / 2}
     assert out.totals == {"energy_j": 42.0, "time_s": 5.0, "success_p": pytest.approx(0.99 * 0.9 * 0.95)}
     assert out.objective_cost == 42.0 and out.stats.expansions == 5 and len(out.edges) == 3
-    assert out.cost_model == analytical.info() and out.capability == cap.model_dump()
+    assert out.cost_model == analytical.info() and out.capability == cap.report()
+    assert "max_slope_up_deg" in out.capability["provisional_limits"]
     fresh = plan_response(req, "map-x", toy_result(), analytical, cap)
     assert fresh.plan_id.startswith("plan-") and len(fresh.plan_id) == 17 and fresh.created_at > 1e9
 

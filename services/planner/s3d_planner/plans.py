@@ -25,7 +25,7 @@ def plan_query(req: PlanRequest, max_time_budget_s: float) -> PlanQuery:
     return PlanQuery(start=(req.start.x, req.start.y, req.start.heading), goal=(req.goal.x, req.goal.y),
                      goal_heading=req.goal.heading, objective=req.objective, success_threshold=req.success_threshold,
                      planner=req.planner, heuristic_weight=req.heuristic_weight, samples=req.samples, seed=req.seed,
-                     heading_bins=req.heading_bins, time_budget_s=budget)
+                     heading_bins=req.heading_bins, time_budget_s=budget, unknown=req.unknown)
 
 
 def plan_edges(res: PlanResult) -> list[EdgeCostOut]:
@@ -54,7 +54,7 @@ def plan_response(req: PlanRequest, map_id: str, res: PlanResult, model: EdgeCos
         request=req.model_dump(exclude={"map"}) | {"map_id": map_id},
         waypoints=[WaypointOut(x=x, y=y, heading=h) for x, y, h in res.waypoints], edges=plan_edges(res),
         energy_j=res.energy_j, time_s=res.time_s, success_p=res.success_p, totals=res.totals,
-        objective_cost=res.objective_cost, stats=res.stats, cost_model=model.info(), capability=cap.model_dump(),
+        objective_cost=res.objective_cost, stats=res.stats, cost_model=model.info(), capability=cap.report(),
     )
 
 

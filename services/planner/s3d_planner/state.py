@@ -62,5 +62,5 @@ class PlannerState:
 
     def models_info(self) -> dict[str, Any]:
         return {"cost_models": {k: m.info() for k, m in self.models.items()},
-                "capability": self.capability.model_dump(),
+                "capability": self.capability.report(),
                 "policy": policy_info()}

@@ -38,6 +38,7 @@ class StoredMap:
             map_id=self.map_id, name=t.name or self.map_id, builtin=self.builtin, resolution=t.resolution,
             origin=t.origin, shape=t.shape, extent=t.extent,
             z_range=(float(t.heights.min()), float(t.heights.max())), description=t.description,
+            unknown_cells=t.unknown_cells,
             suggested_start=Pose2D(x=task[0][0], y=task[0][1], heading=task[0][2]) if task else None,
             suggested_goal=Goal(x=task[1][0], y=task[1][1]) if task else None,
         )

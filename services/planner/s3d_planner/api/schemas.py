@@ -60,7 +60,8 @@ class MapIn(BaseModel):
     name: str = Field("", max_length=100)
     resolution: float = Field(gt=0.0, description="m per cell")
     origin: tuple[float, float] = (0.0, 0.0)
-    heights: list[list[float]] | None = None
+    heights: list[list[float | None]] | None = Field(None, description="rows of heights (m), row 0 = top; null = "
+                                                     "unknown")
     png_base64: str | None = None
     z_min: float | None = None
     z_max: float | None = None
@@ -84,12 +85,13 @@ class MapSummary(BaseModel):
     extent: tuple[float, float, float, float] = Field(description="(x0, x1, y0, y1) m")
     z_range: tuple[float, float]
     description: str = ""
+    unknown_cells: int = Field(0, description="cells with no height (null in heights)")
     suggested_start: Pose2D | None = None
     suggested_goal: Goal | None = None
 
 
 class MapDetail(MapSummary):
-    heights: list[list[float]]
+    heights: list[list[float | None]]
 
 
 class MapCreated(BaseModel):
@@ -114,6 +116,8 @@ class PlanRequest(BaseModel):
     seed: int = Field(0, ge=0, le=2**31 - 1)
     heading_bins: int = Field(32, ge=0, le=360, description="patch-encoder heading quantisation; 0 = exact")
     time_budget_s: float | None = Field(None, gt=0.0, le=300.0)
+    unknown: Literal["avoid", "traversable"] = Field(
+        "avoid", description="what unknown map cells mean: walls (never stood on or crossed) or the filled ground")
 
     @model_validator(mode="after")
     def _one_map(self) -> PlanRequest:
@@ -155,6 +159,7 @@ class PlanStats(BaseModel):
     patches_encoded: int
     crossing_samples: int
     heading_bins: int
+    unknown_cells: int = Field(0, description="cells of the map with no height (planned per the request's unknown)")
 
 
 class PlanOut(BaseModel):
