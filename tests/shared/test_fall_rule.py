@@ -33,6 +33,10 @@ def test_reason_codes_are_the_spec_order():
     (0.0, 0.0, 0.119, False, "height"),
     (0.0, 0.0, -0.5, False, "height"),
     (0.0, 0.0, 0.27, True, "trunk_contact"),
+    # exactly at a limit is not past it: |roll| and |pitch| must EXCEED 1.0, the height be BELOW 0.12
+    (1.0, 0.0, 0.27, False, ""),
+    (0.0, -1.0, 0.27, False, ""),
+    (0.0, 0.0, 0.12, False, ""),
     # the first rule that holds names the fall: contact, roll, pitch, height
     (1.2, 1.2, 0.05, True, "trunk_contact"),
     (1.2, 1.2, 0.05, False, "roll"),
@@ -59,12 +63,17 @@ def test_fall_check_is_elementwise_over_robots():
 #: the local ground: the lowest terrain within 0.3 m of it is the floor).
 BLOCK = (5.0, 7.0, 1.0, 3.0, 0.5)
 PILLAR = (2.0, 2.3, 5.0, 5.3, 0.3)
+#: a second 0.5 m block with a 0.1 m notch down to the floor 0.3 m east of a robot (inside its ±0.3 m window, on an
+#: axis, not a diagonal), and a third in the map's corner (its window reaches off the map, where the ground is 0)
+NOTCHED = (5.0, 7.0, 4.0, 6.0, 0.5)
+NOTCH = (6.25, 6.35, 4.95, 5.05, 0.0)
+CORNER = (7.0, 8.0, 6.5, 8.0, 0.5)
 
 
 def _terrain():
     c = MapCanvas(8.0, 8.0)
-    c.rect(*BLOCK)
-    c.rect(*PILLAR)
+    for r in (BLOCK, PILLAR, NOTCHED, NOTCH, CORNER):
+        c.rect(*r)
     return c.build("fall_poses")
 
 
@@ -92,6 +101,9 @@ POSES = [
     (6.0, 2.0, 0.5 + 0.11, 0.0, 0.0, "height"),  # on the block: height is above ITS top, not above z = 0
     (6.0, 1.6, 0.5 + 0.13, 0.0, 0.0, ""),
     (2.15, 5.15, 0.3 + 0.05, 0.0, 0.0, "trunk_contact"),  # trunk box resting on the pillar, 0.35 m above the floor
+    (6.0, 5.0, 0.5 + 0.11, 0.0, 0.0, ""),   # 0.11 m above the block, but 0.61 m above the notch: the lowest ground
+    (6.0, 4.4, 0.5 + 0.11, 0.0, 0.0, "height"),  # the same block, the notch out of reach
+    (7.85, 7.85, 0.5 + 0.11, 0.0, 0.0, ""),  # on the corner block: off the map (0 m) is the lowest ground
 ]
 
 
@@ -123,3 +135,26 @@ def test_posed_quaternions_have_the_intended_roll_and_pitch(posed):
     roll, pitch = roll_pitch(d.qpos[sc.qpos_idx][:, 3:7])
     assert roll == pytest.approx([p[3] for p in POSES], abs=1e-9)
     assert pitch == pytest.approx([p[4] for p in POSES], abs=1e-9)
+
+
+def test_roll_pitch_of_combined_rotations():
+    """Roll and pitch (ZYX Euler) of rotations that combine yaw, pitch and roll, against scipy's conversion."""
+    from scipy.spatial.transform import Rotation
+
+    from s3d_shared.go1.state import roll_pitch
+
+    rng = np.random.default_rng(0)
+    ypr = np.column_stack([rng.uniform(-np.pi, np.pi, 50), rng.uniform(-1.4, 1.4, 50), rng.uniform(-3.0, 3.0, 50)])
+    xyzw = Rotation.from_euler("ZYX", ypr).as_quat()
+    roll, pitch = roll_pitch(np.column_stack([xyzw[:, 3], xyzw[:, :3]]))  # MuJoCo order (w, x, y, z)
+    assert roll == pytest.approx(ypr[:, 2], abs=1e-9)
+    assert pitch == pytest.approx(ypr[:, 1], abs=1e-9)
+
+
+def test_pitch_of_a_vertical_trunk_is_finite():
+    """Pitched by exactly ±90°, rounding puts 2(wy − zx) a hair past ±1: the pitch is still ±π/2, not NaN."""
+    from s3d_shared.go1.state import roll_pitch
+
+    h = np.sqrt(0.5) * (1 + 1e-12)  # a slightly unnormalised quaternion, as integration leaves them
+    _, pitch = roll_pitch(np.array([[h, 0.0, h, 0.0], [h, 0.0, -h, 0.0]]))
+    assert pitch == pytest.approx([np.pi / 2, -np.pi / 2])
