@@ -76,7 +76,7 @@ def _policies(names: list[str]) -> list[tuple[str, Any]]:
 
 
 def run_course(course: Course, models: dict[str, Any], cap: Any, policies: list[tuple[str, Any]], k: int,
-               seed: int) -> list[dict[str, Any]]:
+               seed: int, execute: tuple[str, ...] = ("s3d predicted", "baseline")) -> list[dict[str, Any]]:
     """Plan (and execute) every pair of ``course`` with every planner; one record per (pair, planner)."""
     from s3d_planner.core.planner import PlanError, PlanQuery, plan
     from s3d_shared.executor import ExecConfig, execute_plan
@@ -99,7 +99,7 @@ def run_course(course: Course, models: dict[str, Any], cap: Any, policies: list[
                 continue
             rec.update(planned=True, plan_s=time.perf_counter() - t0, waypoints=[list(w) for w in r.waypoints],
                        predicted=r.totals)
-            if k > 0:
+            if k > 0 and label in execute:
                 rec["executions"] = {}
                 for pname, pol in policies:
                     res = execute_plan(terrain, r.waypoints, pol, ExecConfig.of(SERVICE, trials=k, seed=seed))
@@ -133,7 +133,10 @@ def family_rows(recs: list[dict[str, Any]], policies: list[str], k: int) -> list
         cost = statistics.median(r["predicted"]["energy_j"] for r in ok) if ok else float("nan")
         row = f"| {fam} | {planner} | {len(ok)}/{len(rs)} | {refused} | {t:.2f} | {cost:.0f} |"
         for p in policies if k > 0 else []:
-            ex = [r["executions"][p] for r in ok]
+            ex = [r["executions"][p] for r in ok if "executions" in r]
+            if not ex:
+                row += " - | - |"
+                continue
             n_ok, n = sum(e["success"] for e in ex), sum(e["runs"] for e in ex)
             fails: collections.Counter[str] = collections.Counter()
             for e in ex:
@@ -182,6 +185,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--pairs", type=int, default=3, help="start/goal pairs per course")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--execute", type=int, default=0, metavar="K", help="run every plan K times in the sim")
+    ap.add_argument("--execute-planners", nargs="+", default=["s3d predicted", "baseline"],
+                    choices=[p[0] for p in PLANNERS], help="whose plans --execute runs")
     ap.add_argument("--policy", nargs="+", default=["default"],
                     help="policies to execute with: default, a folder name under models/, or a .npz path")
     ap.add_argument("--out", type=Path, default=None, help="also write the markdown table here")
@@ -210,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
         t0 = time.perf_counter()
         fam_recs = []
         for c in courses:
-            fam_recs += run_course(c, models, cap, policies, a.execute, a.seed)
+            fam_recs += run_course(c, models, cap, policies, a.execute, a.seed, tuple(a.execute_planners))
         recs += fam_recs
         plot_family([c for c in courses if c.size_m == min(a.sizes)], fam_recs, a.json_dir / f"{fam}.png")
         done = a.families.index(fam) + 1
