@@ -91,21 +91,22 @@ def test_action_is_clipped_to_the_policys_action_clip():
     assert free.seen[1][0, 30:42] == pytest.approx(act)
 
 
-def test_action_clip_limits_the_joint_targets():
-    """The clip acts on the joint targets: the joints settle near default + 0.2 · scale, not + 3 · scale."""
+def test_action_clip_and_scale_set_the_joint_targets():
+    """target = default + action_scale · clip(action): with scale 0.5 and clip 0.2 the abduction joints settle
+    near default + 0.1 rad; unclipped, 3 · 0.5 = 1.5 rad drives them to their 0.863 rad limit."""
     act = np.zeros(12)
-    act[0::3] = 3.0  # hip abduction joints, far beyond their ±0.863 rad range unclipped
+    act[0::3] = 3.0  # hip abduction joints
     wp = [(1.0, 2.0, 0.0), (3.0, 2.0, 0.0)]
     cfg = ExecConfig(trials=1, approach=False, edge_timeout_base_s=1.0, edge_timeout_per_m_s=0.0, settle_s=0.1)
     out = {}
     for clip in (0.2, None):
         steps = []
-        meta = {"action_scale": 0.25} | ({"action_clip": clip} if clip is not None else {})
+        meta = {"action_scale": 0.5} | ({"action_clip": clip} if clip is not None else {})
         execute_plan(maps.flat(5, 4), wp, ConstantPolicy(act, meta), cfg, on_step=steps.append)
         out[clip] = (steps[-1].qpos[0, 7:] - C.Q_STAND)[0::3]  # abduction angles after 1 s, from default
-    # the targets moved by 0.2 · 0.25 = 0.05 rad (the legs share the load unevenly: each within 0.1 rad of it)
-    assert float(np.mean(out[0.2])) == pytest.approx(0.05, abs=0.02) and np.all(np.abs(out[0.2] - 0.05) < 0.1)
-    assert np.all(out[None] > 0.6)  # unclipped: 3 · 0.25 = 0.75 rad
+    # the legs share the load unevenly: each within 0.1 rad of the 0.1 rad target, their mean within 0.03
+    assert float(np.mean(out[0.2])) == pytest.approx(0.1, abs=0.03) and np.all(np.abs(out[0.2] - 0.1) < 0.1)
+    assert np.all(out[None] + C.Q_STAND[0::3] > 0.75)  # at the joint range's end
 
 
 def test_an_approach_that_never_reaches_waypoint_0_fails_as_the_approach():
