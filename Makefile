@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 PKGS := -e shared -e services/planner -e services/sim -e services/trainer
 
-.PHONY: venv lock test demo serve bench lint clean gl-deps render
+.PHONY: venv lock test demo serve bench lint clean gl-deps render coverage mutate
 
 $(STAMP): requirements.lock shared/pyproject.toml services/planner/pyproject.toml services/sim/pyproject.toml services/trainer/pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -27,6 +27,24 @@ lock:
 ## make test: the whole test suite (unit, contract over real HTTP, integration over real zenoh + MuJoCo)
 test: venv
 	$(BIN)/python -m pytest -q tests
+
+## make coverage: the whole suite under coverage (subprocesses included: `patch = subprocess` in .coveragerc);
+## line coverage of the cores (planner core, executor, traversal, terrain) with a 90 % floor.
+coverage: venv
+	@rm -f .coverage .coverage.*
+	S3D_COVERAGE_DIR=$(CURDIR) $(BIN)/python -m pytest -q -p no:cacheprovider --cov --cov-report=term-missing tests
+
+## make mutate: mutmut on the planner core, traversal, executor and go1/state.py with their in-process tests
+## (setup.cfg [mutmut]). mutmut imports mutants from mutants/src/<package>, so the packages are staged first as
+## build/mutate/src/{s3d_shared,s3d_planner}; results: `cd build/mutate && ../../$(BIN)/mutmut results`.
+MUTATE_DIR := build/mutate
+mutate: venv
+	rm -rf $(MUTATE_DIR) && mkdir -p $(MUTATE_DIR)/src
+	cp -r shared/s3d_shared services/planner/s3d_planner $(MUTATE_DIR)/src/
+	cp -r tests pytest.ini setup.cfg $(MUTATE_DIR)/
+	find $(MUTATE_DIR) -name __pycache__ -prune -exec rm -rf {} +
+	cd $(MUTATE_DIR) && S3D_MODELS_DIR=$(CURDIR)/models nice -n 10 $(CURDIR)/$(BIN)/mutmut run --max-children 2
+	cd $(MUTATE_DIR) && $(CURDIR)/$(BIN)/mutmut results
 
 ## make demo: plan the built-in maps with S3D and the obstacle-avoidance baseline; table + PNGs in out/demo
 demo: venv
