@@ -45,7 +45,7 @@ class CapabilitySpec(BaseModel):
     min_stair_tread_m: float = Field(default=0.25, ge=0.0, description="shortest tread a flight may have")
     max_roughness_m: float = Field(default=0.03, ge=0.0,
                                    description="roughest ground walked: amplitude a of ±a uniform relief")
-    measured_limits: tuple[str, ...] = Field(default=(), description="limits measured by eval-policy")
+    measured_limits: list[str] = Field(default_factory=list, description="limits measured by eval-policy")
     provisional: bool = True
     source: str = "provisional default (no models/capability.json yet)"
 
@@ -85,5 +85,5 @@ def load_capability(path: str | Path | None = None) -> CapabilitySpec:
     for k in LIMIT_FIELDS:  # eval-policy's real-ground block: a measured limit (None = not even the smallest size)
         if k in real and k not in obj:
             obj[k] = real[k] if real[k] is not None else 0.0
-    obj["measured_limits"] = tuple(k for k in LIMIT_FIELDS if k in obj)
+    obj["measured_limits"] = [k for k in LIMIT_FIELDS if k in obj]
     return CapabilitySpec.model_validate(obj)
