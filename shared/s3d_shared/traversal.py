@@ -46,6 +46,8 @@ STEEP_DEG = 35.0
 RISER_MIN_M = 0.05
 #: Two risers of the same direction closer than this make a flight of stairs (m).
 STAIR_SPACING_M = 0.6
+#: Segments whose footprint spans less height than this get no ground features measured (they are ~0: m).
+FLAT_SPAN_M = 0.04
 #: Margin (m) either side of the footprint kept from walls (and, for the baseline, from every obstacle).
 CLEARANCE_M = 0.1
 #: Number of obstacle features and their order in ``SegmentFeatures.as_array``.
@@ -215,13 +217,14 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
         outs[6][sel] = np.maximum(0.0, wtop - zmax)
         outs[0][sel] = np.maximum(0.0, z_end - z_start)
         outs[1][sel] = np.maximum(0.0, z_start - z_end)
-        nonflat = (top - hmin.min(axis=1)) > RISER_MIN_M
-        near = np.zeros(idx.shape, bool)  # coarse samples within a footprint of a riser
+        # ground features only where the footprint spans more than FLAT_SPAN_M (elsewhere they are 0 to within
+        # atan(FLAT_SPAN_M / FOOT_RADIUS_M) = 11 deg of slope and FLAT_SPAN_M / 2 of roughness)
+        nonflat = (top - hmin.min(axis=1)) > FLAT_SPAN_M
         if nonflat.any():
             k = np.flatnonzero(nonflat)
             zfloor = np.minimum(z_start, z_end)[k, None]
-            near[k] = _risers(terrain, flat_h, a0[k], b0[k], dx[k], dy[k], length[k], zfloor, mc, ground, sel[k])
-        _slopes(surf, idx, near, dx[:, 0], dy[:, 0], length, ground, sel)
+            near = _risers(terrain, flat_h, a0[k], b0[k], dx[k], dy[k], length[k], zfloor, mc, ground, sel[k])
+            _slopes(surf, idx[k], near, dx[k, 0], dy[k, 0], length[k], ground, sel[k])
         pit = (hmin < zlo).any(axis=1)
         if pit.any():
             k = np.flatnonzero(pit)
@@ -305,9 +308,9 @@ def _risers(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zfl
         t = cols_ / (mf - 1)
         lo = np.clip(np.floor((t - reach) * (mc - 1)), 0, mc - 1).astype(np.int64)
         hi = np.clip(np.ceil((t + reach) * (mc - 1)), 0, mc - 1).astype(np.int64)
-        diff = np.zeros((kk, mc + 1), np.int64)
-        np.add.at(diff, (rows_, lo), 1)
-        np.add.at(diff, (rows_, hi + 1), -1)
+        w = mc + 1
+        diff = (np.bincount(rows_ * w + lo, minlength=kk * w)
+                - np.bincount(rows_ * w + hi + 1, minlength=kk * w)).reshape(kk, w)
         near = np.cumsum(diff, axis=1)[:, :mc] > 0
     return near
 
