@@ -47,17 +47,26 @@ def samples_for(course: Course) -> int:
 
 
 def obstacle_kind(terrain: Any, a: tuple[float, float], b: tuple[float, float], cap: Any) -> str:
-    """What an edge a → b crosses, by its largest feature relative to the capability: climb_up, climb_down, gap,
-    hurdle, or rough/flat."""
+    """What an edge a → b crosses, by its largest feature relative to the capability: stairs, climb_up,
+    climb_down, gap, hurdle, slope, rough, or flat."""
     from s3d_shared.traversal import segment_features
 
-    f = segment_features(terrain, np.array([a[0]]), np.array([a[1]]), np.array([b[0]]), np.array([b[1]]))
-    rel = {"climb_up": float(f.climb_up_m[0]) / max(cap.max_climb_up_m, 1e-6),
-           "climb_down": float(f.climb_down_m[0]) / max(cap.max_climb_down_m, 1e-6),
-           "gap": float(f.gap_m[0]) / max(cap.max_gap_m, 1e-6),
-           "hurdle": float(f.hurdle_m[0]) / max(cap.max_hurdle_m, 1e-6)}
-    k, v = max(rel.items(), key=lambda kv: kv[1])
-    return k if v >= 0.1 else "rough/flat"
+    f = segment_features(terrain, np.array([a[0]]), np.array([a[1]]), np.array([b[0]]), np.array([b[1]]),
+                         cap.gap_depth_m)
+    g = f.ground
+
+    def rel(v: np.ndarray, lim: float) -> float:
+        return float(v[0]) / max(lim, 1e-6)
+
+    scores = {"stairs": max(rel(g.stair_up_m, cap.max_stair_riser_up_m),
+                            rel(g.stair_down_m, cap.max_stair_riser_down_m)),
+              "climb_up": rel(g.riser_up_m, cap.max_climb_up_m),
+              "climb_down": rel(g.riser_down_m, cap.max_climb_down_m),
+              "gap": rel(f.gap_m, cap.max_gap_m), "hurdle": rel(f.hurdle_m, cap.max_hurdle_m),
+              "slope": max(rel(g.slope_up_deg, cap.max_slope_up_deg), rel(g.slope_down_deg, cap.max_slope_down_deg)),
+              "rough": rel(g.roughness_m, cap.max_roughness_m)}
+    k, v = max(scores.items(), key=lambda kv: kv[1])
+    return k if v >= 0.1 else "flat"
 
 
 def _policies(names: list[str]) -> list[tuple[str, Any]]:

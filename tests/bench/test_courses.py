@@ -57,3 +57,15 @@ def test_family_geometry_matches_its_parameters():
     assert ml.heights[:, -10:].min() == pytest.approx(0.6) and ml.heights[:, :10].max() == 0.0
     dem = make_course("dem", 2, 10.0, 0, 1)
     assert dem.unknown_cells > 0
+
+
+def test_courses_run_plans_and_executes(tmp_path):
+    """One tiny family end to end: plan with the three planners, execute S3D's and the baseline's plans once."""
+    import courses_run
+
+    out = tmp_path / "courses.md"
+    assert courses_run.main(["--families", "blocks", "--levels", "0", "--pairs", "1", "--execute", "1",
+                             "--out", str(out), "--json-dir", str(tmp_path)]) == 0
+    text = out.read_text()
+    assert "| blocks | s3d predicted | 1/1 |" in text and "success (default)" in text
+    assert (tmp_path / "blocks.png").is_file() and (tmp_path / "courses_run.json").is_file()
