@@ -24,8 +24,9 @@ What the robot meets along the way, for the traversability test on real ground (
   (its height), a ramp has none, stairs have one per step.
 - ``stair_up_m`` / ``stair_down_m`` = the largest riser in a flight (two or more risers of the same direction less
   than ``STAIR_SPACING_M`` apart), 0 without one; ``min_tread_m`` = the shortest spacing inside a flight (inf).
-- ``slope_up_deg`` / ``slope_down_deg`` / ``slope_across_deg`` = the steepest local surface (a plane fitted over
-  the footprint, ``s3d_shared.semantics.surface``) along the segment uphill, downhill and across it, away from
+- ``slope_up_deg`` / ``slope_down_deg`` / ``slope_across_deg`` / ``slope_max_deg`` = the steepest local surface (a
+  plane fitted over the footprint, ``s3d_shared.semantics.surface``) along the segment uphill, downhill, across it
+  and in any direction (a diagonal walk up a 20° ramp climbs 14° but stands on 20°), away from
   risers (within ``semantics.FOOT_RADIUS_M`` + one cell of a riser the fit straddles the step and is skipped).
 - ``roughness_m`` = the roughest local surface along it, away from risers (``semantics.surface``'s amplitude).
 """
@@ -91,17 +92,18 @@ class GroundFeatures:
     slope_down_deg: np.ndarray
     slope_across_deg: np.ndarray
     roughness_m: np.ndarray
+    slope_max_deg: np.ndarray  # the steepest surface in any direction (a diagonal walk still stands on it)
 
     @classmethod
     def zeros(cls, n: int) -> GroundFeatures:
-        z = [np.zeros(n, np.float32) for _ in range(9)]
+        z = [np.zeros(n, np.float32) for _ in range(10)]
         z[4] = np.full(n, np.inf, np.float32)
         return cls(*z)
 
     def reversed(self) -> GroundFeatures:
         return GroundFeatures(self.riser_down_m, self.riser_up_m, self.stair_down_m, self.stair_up_m,
                               self.min_tread_m, self.slope_down_deg, self.slope_up_deg, self.slope_across_deg,
-                              self.roughness_m)
+                              self.roughness_m, self.slope_max_deg)
 
 
 def step_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
@@ -332,6 +334,7 @@ def _slopes(surf: dict[str, np.ndarray], idx: np.ndarray, near: np.ndarray, dx: 
     g.slope_up_deg[out_idx] = deg(np.arctan(mx(along)))
     g.slope_down_deg[out_idx] = deg(np.arctan(mx(-along)))
     g.slope_across_deg[out_idx] = deg(np.arctan(mx(across)))
+    g.slope_max_deg[out_idx] = deg(np.arctan(mx(np.hypot(gx, gy))))
     g.roughness_m[out_idx] = mx(rough)
 
 
@@ -361,6 +364,7 @@ def traversable(f: SegmentFeatures, cap: CapabilitySpec, baseline: bool = False)
                   & (gr.min_tread_m >= cap.min_stair_tread_m)
                   & (gr.slope_up_deg <= cap.max_slope_up_deg) & (gr.slope_down_deg <= cap.max_slope_down_deg)
                   & (gr.slope_across_deg <= min(cap.max_slope_up_deg, cap.max_slope_down_deg))
+                  & (gr.slope_max_deg <= max(cap.max_slope_up_deg, cap.max_slope_down_deg))
                   & (gr.roughness_m <= cap.max_roughness_m))
     skilled = climbs & (f.gap_m <= cap.max_gap_m) & (f.hurdle_m <= cap.max_hurdle_m)
     if f.clear_rise_m is not None:  # no wall within the clearance margin

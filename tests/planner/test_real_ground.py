@@ -160,3 +160,16 @@ def test_a_multilevel_course_plans_from_the_lower_to_the_upper_level():
     r = plan(t, CAP, model, PlanQuery(start=(sx, sy, sh), goal=(gx, gy), samples=1000))
     z = t.height_at(np.array([w[0] for w in r.waypoints]), np.array([w[1] for w in r.waypoints]))
     assert z[0] == 0.0 and z[-1] == pytest.approx(c.params["platform_m"]) and r.waypoints[-1][:2] == (gx, gy)
+
+
+def test_a_diagonal_walk_up_a_steep_ramp_is_still_steep():
+    """20 deg ramp, walked at 45 deg: 14 deg along and 14 deg across, but the ground is 20 deg: not with 15."""
+    c = MapCanvas(8, 8, RES)
+    g = c.heights
+    xc = (np.arange(g.shape[1]) + 0.5) * RES
+    g[:, :] = (np.clip(xc - 2.0, 0.0, 4.0) * np.tan(np.radians(20.0)))[None, :]
+    t = c.build("ramp20")
+    f, gr = feats(t, (3.0, 3.0), (4.5, 4.5))
+    assert gr.slope_up_deg[0] == pytest.approx(14.4, abs=1.0) and gr.slope_max_deg[0] == pytest.approx(20.0, abs=1.0)
+    assert not traversable(f, CAP)[0]
+    assert traversable(f, CAP.model_copy(update={"max_slope_up_deg": 21.0, "max_slope_down_deg": 21.0}))[0]
