@@ -41,7 +41,7 @@ MUTATE_DIR := build/mutate
 mutate: venv
 	rm -rf $(MUTATE_DIR) && mkdir -p $(MUTATE_DIR)/src
 	cp -r shared/s3d_shared services/planner/s3d_planner $(MUTATE_DIR)/src/
-	cp -r tests pytest.ini setup.cfg $(MUTATE_DIR)/
+	cp -r tests bench pytest.ini setup.cfg $(MUTATE_DIR)/
 	find $(MUTATE_DIR) -name __pycache__ -prune -exec rm -rf {} +
 	cd $(MUTATE_DIR) && S3D_MODELS_DIR=$(CURDIR)/models nice -n 10 $(CURDIR)/$(BIN)/mutmut run --max-children 2
 	cd $(MUTATE_DIR) && $(CURDIR)/$(BIN)/mutmut results
