@@ -66,11 +66,12 @@ gl-deps:
 	else (apt-get update -qq && apt-get install -y -qq libegl1 libgl1-mesa-dri libosmesa6) || \
 	echo "could not install GL libraries: rendering will be unavailable"; fi
 
-## make render: execute the built-in min_energy plan in the sim with the committed policy and render it (PNG)
+## make render: execute the built-in min_energy plan in the sim with the committed policy; render it (PNG) and record it (.rrd)
 render: venv gl-deps
 	$(BIN)/python -m s3d_planner demo --out out/demo --samples 600 > /dev/null
 	MUJOCO_GL=egl $(BIN)/python -m s3d_sim run --map min_energy --plan out/demo/min_energy.plan.json --trials 1 \
-		--render out/demo/min_energy_sim.png
+		--render out/demo/min_energy_sim.png --record out/demo/min_energy.rrd
+	@echo "Rerun recording: out/demo/min_energy.rrd (open with: $(BIN)/rerun out/demo/min_energy.rrd)"
 
 lint: venv
 	$(BIN)/python -m ruff check shared services tests bench
