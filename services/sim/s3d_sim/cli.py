@@ -88,7 +88,7 @@ def cmd_run(a: argparse.Namespace) -> int:
         from .record import RrdRecorder
 
         rrd = RrdRecorder(a.record, tmap, wps)
-    from .record import combine
+    from .callbacks import combine
 
     res = execute_plan(scene, wps, policy, cfg, on_step=combine(rec.on_step if rec else None,
                                                                 rrd.on_step if rrd else None),

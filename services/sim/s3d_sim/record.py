@@ -16,7 +16,6 @@ writes the totals and closes the file. Entities (world frame, m; timeline ``sim_
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -128,16 +127,3 @@ def entity_summary(path: str | Path) -> dict[str, int]:
         if parts and parts[0].startswith("/") and len(parts) > 1 and parts[1].startswith("rows="):
             out[parts[0]] = out.get(parts[0], 0) + int(parts[1].split("=")[1])  # an entity may span chunks
     return out
-
-
-def combine(*callbacks: Any):
-    """One callback calling each non-None callback in turn."""
-    fns = [c for c in callbacks if c is not None]
-    if not fns:
-        return None
-
-    def call(x: Any) -> None:
-        for f in fns:
-            f(x)
-
-    return call

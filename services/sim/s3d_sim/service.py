@@ -54,6 +54,7 @@ from s3d_shared.zenoh_io import (
     state_key,
 )
 
+from .callbacks import combine
 from .policies import PolicyError, resolve_policy
 from .settings import SimSettings
 
@@ -276,46 +277,44 @@ class RobotWorker(threading.Thread):
                     return
             self.publish_event(ev)
 
-        rrd = None
-        if msg.record:
-            from .record import RrdRecorder
-
-            rrd = RrdRecorder(self.settings.record_dir() / f"{msg.execution_id or 'execution'}.rrd", scene.terrain,
-                              np.asarray(wps, dtype=np.float64), recording_id=msg.execution_id or None)
-
-        def on_step_all(s: StepInfo) -> None:
-            on_step(s)
-            if rrd is not None:
-                rrd.on_step(s)
-
-        def on_event_all(e: ExecEvent) -> None:
-            if rrd is not None:
-                rrd.on_event(e)
-            on_event(e)
-
+        rrd = self._recorder(msg, scene, wps)
         res: ExecutionResult = execute_plan(
-            scene, wps, policy, cfg, on_step=on_step_all, on_event=on_event_all,
+            scene, wps, policy, cfg, on_step=combine(on_step, rrd.on_step if rrd else None),
+            on_event=combine(rrd.on_event if rrd else None, on_event),
             should_stop=lambda: self.shutdown.is_set() or self.preempt.is_set(),
         )
-        t0 = res.trials[0]
-        final = held[0] if held else RobotEvent(robot_id=self.robot_id, execution_id=msg.execution_id,
-                                                plan_id=msg.plan_id, kind="cancelled" if res.cancelled else "finished",
-                                                trial=None, time_s=res.sim_time_s)
-        final.final = True
-        final.success = res.success
-        final.edges = list(t0.edges)
-        final.totals = Totals(energy_j=t0.energy_j, energy_signed_j=t0.energy_signed_j, time_s=t0.time_s)
-        final.summary = res.to_dict()
-        final.summary.pop("trials", None)
-        final.summary["trials"] = [
-            {k: v for k, v in (vars(tr)).items() if k != "edges"} for tr in res.trials
-        ]
-        final.summary["wall_s"] = time.monotonic() - wall0
+        final = self._final_event(msg, res, held[0] if held else None, time.monotonic() - wall0)
         if rrd is not None:
             final.summary["recording"] = str(rrd.finish(res))
         self.publish_event(final)
         log.info("%s: execution %s %s (%d/%d trials ok, %.1f s sim)", self.robot_id, msg.execution_id,
                  final.kind, res.n_success, res.n_trials, res.sim_time_s)
+
+    def _recorder(self, msg: PlanMessage, scene: Scene, wps: list) -> Any:
+        """A Rerun recorder for a ``record: true`` message (``<record dir>/<execution_id>.rrd``), else None."""
+        if not msg.record:
+            return None
+        from .record import RrdRecorder
+
+        return RrdRecorder(self.settings.record_dir() / f"{msg.execution_id or 'execution'}.rrd", scene.terrain,
+                           np.asarray(wps, dtype=np.float64), recording_id=msg.execution_id or None)
+
+    def _final_event(self, msg: PlanMessage, res: ExecutionResult, held: RobotEvent | None,
+                     wall_s: float) -> RobotEvent:
+        """The one ``final: true`` event: trial 0's terminal event (one trial) or a closing ``finished`` /
+        ``cancelled`` event, with trial 0's edges and totals and every trial's summary."""
+        t0 = res.trials[0]
+        final = held or RobotEvent(robot_id=self.robot_id, execution_id=msg.execution_id, plan_id=msg.plan_id,
+                                   kind="cancelled" if res.cancelled else "finished", trial=None,
+                                   time_s=res.sim_time_s)
+        final.final = True
+        final.success = res.success
+        final.edges = list(t0.edges)
+        final.totals = Totals(energy_j=t0.energy_j, energy_signed_j=t0.energy_signed_j, time_s=t0.time_s)
+        final.summary = res.to_dict()
+        final.summary["trials"] = [{k: v for k, v in vars(tr).items() if k != "edges"} for tr in res.trials]
+        final.summary["wall_s"] = wall_s
+        return final
 
     def close(self) -> None:
         """Undeclare the token, subscriber and publishers."""
