@@ -230,17 +230,22 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
         pit = (hmin < zlo).any(axis=1)
         if pit.any():
             k = np.flatnonzero(pit)
-            mf = max(2, int(np.ceil(length[k].max() / res)) + 1)
-            px, py = _samples(a0[k], b0[k], dx[k], dy[k], mf)
-            ln = np.maximum(length[k], 1e-9).astype(np.float32)[:, None]
-            ux, uy = dx[k] / ln, dy[k] / ln
-            gap = np.zeros(len(k), np.float32)
-            for side in (-HALF_WIDTH_M, 0.0, HALF_WIDTH_M):
-                prof = flat_h[terrain.lookup_index(px - uy * side, py + ux * side)]
-                prof = np.where(np.isnan(prof), zs[k], prof)
-                gap = np.maximum(gap, _longest_run(prof < zlo[k]))
-            outs[2][sel[k]] = gap * (length[k] / (mf - 1))
+            outs[2][sel[k]] = _gaps(terrain, flat_h, a0[k], b0[k], dx[k], dy[k], length[k], zs[k], zlo[k])
     return SegmentFeatures(*outs, ground=ground)
+
+
+def _gaps(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zs, zlo) -> np.ndarray:
+    """Longest run (m) below ``zlo`` along the centre line and the footprint's two edge lines of K segments."""
+    mf = max(2, int(np.ceil(length.max() / terrain.resolution)) + 1)
+    px, py = _samples(a0, b0, dx, dy, mf)
+    ln = np.maximum(length, 1e-9).astype(np.float32)[:, None]
+    ux, uy = dx / ln, dy / ln
+    gap = np.zeros(len(a0), np.float32)
+    for side in (-HALF_WIDTH_M, 0.0, HALF_WIDTH_M):
+        prof = flat_h[terrain.lookup_index(px - uy * side, py + ux * side)]
+        prof = np.where(np.isnan(prof), zs, prof)
+        gap = np.maximum(gap, _longest_run(prof < zlo))
+    return gap * (length / (mf - 1))
 
 
 def _surface_flat(terrain: TerrainMap) -> dict[str, np.ndarray]:
