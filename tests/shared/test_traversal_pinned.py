@@ -49,7 +49,7 @@ def test_baseline_keeps_within_the_step_tolerance(dev, ok):
 
 
 def test_reversed_swaps_exactly_the_directed_features():
-    g = GroundFeatures(*[np.array([v], np.float32) for v in (0.1, 0.2, 0.3, 0.4, 0.5, 6.0, 7.0, 8.0, 0.9)])
+    g = GroundFeatures(*[np.array([v], np.float32) for v in (0.1, 0.2, 0.3, 0.4, 0.5, 6.0, 7.0, 8.0, 0.9, 10.0)])
     f = seg(up=0.11, down=0.22, gap=0.33, hurdle=0.044, dev=0.055, dev_end=0.066, rise=0.077, ground=g)
     r = f.reversed()
     assert (r.climb_up_m[0], r.climb_down_m[0]) == (f.climb_down_m[0], f.climb_up_m[0])
@@ -60,8 +60,8 @@ def test_reversed_swaps_exactly_the_directed_features():
     assert (rg.riser_up_m[0], rg.riser_down_m[0]) == (g.riser_down_m[0], g.riser_up_m[0])
     assert (rg.stair_up_m[0], rg.stair_down_m[0]) == (g.stair_down_m[0], g.stair_up_m[0])
     assert (rg.slope_up_deg[0], rg.slope_down_deg[0]) == (g.slope_down_deg[0], g.slope_up_deg[0])
-    assert (rg.min_tread_m[0], rg.slope_across_deg[0], rg.roughness_m[0]) == (
-        g.min_tread_m[0], g.slope_across_deg[0], g.roughness_m[0])
+    assert (rg.min_tread_m[0], rg.slope_across_deg[0], rg.roughness_m[0], rg.slope_max_deg[0]) == (
+        g.min_tread_m[0], g.slope_across_deg[0], g.roughness_m[0], g.slope_max_deg[0])
     assert seg(rise=0.1).reversed().ground is None
 
 
