@@ -273,9 +273,15 @@ def _risers(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zfl
     prof = np.maximum(raw, zfloor)
     step = (length / (mf - 1))[:, None]  # m between samples, per segment
     tan_steep = np.tan(np.radians(STEEP_DEG)) * np.maximum(step, 1e-9)
-    d = np.diff(prof, axis=1)  # (K, mf - 1)
-    steep = np.abs(d) > tan_steep
     kk = len(a0)
+    raw_steep = np.abs(np.diff(raw, axis=1)) > tan_steep
+    hit = np.flatnonzero(raw_steep.any(axis=1))  # the centre lines that cross a step at all
+    near = np.zeros((kk, mc), bool)
+    if hit.size == 0:
+        return near
+    d = np.diff(prof[hit], axis=1)  # (H, mf - 1)
+    steep = np.abs(d) > tan_steep[hit]
+    step, out_idx = step[hit], out_idx[hit]
     for sign, riser, stair in ((1.0, g.riser_up_m, g.stair_up_m), (-1.0, g.riser_down_m, g.stair_down_m)):
         m = steep & (np.sign(d) == sign)
         mp = np.pad(m, ((0, 0), (1, 0)))  # runs never cross rows
@@ -291,16 +297,16 @@ def _risers(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zfl
         row, pos, height = row[ok], pos[ok], height[ok]
         if row.size == 0:
             continue
-        best = np.zeros(kk)
+        best = np.zeros(len(hit))
         np.maximum.at(best, row, height)
         riser[out_idx] = np.maximum(riser[out_idx], best.astype(np.float32))
         # flights: consecutive risers (same row) closer than STAIR_SPACING_M
         spacing = (pos[1:] - pos[:-1]) * step[row[1:], 0]
         pair = (row[1:] == row[:-1]) & (spacing < STAIR_SPACING_M)
         if pair.any():
-            sb = np.zeros(kk)
+            sb = np.zeros(len(hit))
             np.maximum.at(sb, row[1:][pair], np.maximum(height[1:], height[:-1])[pair])
-            tb = np.full(kk, np.inf)
+            tb = np.full(len(hit), np.inf)
             np.minimum.at(tb, row[1:][pair], spacing[pair])
             stair[out_idx] = np.maximum(stair[out_idx], sb.astype(np.float32))
             g.min_tread_m[out_idx] = np.minimum(g.min_tread_m[out_idx], tb.astype(np.float32))
@@ -308,8 +314,7 @@ def _risers(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zfl
     # surface features: there the fit straddles the step
     from s3d_shared.semantics import FOOT_RADIUS_M
 
-    rows_, cols_ = np.nonzero(np.abs(np.diff(raw, axis=1)) > tan_steep)
-    near = np.zeros((kk, mc), bool)
+    rows_, cols_ = np.nonzero(raw_steep)
     if rows_.size:
         reach = (FOOT_RADIUS_M + res) / np.maximum(length[rows_], 1e-9)  # as a fraction of the segment
         t = cols_ / (mf - 1)
