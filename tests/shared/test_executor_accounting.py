@@ -77,6 +77,10 @@ def test_step_stream_reports_the_next_waypoint_and_freezes_ended_trials():
     assert steps[0].active.tolist() == [False, True] and steps[-1].active.tolist() == [False, False]
     assert steps[0].waypoint_index.tolist() == [2, 1]  # trial 0 is past its last waypoint, trial 1 heads for 1
     assert steps[0].qvel.shape == (2, 18) and steps[0].tau.shape == (2, 12)
+    # feet: world positions on the ground (radius 0.023 m) and all four in contact while standing
+    assert steps[-1].foot_pos.shape == (2, 4, 3) and np.all(np.abs(steps[-1].foot_pos[..., 2] - 0.023) < 0.01)
+    assert steps[-1].foot_contact.dtype == bool and steps[-1].foot_contact.all()
+    assert not res.cancelled
     e_done = steps[0].energy_j[0]
     assert all(s.energy_j[0] == e_done for s in steps)  # an ended trial accumulates no more energy
     assert all(s.energy_signed_j[0] == steps[0].energy_signed_j[0] for s in steps)

@@ -113,7 +113,9 @@ def test_an_approach_that_never_reaches_waypoint_0_fails_as_the_approach():
     """Trial 1 starts more than 0.25 m from waypoint 0 and the standing policy never gets there: the approach
     (edge −1) times out after 1 s + 0.5 s/m × its offset, no edge is charged and every edge is not_started.
     Trial 0 starts on waypoint 0 and fails later, on edge 0."""
-    wp = np.array([(2.0, 2.0, 0.0), (3.5, 2.0, 0.0), (4.0, 2.0, 0.0)])
+    # x != y and waypoint 1 off waypoint 0's y, so a mix-up of coordinates or waypoints changes the approach's
+    # length; the last edge is 2 m, so timing the approach by an edge's length would show
+    wp = np.array([(2.0, 2.5, 0.0), (3.5, 2.8, 0.0), (5.5, 2.8, 0.0)])
     cfg = ExecConfig(trials=2, seed=1, start_offset_m=0.5, approach=True, **FAST)
     offset = float(np.hypot(*(start_poses(wp, cfg)[1, :2] - wp[0, :2])))
     assert offset > REACH_M + 0.1  # precondition of this seed
@@ -154,9 +156,22 @@ def test_summary_of_mixed_successes_and_failures():
     assert res.energy_j_mean == pytest.approx(np.mean([tr.energy_j for tr in ok]))
     assert res.energy_j_std == pytest.approx(np.std([tr.energy_j for tr in ok]))
     assert res.energy_j_mean < min(tr.energy_j for tr in bad)  # 1 s of standing costs more than 0.02 s
+    assert res.energy_signed_j_mean == pytest.approx(np.mean([tr.energy_signed_j for tr in ok]))
+    assert res.cancelled is False and all(tr.fall_reason == "" for tr in res.trials)
     s = res.edges[0]
     assert (s.attempts, s.successes) == (6, int(expect.sum()))
     assert s.success_rate == pytest.approx(expect.mean())
     assert s.time_s_mean == pytest.approx(0.02) and s.energy_j_mean == pytest.approx(res.energy_j_mean)
     d_out = res.to_dict()
     assert d_out["success"] is False and d_out["n_success"] == int(expect.sum())
+
+
+def test_start_poses_fill_the_disc():
+    """Trial 0 on waypoint 0; the others uniform over the 0.5 m disc: every direction, every radius."""
+    wp = np.array([(2.0, 3.0, 0.4), (3.0, 3.0, 0.0)])
+    st = start_poses(wp, ExecConfig(trials=400, seed=0, start_offset_m=0.5))
+    off = st[1:, :2] - wp[0, :2]
+    r, ang = np.hypot(*off.T), np.arctan2(off[:, 1], off[:, 0])
+    assert st[0].tolist() == [2.0, 3.0, 0.4] and np.all(st[:, 2] == 0.4)
+    assert r.max() <= 0.5 and np.histogram(ang, bins=8, range=(-np.pi, np.pi))[0].min() > 25  # all directions
+    assert 0.15 < np.mean(r < 0.25) < 0.35  # uniform over the area: a quarter within half the radius
