@@ -34,7 +34,7 @@ from s3d_shared.executor import ExecConfig, ExecEvent, StepInfo, execute_plan
 from s3d_shared.maps import MapCanvas
 from s3d_shared.observation import quat_yaw, wrap_angle
 from s3d_shared.policy import MLPPolicy, load_policy
-from s3d_shared.rules import CAPABILITY
+from s3d_shared.rules import CAPABILITY, HEADING_TOL_RAD
 from s3d_shared.scene import build_scene
 from s3d_shared.terrain import TerrainMap
 
@@ -234,7 +234,7 @@ def run_cell(policy: Any, kind: str, size: float, trials: int, seed: int, requir
         "time_s_mean": float(np.mean([t.time_s for t in ok])) if ok else None,
         "heading_error_deg_mean": float(np.rad2deg(np.mean(head_err))) if head_err else None,
         "heading_error_deg_p90": float(np.rad2deg(np.percentile(head_err, 90))) if head_err else None,
-        "within_5deg_rate": float(np.mean(np.asarray(head_err) <= np.deg2rad(5.0))) if head_err else None,
+        "within_5deg_rate": float(np.mean(np.asarray(head_err) <= HEADING_TOL_RAD)) if head_err else None,
         "failures": reasons,
         "wall_s": round(time.time() - t0, 1),
     }
