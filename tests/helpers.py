@@ -1,13 +1,16 @@
-"""Test helpers: free ports and service subprocesses that are always stopped."""
+"""Test helpers: free ports, polling, and service subprocesses that are always stopped."""
 
 from __future__ import annotations
 
 import os
+import re
+import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 
 import httpx
@@ -17,6 +20,62 @@ def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def wait_for(pred: Callable[[], object], timeout_s: float = 10.0, period_s: float = 0.02) -> bool:
+    """Poll ``pred`` until it is truthy or ``timeout_s`` passes; returns its last truth value."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if pred():
+            return True
+        time.sleep(period_s)
+    return bool(pred())
+
+
+def stop_process(proc: subprocess.Popen, timeout_s: float = 15.0, sig: int = signal.SIGTERM) -> None:
+    """Send ``sig`` (SIGTERM), wait up to ``timeout_s``, then kill."""
+    if proc.poll() is None:
+        proc.send_signal(sig)
+    try:
+        proc.wait(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        proc.wait()
+
+
+@contextmanager
+def sim_process(endpoint: str, policy: str) -> Iterator[subprocess.Popen]:
+    """``python -m s3d_sim serve --robots 1``, a zenoh peer connecting to ``endpoint``, running ``policy``."""
+    env = {**os.environ, "S3D_ZENOH_MODE": "peer", "S3D_ZENOH_CONNECT": endpoint, "S3D_ZENOH_LISTEN": "",
+           "S3D_ZENOH_MULTICAST": "0", "S3D_SIM_POLICY": policy}
+    sim = subprocess.Popen([sys.executable, "-m", "s3d_sim", "serve", "--robots", "1"], env=env,
+                           stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    try:
+        yield sim
+    finally:
+        stop_process(sim)
+
+
+class StackProcess:
+    """``python -m s3d_shared.stack`` (what ``make serve`` runs) with its output collected line by line."""
+
+    def __init__(self, env: dict[str, str]) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-m", "s3d_shared.stack"], env={**os.environ, **env},
+                                     stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+        self.lines: list[str] = []
+        threading.Thread(target=lambda: [self.lines.append(x) for x in self.proc.stdout], daemon=True).start()
+
+    def pids(self, name: str) -> list[int]:
+        """PIDs the supervisor started for ``name`` (router | planner | sim), in order."""
+        return [int(m.group(1)) for x in list(self.lines) if (m := re.search(rf"started {name} \(pid (\d+)\)", x))]
+
+    def output(self) -> str:
+        return "".join(self.lines)
+
+    def stop(self) -> int:
+        """SIGTERM the stack (it stops its children) and return its exit code."""
+        stop_process(self.proc, timeout_s=30)
+        return self.proc.returncode
 
 
 @contextmanager
@@ -42,8 +101,4 @@ def planner_server(env: dict[str, str] | None = None, timeout_s: float = 60.0) -
             time.sleep(0.2)
         yield url
     finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        stop_process(proc, timeout_s=10)

@@ -5,11 +5,7 @@ execution succeeds, a depth bomb gets 422, and with S3D_API_TOKEN set a call wit
 from __future__ import annotations
 
 import os
-import re
 import signal
-import subprocess
-import sys
-import threading
 import time
 
 import httpx
@@ -17,36 +13,21 @@ import pytest
 
 from s3d_shared.messages import EdgeRecord, RobotEvent, Totals
 from s3d_shared.zenoh_io import ZenohSettings, events_key, open_session, put_json
-from tests.helpers import free_port
+from tests.helpers import StackProcess, free_port
+from tests.helpers import wait_for as _wait
 
 TOKEN = "test-token-123"
 AUTH = {"Authorization": f"Bearer {TOKEN}"}
-
-
-def _wait(pred, timeout_s: float, period_s: float = 0.1) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(period_s)
-    return pred()
 
 
 @pytest.fixture(scope="module")
 def stack():
     port, zport = free_port(), free_port()
     router = f"tcp/127.0.0.1:{zport}"
-    env = {**os.environ, "S3D_PLANNER_PORT": str(port), "S3D_PLANNER_HOST": "127.0.0.1",
-           "S3D_ZENOH_ROUTER_LISTEN": router, "S3D_SIM_POLICY": "trot", "S3D_SIM_REALTIME": "1",
-           "S3D_API_TOKEN": TOKEN}
-    proc = subprocess.Popen([sys.executable, "-m", "s3d_shared.stack"], env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.STDOUT, text=True)
-    lines: list[str] = []
-    threading.Thread(target=lambda: [lines.append(x) for x in proc.stdout], daemon=True).start()
+    proc = StackProcess({"S3D_PLANNER_PORT": str(port), "S3D_PLANNER_HOST": "127.0.0.1",
+                         "S3D_ZENOH_ROUTER_LISTEN": router, "S3D_SIM_POLICY": "trot", "S3D_SIM_REALTIME": "1",
+                         "S3D_API_TOKEN": TOKEN})
     url = f"http://127.0.0.1:{port}"
-
-    def pids(name: str) -> list[int]:
-        return [int(m.group(1)) for x in list(lines) if (m := re.search(rf"started {name} \(pid (\d+)\)", x))]
 
     def ready() -> bool:
         try:
@@ -57,14 +38,10 @@ def stack():
             return False
 
     try:
-        assert _wait(ready, 90, 0.5), "".join(lines)
-        yield url, router, pids, lines
+        assert _wait(ready, 90, 0.5), proc.output()
+        yield url, router, proc.pids, proc.lines
     finally:
-        proc.send_signal(signal.SIGTERM)
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            proc.kill()
+        proc.stop()
 
 
 def _plan_body(goal_x: float = 3.0) -> dict:

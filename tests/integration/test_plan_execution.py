@@ -4,15 +4,12 @@ The sim runs the ``stand`` policy, which holds the standing pose and never walks
 failure by timeout on the first edge, honestly, with measured (non-zero) energy spent holding the pose.
 """
 
-import os
-import subprocess
-import sys
 import time
 
 import httpx
 import pytest
 
-from tests.helpers import free_port, planner_server
+from tests.helpers import free_port, planner_server, sim_process
 
 
 @pytest.fixture(scope="module")
@@ -20,18 +17,8 @@ def stack():
     zport = free_port()
     endpoint = f"tcp/127.0.0.1:{zport}"
     with planner_server({"S3D_ZENOH_MODE": "peer", "S3D_ZENOH_LISTEN": endpoint, "S3D_ZENOH_CONNECT": ""}) as url:
-        env = {**os.environ, "S3D_ZENOH_MODE": "peer", "S3D_ZENOH_CONNECT": endpoint, "S3D_ZENOH_LISTEN": "",
-               "S3D_SIM_POLICY": "stand"}
-        sim = subprocess.Popen([sys.executable, "-m", "s3d_sim", "serve", "--robots", "1"], env=env,
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        try:
+        with sim_process(endpoint, "stand") as sim:
             yield url, sim
-        finally:
-            sim.terminate()
-            try:
-                sim.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                sim.kill()
 
 
 def test_stand_policy_execution_fails_by_timeout(stack):

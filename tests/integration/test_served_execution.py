@@ -10,10 +10,7 @@
 
 import json
 import math
-import os
 import queue
-import subprocess
-import sys
 import time
 
 import httpx
@@ -21,7 +18,7 @@ import pytest
 
 from s3d_shared.messages import EdgeRecord, PlanMessage, RobotEvent, Totals
 from s3d_shared.zenoh_io import ZenohSettings, alive_key, events_key, open_session, plan_key, put_json
-from tests.helpers import free_port, planner_server
+from tests.helpers import free_port, planner_server, sim_process
 
 FAKE = "fake-0"
 
@@ -33,18 +30,8 @@ def stack():
     env = {"S3D_ZENOH_MODE": "peer", "S3D_ZENOH_LISTEN": endpoint, "S3D_ZENOH_CONNECT": "",
            "S3D_ZENOH_MULTICAST": "0"}
     with planner_server(env) as url:
-        sim_env = {**os.environ, "S3D_ZENOH_MODE": "peer", "S3D_ZENOH_CONNECT": endpoint, "S3D_ZENOH_LISTEN": "",
-                   "S3D_ZENOH_MULTICAST": "0", "S3D_SIM_POLICY": "default"}
-        sim = subprocess.Popen([sys.executable, "-m", "s3d_sim", "serve", "--robots", "1"], env=sim_env,
-                               stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        try:
+        with sim_process(endpoint, "default") as sim:
             yield url, endpoint, sim
-        finally:
-            sim.terminate()
-            try:
-                sim.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                sim.kill()
 
 
 def flat_plan(c: httpx.Client, **kw) -> dict:

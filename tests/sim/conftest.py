@@ -3,6 +3,8 @@
 import pytest
 
 from s3d_shared.zenoh_io import ZenohSettings, open_session
+from s3d_sim.service import SimService
+from s3d_sim.settings import SimSettings
 
 from .zhelpers import free_port
 
@@ -18,3 +20,12 @@ def client(endpoint):
     s = open_session(ZenohSettings(mode="peer", listen=[endpoint]))
     yield s
     s.close()
+
+
+@pytest.fixture
+def service(client, endpoint):
+    """A running sim service with two robots (``go1-0``, ``go1-1``) holding the stand, connected to ``client``."""
+    svc = SimService(SimSettings(sim_robots=2, zenoh_mode="peer", zenoh_connect=endpoint, sim_policy="stand"))
+    svc.start()
+    yield svc
+    svc.stop()

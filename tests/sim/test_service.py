@@ -72,15 +72,6 @@ def plan(execution_id: str, robot: str = "go1-0", **kw) -> PlanMessage:
     return PlanMessage.model_validate(base)
 
 
-@pytest.fixture
-def service(client, endpoint):
-    settings = SimSettings(sim_robots=2, zenoh_mode="peer", zenoh_connect=endpoint, sim_policy="stand")
-    svc = SimService(settings)
-    svc.start()
-    yield svc
-    svc.stop()
-
-
 def test_plan_in_state_and_events_out(client, service):
     col = Collector(client)
     assert wait_for(lambda: len({k for k, _ in col.alive}) == 2)

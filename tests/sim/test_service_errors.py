@@ -3,7 +3,6 @@ execution that crashes inside the executor — each gives one final ``error`` ev
 key, and the robot keeps serving plans afterwards."""
 
 import numpy as np
-import pytest
 
 from s3d_shared.observation import OBS_DIM, OBS_VERSION
 from s3d_shared.policy import MLPPolicy
@@ -13,14 +12,6 @@ from s3d_sim.settings import SimSettings
 
 from .test_service import Collector, plan
 from .zhelpers import wait_for
-
-
-@pytest.fixture
-def service(client, endpoint):
-    svc = SimService(SimSettings(sim_robots=2, zenoh_mode="peer", zenoh_connect=endpoint, sim_policy="stand"))
-    svc.start()
-    yield svc
-    svc.stop()
 
 
 def test_a_plan_for_another_robot_is_refused(client, service):

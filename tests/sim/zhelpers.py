@@ -1,19 +1,5 @@
-"""Helpers of the sim tests: a free TCP port on 127.0.0.1 and polling until a condition holds."""
+"""Helpers of the sim tests (the shared ones live in ``tests.helpers``)."""
 
-import socket
-import time
+from tests.helpers import free_port, wait_for
 
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def wait_for(pred, timeout_s: float = 10.0, period_s: float = 0.02) -> bool:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        if pred():
-            return True
-        time.sleep(period_s)
-    return pred()
+__all__ = ["free_port", "wait_for"]
