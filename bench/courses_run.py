@@ -70,18 +70,10 @@ def obstacle_kind(terrain: Any, a: tuple[float, float], b: tuple[float, float], 
 
 
 def _policies(names: list[str]) -> list[tuple[str, Any]]:
-    from s3d_shared.capability import models_dir
-    from s3d_shared.policy import MLPPolicy, load_policy
+    """(label, policy) per name: ``default``, a folder under ``models/``, or a ``.npz`` path (the sim's resolver)."""
+    from s3d_sim.policies import resolve_policy
 
-    out = []
-    for n in names:
-        if n == "default":
-            out.append((n, load_policy()))
-        elif (models_dir() / n / "policy.npz").is_file():
-            out.append((n, MLPPolicy.load(models_dir() / n / "policy.npz")))
-        else:
-            out.append((Path(n).stem, MLPPolicy.load(n)))
-    return out
+    return [(Path(n).stem if n.endswith(".npz") else n, resolve_policy(None, default=n)) for n in names]
 
 
 def run_course(course: Course, models: dict[str, Any], cap: Any, policies: list[tuple[str, Any]], k: int,

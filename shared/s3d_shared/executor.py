@@ -116,9 +116,7 @@ class ExecutionResult:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able dict (edge records as plain dicts)."""
-        d = asdict(self, dict_factory=lambda kv: {k: (v.model_dump() if isinstance(v, EdgeRecord) else
-                                                      [x.model_dump() if isinstance(x, EdgeRecord) else x for x in v]
-                                                      if isinstance(v, list) else v) for k, v in kv})
+        d = asdict(self, dict_factory=_plain_dict)
         d["success"] = self.success
         return d
 
@@ -150,6 +148,14 @@ class ExecEvent:
     edge: EdgeResult | None = None  # the edge that just ended (reached, fell, timeout)
     reason: str = ""
     totals: dict[str, float] = field(default_factory=dict)
+
+
+def _plain_dict(items: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``asdict`` factory: edge records (pydantic models, kept as such by ``asdict``) become plain dicts."""
+    def plain(v: Any) -> Any:
+        return v.model_dump() if isinstance(v, EdgeRecord) else v
+
+    return {k: [plain(x) for x in v] if isinstance(v, list) else plain(v) for k, v in items}
 
 
 def waypoints_array(waypoints: Sequence[Any] | np.ndarray) -> np.ndarray:

@@ -19,6 +19,8 @@ judged only for starts and goals: as sampled nodes they are harmless (no travers
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from scipy import ndimage
 
@@ -86,42 +88,29 @@ def standable(terrain: TerrainMap, cap: CapabilitySpec) -> np.ndarray:
 def in_pit(terrain: TerrainMap, cap: CapabilitySpec, x: float, y: float, radius_m: float = PIT_RADIUS_M) -> bool:
     """Whether (x, y) lies in a pit: in each of the four quadrants around it, ground within ``radius_m`` rises
     more than the spec's climb above it (the robot cannot step out on any side)."""
-    h = terrain.heights
-    r0, c0 = (int(v[0]) for v in terrain.world_to_cell(np.array([x]), np.array([y])))
-    if not (0 <= r0 < h.shape[0] and 0 <= c0 < h.shape[1]) or not np.isfinite(h[r0, c0]):
-        return False
-    k = int(round(radius_m / terrain.resolution))
-    z0 = float(h[r0, c0])
-    for rs, cs in _quadrants(r0, c0, k, h.shape):
-        q = h[rs, cs]
-        q = q[np.isfinite(q)]
-        if q.size == 0 or q.max() - z0 <= cap.max_climb_up_m:
-            return False
-    return True
+    return _every_quadrant(terrain, x, y, radius_m, lambda q, z0: q.max() - z0 > cap.max_climb_up_m)
 
 
 def on_ledge(terrain: TerrainMap, cap: CapabilitySpec, x: float, y: float, radius_m: float = PIT_RADIUS_M) -> bool:
     """Whether (x, y) lies on top of a wall or ledge: in each of the four quadrants around it, ground within
     ``radius_m`` drops more than the spec's climb down below it (the robot cannot step off on any side)."""
+    return _every_quadrant(terrain, x, y, radius_m, lambda q, z0: z0 - q.min() > cap.max_climb_down_m)
+
+
+def _every_quadrant(terrain: TerrainMap, x: float, y: float, radius_m: float,
+                    holds: Callable[[np.ndarray, float], bool]) -> bool:
+    """Whether ``holds(heights of the quadrant, z at the point)`` is true in all four quadrants of ``radius_m``
+    around (x, y) (False off the map). Heights are finite: unknown cells hold their filled heights."""
     h = terrain.heights
     r0, c0 = (int(v[0]) for v in terrain.world_to_cell(np.array([x]), np.array([y])))
-    if not (0 <= r0 < h.shape[0] and 0 <= c0 < h.shape[1]):
+    rows, cols = h.shape
+    if not (0 <= r0 < rows and 0 <= c0 < cols):
         return False
     k = int(round(radius_m / terrain.resolution))
     z0 = float(h[r0, c0])
-    for rs, cs in _quadrants(r0, c0, k, h.shape):
-        q = h[rs, cs]
-        if q.size == 0 or z0 - q.min() <= cap.max_climb_down_m:
-            return False
-    return True
-
-
-def _quadrants(r0: int, c0: int, k: int, shape: tuple[int, int]) -> tuple[tuple[slice, slice], ...]:
-    rows, cols = shape
-    return ((slice(max(0, r0 - k), r0 + 1), slice(c0, min(cols, c0 + k + 1))),
-            (slice(max(0, r0 - k), r0 + 1), slice(max(0, c0 - k), c0 + 1)),
-            (slice(r0, min(rows, r0 + k + 1)), slice(max(0, c0 - k), c0 + 1)),
-            (slice(r0, min(rows, r0 + k + 1)), slice(c0, min(cols, c0 + k + 1))))
+    up, down = slice(max(0, r0 - k), r0 + 1), slice(r0, min(rows, r0 + k + 1))
+    left, right = slice(max(0, c0 - k), c0 + 1), slice(c0, min(cols, c0 + k + 1))
+    return all(bool(holds(h[rs, cs], z0)) for rs in (up, down) for cs in (left, right))
 
 
 def why_not_standable(terrain: TerrainMap, cap: CapabilitySpec, x: float, y: float) -> str:

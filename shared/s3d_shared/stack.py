@@ -13,7 +13,7 @@ import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 from s3d_shared.router import DEFAULT_LISTEN
 
@@ -37,7 +37,6 @@ class Child:
     restarts: int = 0
     backoff_s: float = 1.0
     restart_at: float | None = None
-    history: list[int] = field(default_factory=list)  # exit codes
 
     def start(self) -> None:
         self.proc = subprocess.Popen(self.cmd, env=self.env)
@@ -49,7 +48,6 @@ class Child:
         """Notice an exit and schedule the restart; start it when its backoff is over."""
         if self.proc is not None and self.proc.poll() is not None and self.restart_at is None:
             code = self.proc.returncode
-            self.history.append(code)
             if now - self.started_at >= STABLE_S:
                 self.backoff_s = 1.0
             self.restart_at = now + self.backoff_s

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from s3d_shared.capability import CapabilitySpec
+from s3d_shared.semantics import FOOT_RADIUS_M, surface
 from s3d_shared.terrain import TerrainMap
 
 HALF_WIDTH_M = 0.15
@@ -252,8 +253,6 @@ def _surface_flat(terrain: TerrainMap) -> dict[str, np.ndarray]:
     """``semantics.surface`` grids padded like ``terrain.padded()`` and flattened (lookup by ``lookup_index``)."""
     key = "surface_flat"
     if key not in terrain.cache:
-        from s3d_shared.semantics import surface
-
         s = surface(terrain)
         terrain.cache[key] = {k: np.pad(s[k].astype(np.float32), 1, mode="edge").ravel()
                               for k in ("gx", "gy", "roughness_m")}
@@ -312,8 +311,6 @@ def _risers(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zfl
             g.min_tread_m[out_idx] = np.minimum(g.min_tread_m[out_idx], tb.astype(np.float32))
     # coarse samples within a footprint (+ a cell) of any steep cell (a riser, a gap's edge) are skipped by the
     # surface features: there the fit straddles the step
-    from s3d_shared.semantics import FOOT_RADIUS_M
-
     rows_, cols_ = np.nonzero(raw_steep)
     if rows_.size:
         reach = (FOOT_RADIUS_M + res) / np.maximum(length[rows_], 1e-9)  # as a fraction of the segment

@@ -17,13 +17,13 @@ from typing import Any
 import numpy as np
 
 from s3d_planner.core.roadmap import Roadmap, RoadmapTooLarge, build_roadmap
-from s3d_planner.core.sampling import free_mask, in_mask, occupancy, sample_nodes
+from s3d_planner.core.sampling import free_mask, sample_nodes
 from s3d_planner.core.search import NoPath, SearchResult, SearchTimeout, astar, backward_dijkstra
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, edge_features
 from s3d_shared.geometry import wrap_angle
 from s3d_shared.patch import extract_patches
-from s3d_shared.semantics import in_pit, on_ledge, why_not_standable
+from s3d_shared.semantics import why_not_standable
 from s3d_shared.terrain import TerrainMap
 
 ENCODE_BATCH = 384
@@ -79,12 +79,8 @@ def check_endpoint(terrain: TerrainMap, cap: CapabilitySpec, x: float, y: float,
     if not bool(terrain.contains(x, y)):
         raise PlanError(f"{which}_outside_map", f"{which} ({x:.3f}, {y:.3f}) lies outside the map extent "
                         f"{tuple(round(v, 3) for v in terrain.extent)}")
-    occupied, _ = occupancy(terrain, cap)
-    why = "" if bool(in_mask(terrain, occupied, np.array([x]), np.array([y]))[0]) else None
-    if why is None and (in_pit(terrain, cap, x, y) or on_ledge(terrain, cap, x, y)):
-        why = ""
-    if why is not None:
-        why = why_not_standable(terrain, cap, x, y) or "not a place to stand"
+    why = why_not_standable(terrain, cap, x, y)  # the standable mask's tests, plus pits and ledges
+    if why:
         raise PlanError(f"{which}_occupied", f"{which} ({x:.3f}, {y:.3f}) is not standable: {why}")
 
 
