@@ -25,7 +25,7 @@ def test_stage5_carries_the_ranges_once():
     sc = stage_config(5, 8)
     assert sc.env.dr is STAGE5_DR and sc.stage == 5 and sc.out_subdir == "policy-next"
     r = STAGE5_DR
-    assert r.friction == (0.3, 1.25) and r.added_mass_kg == (-1.0, 3.0) and r.com_shift_m == 0.05
+    assert r.friction == (0.15, 1.25) and r.added_mass_kg == (-1.0, 3.0) and r.com_shift_m == 0.05
     assert r.motor_strength == (0.9, 1.1) and r.kp_scale == (0.9, 1.1) and r.kd_scale == (0.9, 1.1)
     assert r.latency_s == 0.02 and r.push_mps == 0.6 and r.push_interval_s == (5.0, 10.0)
     assert stage_config(4, 8).env.dr is None
@@ -46,7 +46,7 @@ def test_model_parameters_within_bounds(dr_env):
                     kd.append(-m.actuator_biasprm[0, 2] / C.KD)
                     frc.append(m.actuator_forcerange[0, 1] / pool.base_force[0, 1])
         fr, mass, kp, kd, frc = map(np.array, (fr, mass, kp, kd, frc))
-        assert fr.min() >= 0.3 - 1e-9 and fr.max() <= 1.25 + 1e-9 and np.ptp(fr) > 0.1
+        assert fr.min() >= 0.15 - 1e-9 and fr.max() <= 1.25 + 1e-9 and np.ptp(fr) > 0.1
         assert mass.min() >= -1.0 - 1e-9 and mass.max() <= 3.0 + 1e-9 and np.ptp(mass) > 0.5
         assert frc.min() >= 0.9 - 1e-9 and frc.max() <= 1.1 + 1e-9
         lo, hi = 0.9 * 0.9, 1.1 * 1.1  # gain scale × motor strength
@@ -142,7 +142,7 @@ def test_stage5_starts_from_init_checkpoint_writes_out_dir_and_resumes(tmp_path)
     train_stage(5, init_from=init, **kw)
     card = json.loads((out / "card.json").read_text())["stages"]["5"]
     assert card["initialised_from"] == str(init) and len(card["segments"]) == 1
-    assert card["domain_randomization"]["friction"] == [0.3, 1.25]
+    assert card["domain_randomization"]["friction"] == [0.15, 1.25]
     steps1 = card["total_steps"]
     train_stage(5, resume=True, **kw)
     card = json.loads((out / "card.json").read_text())["stages"]["5"]

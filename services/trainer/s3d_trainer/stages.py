@@ -52,8 +52,9 @@ BASE_WEIGHTS: dict[str, float] = {
 STAGE1_COLUMNS = ("flat", "flat", "block_up", "block_up", "block_down", "block", "gap", "gap", "hurdle")
 STAGE2_COLUMNS = ("flat", "block_up", "block_down", "gap", "hurdle", "wall", "wall", "block_edge", "gap_edge")
 STAGE4_COLUMNS = ("flat", "flat", "flat", "block_up", "block_down", "block", "gap", "hurdle", "wall", "block_edge")
-#: 8 old kinds (47 % of the robots) and 9 real-ground columns
-STAGE5_COLUMNS = ("flat", "block_up", "block_down", "block", "gap", "hurdle", "wall", "block_edge",
+#: 8 old-kind columns (47 % of the robots; two gap columns, no wall: segment 2 lost 0.9 m gaps, 1.00 -> 0.68, and
+#: walls are taught by block_edge and the turns of flat/rough tiles) and 9 real-ground columns
+STAGE5_COLUMNS = ("flat", "block_up", "block_down", "block", "gap", "hurdle", "gap", "block_edge",
                   "rough", "rough", "slope", "slope", "stairs", "stairs", "hurdle_var", "hurdle_var", "rough_block")
 #: stage V's domain randomisation: the ranges (each named once, in DRRanges) and their ramp
 STAGE5_DR = DRRanges()

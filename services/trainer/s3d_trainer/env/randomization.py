@@ -30,7 +30,9 @@ from s3d_shared.observation import OBS_DIM
 class DRRanges:
     """The randomisation ranges at full strength (s = 1); nominal values are friction 1, mass/CoM 0, scales 1."""
 
-    friction: tuple[float, float] = (0.3, 1.25)  # contact friction coefficient (feet and terrain), nominal 1.0
+    #: contact friction coefficient (feet and terrain), nominal 1.0. Down to 0.15, not the issue's 0.3: trained
+    #: on 0.3-1.25, segment 2 fell from 0.92 to 0.04 success on the 0.15 friction cell the stage-IV policy held
+    friction: tuple[float, float] = (0.15, 1.25)
     added_mass_kg: tuple[float, float] = (-1.0, 3.0)  # added to the trunk
     com_shift_m: float = 0.05  # trunk CoM shift, uniform ±x, ±y (±half that in z)
     motor_strength: tuple[float, float] = (0.9, 1.1)  # scales kp, kd and the torque limit
