@@ -24,6 +24,7 @@ from torch import nn
 
 from s3d_shared.capability import models_dir
 from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, EdgeCosts
+from s3d_shared.costs.calibration import EdgeCalibration, load_edge_calibration
 from s3d_shared.patch import COLS, ROWS
 
 SCHEMA = "s3d.predictors/1"
@@ -117,6 +118,8 @@ class PredictedCostModel(EdgeCostModel):
         self.lb_energy_per_m = self.lb["energy_j"]
         self.lb_time_per_m = self.lb["time_s"]
         self._heads = {k: _NumpyHead(n, self.feat_mean, self.feat_std) for k, n in self.nets.items()}
+        #: raw σ(raw) → calibrated success p (``calibration.py``); None = raw
+        self.calibration: EdgeCalibration | None = None
 
     # ---- artifacts -----------------------------------------------------------------------------------------
     @classmethod
@@ -133,7 +136,9 @@ class PredictedCostModel(EdgeCostModel):
             state = torch.load(d / config["outputs"][k]["file"], map_location="cpu", weights_only=True)
             net.load_state_dict(state)
             nets[k] = net
-        return cls(config, nets)
+        model = cls(config, nets)
+        model.calibration = load_edge_calibration(d)
+        return model
 
     def save(self, directory: str | Path) -> None:
         d = Path(directory)
@@ -175,7 +180,7 @@ class PredictedCostModel(EdgeCostModel):
                 continue
             raw = self._heads[k].raw(ctx[:, i * HEAD_HIDDEN:(i + 1) * HEAD_HIDDEN], fn).astype(np.float64)
             if k == "success_p":
-                out[k] = np.clip(_sigmoid(raw), 1e-12, 1.0)
+                out[k] = self._success(raw)
             else:
                 out[k] = self.lb[k] * d + self.scale[k] * _softplus(raw)
         return out
@@ -189,9 +194,12 @@ class PredictedCostModel(EdgeCostModel):
         out = {}
         for k in OUTPUTS:
             raw = self.nets[k](p, f).numpy().astype(np.float64)
-            out[k] = np.clip(_sigmoid(raw), 1e-12, 1.0) if k == "success_p" else self.lb[k] * d + self.scale[
-                k] * _softplus(raw)
+            out[k] = self._success(raw) if k == "success_p" else self.lb[k] * d + self.scale[k] * _softplus(raw)
         return out
+
+    def _success(self, raw: np.ndarray) -> np.ndarray:
+        p = np.clip(_sigmoid(raw), 1e-12, 1.0)
+        return p if self.calibration is None else self.calibration.apply(p)
 
     def costs(self, patches: np.ndarray, features: np.ndarray, obstacles: np.ndarray | None = None) -> EdgeCosts:
         o = self.transition_costs(self.encode(patches), features)
@@ -202,7 +210,8 @@ class PredictedCostModel(EdgeCostModel):
         return {"name": self.name, "schema": SCHEMA, "provisional": bool(c.get("provisional", False)),
                 "source": c.get("source"), "policy": c.get("policy"),
                 "lb_energy_per_m": self.lb_energy_per_m, "lb_time_per_m": self.lb_time_per_m,
-                "metrics": {k: c["outputs"][k].get("metrics", {}) for k in OUTPUTS}}
+                "metrics": {k: c["outputs"][k].get("metrics", {}) for k in OUTPUTS},
+                "calibration": self.calibration.info() if self.calibration else {"loaded": False}}
 
 
 def default_config(provisional: bool, source: str, lb_energy_per_m: float, lb_time_per_m: float,

@@ -1,0 +1,265 @@
+"""Calibrated success probabilities: the per-edge map and the plan-level aggregation, plus the metrics.
+
+The success classifier (``predicted.py``) is trained class-balanced on "success rate ≥ 0.5" labels, so its σ(raw)
+ranks edges well but is no probability that one execution of the edge succeeds. Two maps fix that:
+
+- ``EdgeCalibration`` (``models/predictors/success_calibration.json``, schema ``s3d.calibration/1``): raw p →
+  calibrated p, fitted on a held-out calibration split of the cost datasets against the per-robot outcomes
+  (each sample weighted by the robots that started its edge). ``isotonic``: the pool-adjacent-violators fit,
+  interpolated linearly in logit(raw p) between the blocks' centres (monotone, so edge rankings do not change);
+  ``platt``: σ(a·logit(p) + b). ``PredictedCostModel.load`` applies it at the success output, so the planner's
+  ``success`` objective (Σ −log p) and ``success_threshold`` read calibrated probabilities.
+- ``PlanCalibration`` (``models/predictors/plan_calibration.json``, schema ``s3d.plan_calibration/1``): Π p of
+  calibrated edges assumes independent edges; executed plans fail in correlated ways (one hard obstacle decides
+  the run, or a policy that is bad on the whole course). A logistic model over plan features
+  (``PLAN_FEATURES``: logit Π p, edge count, logit min p) fitted on executed plans (``bench/calibration.py``).
+
+Metrics (weighted by trials): ``ece`` (expected calibration error over ``bins`` equal-width bins of the predicted
+p: Σ_b w_b |mean p_b − observed rate_b| / Σ w), ``brier`` (mean squared error of p against each trial's 0/1
+outcome), ``reliability`` (per bin: mean p, observed rate, weight). Only numpy; JSON in, JSON out.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+EDGE_SCHEMA = "s3d.calibration/1"
+PLAN_SCHEMA = "s3d.plan_calibration/1"
+EDGE_FILE = "success_calibration.json"
+PLAN_FILE = "plan_calibration.json"
+#: calibrated probabilities stay inside this range (no edge is certain; −log p stays finite and ≥ 0)
+P_MIN, P_MAX = 1e-6, 1.0 - 1e-6
+PLAN_FEATURES = ("logit_prod_p", "n_edges", "logit_min_p")
+
+
+def logit(p: np.ndarray | float) -> np.ndarray:
+    q = np.clip(np.asarray(p, np.float64), 1e-12, 1.0 - 1e-12)
+    return np.log(q) - np.log1p(-q)
+
+
+def sigmoid(x: np.ndarray | float) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * np.asarray(x, np.float64)))
+
+
+# ---- metrics ------------------------------------------------------------------------------------------------------
+def reliability(p: np.ndarray, rate: np.ndarray, weight: np.ndarray | None = None,
+                bins: int = 10) -> list[dict[str, float]]:
+    """Per non-empty bin of predicted p (equal width on [0, 1]): lo, hi, mean p, observed rate, weight, n."""
+    p, rate = np.asarray(p, np.float64), np.asarray(rate, np.float64)
+    w = np.ones_like(p) if weight is None else np.asarray(weight, np.float64)
+    idx = np.minimum((p * bins).astype(int), bins - 1)
+    out = []
+    for b in range(bins):
+        m = (idx == b) & (w > 0)
+        if not m.any():
+            continue
+        ws = float(w[m].sum())
+        out.append({"lo": b / bins, "hi": (b + 1) / bins, "p_mean": float(np.sum(w[m] * p[m]) / ws),
+                    "rate": float(np.sum(w[m] * rate[m]) / ws), "weight": ws, "n": int(m.sum())})
+    return out
+
+
+def ece(p: np.ndarray, rate: np.ndarray, weight: np.ndarray | None = None, bins: int = 10) -> float:
+    """Expected calibration error (see the module docstring)."""
+    rel = reliability(p, rate, weight, bins)
+    tot = sum(r["weight"] for r in rel)
+    return float(sum(r["weight"] * abs(r["p_mean"] - r["rate"]) for r in rel) / tot) if tot > 0 else float("nan")
+
+
+def brier(p: np.ndarray, rate: np.ndarray, weight: np.ndarray | None = None) -> float:
+    """Mean over trials of (p − outcome)²: with success rate r of a sample's trials, (p − r)² + r(1 − r)."""
+    p, rate = np.asarray(p, np.float64), np.asarray(rate, np.float64)
+    w = np.ones_like(p) if weight is None else np.asarray(weight, np.float64)
+    return float(np.sum(w * ((p - rate) ** 2 + rate * (1 - rate))) / np.sum(w)) if w.sum() > 0 else float("nan")
+
+
+def calibration_metrics(p: np.ndarray, rate: np.ndarray, weight: np.ndarray | None = None,
+                        bins: int = 10) -> dict[str, Any]:
+    """n, trials, ECE, Brier, mean p, observed rate and the reliability bins."""
+    p, rate = np.asarray(p, np.float64), np.asarray(rate, np.float64)
+    w = np.ones_like(p) if weight is None else np.asarray(weight, np.float64)
+    tot = float(w.sum())
+    return {"n": int(len(p)), "trials": tot, "ece": ece(p, rate, w, bins), "brier": brier(p, rate, w),
+            "p_mean": float(np.sum(w * p) / tot) if tot else None,
+            "rate": float(np.sum(w * rate) / tot) if tot else None, "bins": reliability(p, rate, w, bins)}
+
+
+# ---- fitting ------------------------------------------------------------------------------------------------------
+def pav(y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Pool adjacent violators on values ``y`` (already sorted by x) with weights ``w``: the non-decreasing fit.
+
+    Returns (block value, block weight, block end index (exclusive)) per block."""
+    vals: list[float] = []
+    wts: list[float] = []
+    ends: list[int] = []
+    for i, (yi, wi) in enumerate(zip(np.asarray(y, np.float64), np.asarray(w, np.float64), strict=True)):
+        vals.append(float(yi))
+        wts.append(float(wi))
+        ends.append(i + 1)
+        while len(vals) > 1 and vals[-2] >= vals[-1]:
+            wsum = wts[-2] + wts[-1]
+            v = (vals[-2] * wts[-2] + vals[-1] * wts[-1]) / wsum if wsum > 0 else 0.5 * (vals[-2] + vals[-1])
+            vals[-2:], wts[-2:], ends[-2:] = [v], [wsum], [ends[-1]]
+    return np.array(vals), np.array(wts), np.array(ends, np.int64)
+
+
+def fit_isotonic(p: np.ndarray, rate: np.ndarray, weight: np.ndarray) -> tuple[list[float], list[float]]:
+    """Knots (logit raw p at each PAV block's weighted centre, calibrated p) of the isotonic fit."""
+    z = logit(p)
+    order = np.argsort(z, kind="stable")
+    z, r, w = z[order], np.asarray(rate, np.float64)[order], np.asarray(weight, np.float64)[order]
+    vals, wts, ends = pav(r, w)
+    starts = np.concatenate([[0], ends[:-1]])
+    xs = [float(np.sum(z[s:e] * w[s:e]) / max(np.sum(w[s:e]), 1e-12)) for s, e in zip(starts, ends, strict=True)]
+    return xs, [float(np.clip(v, P_MIN, P_MAX)) for v in vals]
+
+
+def fit_platt(p: np.ndarray, rate: np.ndarray, weight: np.ndarray, iters: int = 50,
+              l2: float = 1e-6) -> tuple[float, float]:
+    """(a, b) of σ(a·logit(p) + b) by weighted Newton steps on the cross-entropy against fractional targets."""
+    x = np.column_stack([logit(p), np.ones(len(p))])
+    beta = fit_logistic(x, np.asarray(rate, np.float64), np.asarray(weight, np.float64), iters=iters, l2=l2,
+                        start=np.array([1.0, 0.0]))
+    return float(beta[0]), float(beta[1])
+
+
+def fit_logistic(x: np.ndarray, y: np.ndarray, w: np.ndarray, iters: int = 50, l2: float = 1e-6,
+                 start: np.ndarray | None = None) -> np.ndarray:
+    """Weighted logistic regression (targets in [0, 1]) by damped Newton steps with a small ridge."""
+    beta = np.zeros(x.shape[1]) if start is None else np.asarray(start, np.float64).copy()
+    for _ in range(iters):
+        mu = sigmoid(x @ beta)
+        g = x.T @ (w * (mu - y)) + l2 * beta
+        h = (x * (w * mu * (1 - mu))[:, None]).T @ x + l2 * np.eye(x.shape[1])
+        step = np.linalg.solve(h + 1e-9 * np.eye(x.shape[1]), g)
+        beta -= np.clip(step, -5.0, 5.0)
+        if np.max(np.abs(step)) < 1e-9:
+            break
+    return beta
+
+
+# ---- the per-edge map ---------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EdgeCalibration:
+    """raw success p → calibrated p (see the module docstring); ``apply`` is vectorised."""
+
+    method: str  # "isotonic" | "platt" | "identity"
+    knots_logit: tuple[float, ...] = ()
+    knots_p: tuple[float, ...] = ()
+    a: float = 1.0
+    b: float = 0.0
+    metrics: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+
+    def apply(self, p: np.ndarray) -> np.ndarray:
+        p = np.asarray(p, np.float64)
+        if self.method == "isotonic":
+            out = np.interp(logit(p), np.asarray(self.knots_logit), np.asarray(self.knots_p))
+        elif self.method == "platt":
+            out = sigmoid(self.a * logit(p) + self.b)
+        elif self.method == "identity":
+            return p
+        else:
+            raise ValueError(f"unknown calibration method {self.method!r}")
+        return np.clip(out, P_MIN, P_MAX)
+
+    @classmethod
+    def fit(cls, method: str, p: np.ndarray, rate: np.ndarray, weight: np.ndarray, source: str = "") -> EdgeCalibration:
+        if method == "isotonic":
+            xs, ys = fit_isotonic(p, rate, weight)
+            return cls("isotonic", tuple(xs), tuple(ys), source=source)
+        if method == "platt":
+            a, b = fit_platt(p, rate, weight)
+            return cls("platt", a=a, b=b, source=source)
+        if method == "identity":
+            return cls("identity", source=source)
+        raise ValueError(f"unknown calibration method {method!r}")
+
+    def to_json(self) -> dict[str, Any]:
+        return {"schema": EDGE_SCHEMA, "method": self.method, "knots_logit": list(self.knots_logit),
+                "knots_p": list(self.knots_p), "a": self.a, "b": self.b, "source": self.source,
+                "metrics": self.metrics}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> EdgeCalibration:
+        if d.get("schema") != EDGE_SCHEMA:
+            raise ValueError(f"not a calibration file (schema {d.get('schema')!r}, expected {EDGE_SCHEMA})")
+        if len(d.get("knots_logit", [])) != len(d.get("knots_p", [])):
+            raise ValueError("calibration knots_logit and knots_p differ in length")
+        if d["method"] == "isotonic" and not d["knots_p"]:
+            raise ValueError("isotonic calibration without knots")
+        return cls(d["method"], tuple(float(v) for v in d["knots_logit"]), tuple(float(v) for v in d["knots_p"]),
+                   float(d.get("a", 1.0)), float(d.get("b", 0.0)), dict(d.get("metrics", {})), str(d.get("source", "")))
+
+    def info(self) -> dict[str, Any]:
+        """What ``GET /v1/models`` shows: method, source, and the held-out ECE / Brier before and after."""
+        m = self.metrics
+        return {"loaded": True, "method": self.method, "source": self.source,
+                "ece": m.get("test_after", {}).get("ece"), "ece_before": m.get("test_before", {}).get("ece"),
+                "brier": m.get("test_after", {}).get("brier"),
+                "brier_before": m.get("test_before", {}).get("brier"), "split": m.get("split")}
+
+
+def load_edge_calibration(directory: str | Path) -> EdgeCalibration | None:
+    """``<directory>/success_calibration.json``, or None when absent."""
+    f = Path(directory) / EDGE_FILE
+    return EdgeCalibration.from_json(json.loads(f.read_text())) if f.is_file() else None
+
+
+# ---- the plan-level aggregation -----------------------------------------------------------------------------------
+def plan_features(edge_p: np.ndarray) -> np.ndarray:
+    """``PLAN_FEATURES`` of one plan from its calibrated per-edge p: logit Π p, edge count, logit min p."""
+    p = np.clip(np.asarray(edge_p, np.float64), P_MIN, P_MAX)
+    if len(p) == 0:
+        return np.array([logit(P_MAX), 0.0, logit(P_MAX)])
+    return np.array([float(logit(np.exp(np.sum(np.log(p))))), float(len(p)), float(logit(p.min()))])
+
+
+@dataclass(frozen=True)
+class PlanCalibration:
+    """P(plan succeeds) = σ(coef · [features, 1]) over ``PLAN_FEATURES`` (see the module docstring)."""
+
+    coef: tuple[float, ...]
+    features: tuple[str, ...] = PLAN_FEATURES
+    metrics: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+
+    def predict(self, edge_p: np.ndarray) -> float:
+        x = np.append(plan_features(edge_p), 1.0)
+        return float(np.clip(sigmoid(x @ np.asarray(self.coef)), P_MIN, P_MAX))
+
+    @classmethod
+    def fit(cls, plans_edge_p: list[np.ndarray], rate: np.ndarray, weight: np.ndarray, l2: float = 1.0,
+            source: str = "") -> PlanCalibration:
+        """Fit on executed plans (their calibrated edge p, measured success rate, executions). The ridge ``l2``
+        (on standardised features, in trials) keeps a fit on few plans near the independent-edges answer."""
+        x = np.array([plan_features(p) for p in plans_edge_p])
+        mu, sd = x.mean(axis=0), x.std(axis=0) + 1e-9
+        xs = np.column_stack([(x - mu) / sd, np.ones(len(x))])
+        beta = fit_logistic(xs, np.asarray(rate, np.float64), np.asarray(weight, np.float64), l2=l2)
+        coef = np.append(beta[:-1] / sd, beta[-1] - np.sum(beta[:-1] * mu / sd))
+        return cls(tuple(float(c) for c in coef), source=source)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"schema": PLAN_SCHEMA, "features": list(self.features), "coef": list(self.coef),
+                "source": self.source, "metrics": self.metrics}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> PlanCalibration:
+        if d.get("schema") != PLAN_SCHEMA:
+            raise ValueError(f"not a plan calibration file (schema {d.get('schema')!r}, expected {PLAN_SCHEMA})")
+        if tuple(d["features"]) != PLAN_FEATURES or len(d["coef"]) != len(PLAN_FEATURES) + 1:
+            raise ValueError(f"plan calibration features must be {PLAN_FEATURES} plus an intercept")
+        return cls(tuple(float(c) for c in d["coef"]), PLAN_FEATURES, dict(d.get("metrics", {})),
+                   str(d.get("source", "")))
+
+
+def load_plan_calibration(directory: str | Path) -> PlanCalibration | None:
+    """``<directory>/plan_calibration.json``, or None when absent."""
+    f = Path(directory) / PLAN_FILE
+    return PlanCalibration.from_json(json.loads(f.read_text())) if f.is_file() else None
