@@ -19,7 +19,7 @@ from s3d_shared.capability import REPO_ROOT, load_capability, models_dir
 
 from .policy_id import default_policy_path, policy_identity
 
-COMMANDS = ("collect", "fit-analytical", "predictors", "datasheet")
+COMMANDS = ("collect", "fit-analytical", "predictors", "datasheet", "calibrate")
 
 
 def _now() -> str:
@@ -101,8 +101,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     f.add_argument("--n-sizes", type=int, default=8, help="obstacle sizes per world (plus a flat arena)")
     f.add_argument("--no-manifest", action="store_true")
     p = sub.add_parser("predictors", help="train the CNN+MLP energy/time/success predictors -> models/predictors/")
-    p.add_argument("--data", default=None, help="dataset root (default models/datasets/costs)")
+    p.add_argument("--data", "--datasets", nargs="+", default=None, dest="data",
+                   help="dataset roots, trained on their union (default models/datasets/costs)")
     p.add_argument("--out", default=None, help="default models/predictors")
+    p.add_argument("--no-calibrate", action="store_true", help="skip refitting success_calibration.json")
     p.add_argument("--minutes", type=float, default=3.0, help="training budget for the three nets together")
     p.add_argument("--max-epochs", type=int, default=1000)
     p.add_argument("--threads", type=int, default=1)
@@ -112,6 +114,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--analytical", default=None, help="analytical.json whose per-metre terms cap the lower bounds")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--no-manifest", action="store_true")
+    k = sub.add_parser("calibrate", help="fit the success calibration (validation layouts) and report it (test "
+                       "layouts) -> models/predictors/success_calibration.json, calibration.md, PNG")
+    k.add_argument("--data", "--datasets", nargs="+", default=None, dest="data",
+                   help="dataset roots (default models/datasets/costs)")
+    k.add_argument("--predictors", default=None, help="predictors folder (default models/predictors)")
+    k.add_argument("--method", choices=["auto", "isotonic", "platt"], default="auto")
+    k.add_argument("--no-manifest", action="store_true")
     d = sub.add_parser("datasheet", help="(re)write DATASHEET.md + PNGs of the cost datasets")
     d.add_argument("--data", default=None)
     d.add_argument("--no-manifest", action="store_true")
@@ -192,21 +201,22 @@ def dispatch(args: argparse.Namespace) -> bool:
                 "data": _rel(data_dir), "metrics": {k: m.get(k) for k in ("energy_j", "time_s", "trials",
                                                                            "successful_trials", "experiment_wall_s")}})
     elif cmd == "predictors":
-        from .collect import load_dataset
+        from .collect import load_datasets
         from .predictors import train_predictors
 
-        root = Path(args.data) if args.data else models_dir() / "datasets" / "costs"
+        roots = [Path(r) for r in args.data] if args.data else [models_dir() / "datasets" / "costs"]
+        root = roots[0]
         out = Path(args.out) if args.out else models_dir() / "predictors"
-        data = load_dataset(root)
+        data = load_datasets(roots)
         if not data:
-            raise SystemExit(f"no dataset shards under {root}: run collect first")
+            raise SystemExit(f"no dataset shards under {', '.join(map(str, roots))}: run collect first")
         apath = Path(args.analytical) if args.analytical else models_dir() / "analytical.json"
         alb = None
         if apath.is_file():
             spec = json.loads(apath.read_text())
             if not spec.get("provisional", True):
                 alb = {"energy_j": float(spec["energy_j"]["coef"]["d"]), "time_s": float(spec["time_s"]["coef"]["d"])}
-        metas = [json.loads((root / w / "meta.json").read_text()) for w in sorted(set(data["world"].tolist()))]
+        metas = [json.loads(f.read_text()) for r in roots for f in sorted(r.glob("*/meta.json"))]
         pids = sorted({m.get("policy") for m in metas})
         cfg = train_predictors(data, out, minutes=args.minutes, analytical_lb=alb, policy_id=",".join(pids),
                                source=command, min_attempts=args.min_attempts, seed=args.seed, threads=args.threads,
@@ -221,7 +231,38 @@ def dispatch(args: argparse.Namespace) -> bool:
                 "provisional": cfg["provisional"],
                 "lower_bounds": {k: cfg["outputs"][k].get("lb_per_m") for k in ("energy_j", "time_s")},
                 "metrics": {k: cfg["outputs"][k].get("metrics") for k in cfg["outputs"]}})
+        if not args.no_calibrate:
+            _calibrate(data, out, "auto", command + " (its calibration step)", args.no_manifest, roots)
+    elif cmd == "calibrate":
+        from .collect import load_datasets
+
+        roots = [Path(r) for r in args.data] if args.data else [models_dir() / "datasets" / "costs"]
+        data = load_datasets(roots)
+        if not data:
+            raise SystemExit(f"no dataset shards under {', '.join(map(str, roots))}: run collect first")
+        pdir = Path(args.predictors) if args.predictors else models_dir() / "predictors"
+        _calibrate(data, pdir, args.method, command, args.no_manifest, roots)
     return True
+
+
+def _calibrate(data: dict[str, Any], pdir: Path, method: str, command: str, no_manifest: bool,
+               roots: list[Path]) -> None:
+    from .calibrate import run_calibrate
+
+    try:
+        rep = run_calibrate(data, pdir, method=method, command=command)
+    except ValueError as exc:  # too few layouts for a calibration and a test split
+        print(f"calibrate: skipped ({exc})")
+        return
+    print(json.dumps({k: {s: {m: v[s].get(m) for m in ("ece", "brier")} for s in ("before", "after")}
+                      for k, v in rep["per_kind"].items()}, indent=1))
+    if not no_manifest:
+        update_manifest("success_calibration", {
+            "what": "per-edge success calibration of the predictors (issue 15): fit on validation layouts",
+            "path": _rel(pdir / "success_calibration.json"), "schema": "s3d.calibration/1", "command": command,
+            "report": _rel(pdir / "calibration.md"), "datasets": [_rel(r) for r in roots], "method": rep["method"],
+            "metrics": {k: {s: {m: v[s].get(m) for m in ("ece", "brier", "roc_auc")} for s in ("before", "after")}
+                        for k, v in rep["per_kind"].items()}})
 
 
 def main(argv: list[str] | None = None) -> int:

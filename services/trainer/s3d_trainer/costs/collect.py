@@ -355,15 +355,39 @@ def _worker_init() -> None:
 
 
 # ---- reading ----------------------------------------------------------------------------------------------------
-def load_dataset(root: str | Path, worlds: Iterable[str] = WORLD_KINDS) -> dict[str, np.ndarray]:
-    """All shards under ``root/<world>/`` concatenated, plus a ``world`` column (N,) str; empty worlds skipped."""
-    parts: dict[str, list[np.ndarray]] = {}
+def load_dataset(root: str | Path, worlds: Iterable[str] | None = WORLD_KINDS) -> dict[str, np.ndarray]:
+    """All shards under ``root/<world>/`` concatenated, plus a ``world`` column (N,) str; empty worlds skipped.
+
+    ``worlds=None`` reads every sub-folder (the obstacle worlds, ``courses`` and logged executions alike). Only the
+    columns every shard has are kept (shards of other sources may carry more)."""
+    if worlds is None:
+        worlds = sorted(p.name for p in Path(root).iterdir() if p.is_dir()) if Path(root).is_dir() else []
+    shards: list[tuple[str, dict[str, np.ndarray]]] = []
     for w in worlds:
-        files = sorted((Path(root) / w).glob("shard_*.npz"))
-        for f in files:
+        for f in sorted((Path(root) / w).glob("shard_*.npz")):
             with np.load(f, allow_pickle=False) as z:
-                n = len(z["layout"])
-                for k in z.files:
-                    parts.setdefault(k, []).append(z[k])
-                parts.setdefault("world", []).append(np.full(n, w, dtype="<U8"))
-    return {k: np.concatenate(v) for k, v in parts.items()}
+                shards.append((w, {k: z[k] for k in z.files}))
+    if not shards:
+        return {}
+    common = set.intersection(*(set(c) for _, c in shards))
+    out = {k: np.concatenate([c[k] for _, c in shards]) for k in sorted(common)}
+    out["world"] = np.concatenate([np.full(len(c["layout"]), w, dtype="<U16") for w, c in shards])
+    return out
+
+
+def load_datasets(roots: Iterable[str | Path]) -> dict[str, np.ndarray]:
+    """The union of every root's shards (``load_dataset(root, None)``); a world kind's layouts from different
+    roots stay apart (the second root's ids are shifted past the first's), so the split by layout holds."""
+    parts = [d for d in (load_dataset(r, None) for r in roots) if d]
+    if not parts:
+        return {}
+    common = set.intersection(*(set(d) for d in parts))
+    offset: dict[str, int] = {}
+    for d in parts:
+        lay = d["layout"].astype(np.int32)
+        for w in np.unique(d["world"]):
+            m = d["world"] == w
+            lay[m] += offset.get(str(w), 0)
+            offset[str(w)] = int(lay[m].max()) + 1
+        d["layout"] = lay
+    return {k: np.concatenate([d[k] for d in parts]) for k in sorted(common)}
