@@ -28,7 +28,9 @@ def main(argv: list[str] | None = None) -> None:
         from s3d_planner.settings import PlannerSettings
 
         s = PlannerSettings()
-        uvicorn.run(create_app(s), host=s.planner_host, port=s.planner_port, log_level="info")
+        # a live-view event stream never ends by itself: on SIGTERM give open responses 5 s, then cancel them
+        uvicorn.run(create_app(s), host=s.planner_host, port=s.planner_port, log_level="info",
+                    timeout_graceful_shutdown=5)
     else:
         from s3d_planner.demo import run_demo
 

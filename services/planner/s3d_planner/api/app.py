@@ -9,7 +9,7 @@ from fastapi import FastAPI
 
 from s3d_planner.api import problems
 from s3d_planner.api.guards import RequestGuard
-from s3d_planner.api.routers import executions, health, maps, plans
+from s3d_planner.api.routers import executions, health, maps, plans, robots, view
 from s3d_planner.settings import PlannerSettings
 from s3d_planner.state import PlannerState
 
@@ -28,7 +28,7 @@ def create_app(settings: PlannerSettings | None = None) -> FastAPI:
     app = FastAPI(title="S3D-OWNS planner", version="1.0.0", lifespan=lifespan,
                   description="Skill-aware PRM + heading-implicit A* waypoint planning for the Go1.")
     problems.install(app)
-    for r in (health.router, maps.router, plans.router, executions.router):
+    for r in (health.router, maps.router, plans.router, executions.router, robots.router, view.router):
         app.include_router(r)
     app.add_middleware(RequestGuard, limit=settings.max_body_bytes, max_json_depth=settings.max_json_depth,
                        token=settings.api_token)

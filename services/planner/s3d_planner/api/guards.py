@@ -1,8 +1,9 @@
 """ASGI middleware in front of every route: what a request must be before any route or parser sees it.
 
 In this order, each failure a problem+json answer with a stable code:
-1. ``S3D_API_TOKEN`` set → every route but ``/health`` needs ``Authorization: Bearer <token>`` (401
-   ``unauthorized``, with ``WWW-Authenticate: Bearer``); compared in constant time.
+1. ``S3D_API_TOKEN`` set → every route but ``/health`` and the live view's static page (``/``, ``/view/…``)
+   needs ``Authorization: Bearer <token>`` (401 ``unauthorized``, with ``WWW-Authenticate: Bearer``); compared in
+   constant time.
 2. The body is at most ``max_body_bytes``, declared or streamed (413 ``body_too_large``).
 3. A non-empty body has a content type its route takes: JSON (``application/json`` or ``+json``) everywhere, and
    ``image/png`` on ``POST /v1/maps`` (415 ``unsupported_media_type``).
@@ -20,7 +21,8 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from s3d_shared.jsonguard import json_depth
 
 PNG_ROUTES = frozenset({"/v1/maps"})
-OPEN_ROUTES = frozenset({"/health"})
+OPEN_ROUTES = frozenset({"/health", "/", "/view"})
+OPEN_PREFIXES = ("/view/",)  # the live view's static files (no data; the page sends the token on API calls)
 
 
 class RequestGuard:
@@ -35,7 +37,8 @@ class RequestGuard:
             return await self.app(scope, receive, send)
         headers = dict(scope.get("headers") or [])
         path = scope.get("path", "")
-        if self.token is not None and path not in OPEN_ROUTES and not self._authorised(headers):
+        open_route = path in OPEN_ROUTES or path.startswith(OPEN_PREFIXES)
+        if self.token is not None and not open_route and not self._authorised(headers):
             return await _problem(scope, send, 401, "unauthorized", "this planner needs 'Authorization: Bearer "
                                   "<token>' (S3D_API_TOKEN)", extra_headers=[(b"www-authenticate", b"Bearer")])
         declared = headers.get(b"content-length")

@@ -1,0 +1,153 @@
+"""The live web view in a real browser: headless Debian Chromium driven by selenium through the system
+chromedriver (no Selenium Manager, no download), against a real planner.
+
+1. The whole stack (``python -m s3d_shared.stack``, what ``make serve`` runs: router, planner, sim with the
+   committed policy): the page loads ``min_energy``, plans S3D on min_energy, draws the plan's polyline with every
+   waypoint, receives the idle robot's pose over the relayed state stream, executes the plan and draws the robot's
+   trail while the execution ends. ``S3D_VIEW_SCREENSHOT=path`` also saves a screenshot there (the README's).
+2. A planner with ``S3D_API_TOKEN`` (and no zenoh): the page itself loads without the token, asks for it, and
+   after it is entered loads the maps, plans and says that there is no live stream.
+
+Skipped, saying so, when chromium or chromedriver is missing (``.ci/run`` installs them).
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import httpx
+import pytest
+
+from tests.helpers import StackProcess, free_port, planner_server, wait_for
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
+FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync",
+         "--disable-dev-shm-usage", "--window-size=1400,900")
+
+pytestmark = pytest.mark.skipif(
+    not (os.access(CHROMIUM, os.X_OK) and os.access(CHROMEDRIVER, os.X_OK)),
+    reason=f"live-view browser test needs Debian chromium and chromium-driver ({CHROMIUM}, {CHROMEDRIVER}); "
+           "`apt-get install chromium chromium-driver` (.ci/run does)")
+
+
+@pytest.fixture
+def browser(tmp_path: Path) -> Iterator[object]:
+    from selenium import webdriver
+    from selenium.webdriver.chrome.service import Service
+
+    opts = webdriver.ChromeOptions()
+    opts.binary_location = CHROMIUM
+    for flag in FLAGS:
+        opts.add_argument(flag)
+    opts.add_argument(f"--user-data-dir={tmp_path / 'chromium-profile'}")
+    drv = webdriver.Chrome(service=Service(CHROMEDRIVER), options=opts)
+    drv.set_page_load_timeout(60)
+    try:
+        yield drv
+    finally:
+        drv.quit()
+
+
+def js(drv, expr: str):
+    return drv.execute_script(f"return {expr};")
+
+
+def wait_js(drv, expr: str, timeout_s: float, what: str):
+    """Poll a JS expression in the page until truthy; on timeout fail with the page's status line."""
+    ok = wait_for(lambda: js(drv, expr), timeout_s, 0.2)
+    status = js(drv, "document.getElementById('status').textContent")
+    assert ok, f"{what}: page status {status!r}"
+    return js(drv, expr)
+
+
+def plan_polyline(drv) -> tuple[str, int]:
+    """The drawn plan: its plan id and how many points its polyline has."""
+    pid = js(drv, "document.querySelector('#layer-plans g.plan').dataset.planId")
+    pts = js(drv, "document.querySelector('#layer-plans g.plan polyline.plan-line').getAttribute('points')")
+    return pid, len(pts.split())
+
+
+def test_page_plans_min_energy_and_shows_the_robot_walking(browser, tmp_path):
+    port, zport = free_port(), free_port()
+    url = f"http://127.0.0.1:{port}"
+    stack = StackProcess({"S3D_PLANNER_PORT": str(port), "S3D_PLANNER_HOST": "127.0.0.1",
+                          "S3D_ZENOH_ROUTER_LISTEN": f"tcp/127.0.0.1:{zport}", "S3D_SIM_POLICY": "default",
+                          "S3D_SIM_REALTIME": "1"})
+
+    def healthy() -> bool:
+        try:
+            return httpx.get(f"{url}/health", timeout=1.0).json()["zenoh"]["connected"]
+        except (httpx.HTTPError, ValueError, KeyError):
+            return False
+
+    try:
+        assert wait_for(healthy, 90, 0.2), stack.output()
+        drv = browser
+        drv.get(url + "/")
+        wait_js(drv, "window.s3dView && window.s3dView.map && window.s3dView.map.map_id === 'min_energy'", 30,
+                "min_energy loaded")
+        assert js(drv, "document.getElementById('map-canvas').width") == 200  # the 200 x 200 height grid
+        assert js(drv, "document.getElementById('legend-max').textContent").endswith("m  height")
+        # the suggested start and goal are filled in; plan S3D on min_energy
+        assert js(drv, "document.getElementById('sx').value") == "1.00"
+        assert js(drv, "document.getElementById('objective').value") == "energy"
+        drv.find_element("id", "plan-btn").click()
+        wait_js(drv, "document.querySelector('#layer-plans polyline.plan-line')", 60, "plan polyline drawn")
+        pid, n_points = plan_polyline(drv)
+        plan = httpx.get(f"{url}/v1/plans/{pid}", timeout=10).json()
+        assert n_points == len(plan["waypoints"]) >= 3
+        assert js(drv, "document.querySelector('#layer-plans g.plan').dataset.planner") == "s3d"
+        assert js(drv, "document.querySelectorAll('#layer-plans line.edge-hit').length") == len(plan["edges"])
+        # the idle robot's pose arrives over the relayed state stream (the sim publishes it at 2 Hz)
+        wait_js(drv, "window.s3dView.robots['go1-0']", 60, "robot pose relayed")
+        assert js(drv, "window.s3dView.stream") == "on"
+        drv.find_element("id", "exec-btn").click()
+        wait_js(drv, "document.querySelector('#exec-status')", 30, "execution accepted")
+        status = wait_js(drv, "['succeeded','failed','error'].includes((document.querySelector('#exec-status')"
+                              " || {dataset: {}}).dataset.status) && document.querySelector('#exec-status')"
+                              ".dataset.status", 180, "execution ended")
+        trail = js(drv, "window.s3dView.robots['go1-0'].trail")
+        assert len(trail) > 20, trail  # the robot walked, and the page drew where
+        assert int(js(drv, "document.querySelector(\"g.robot[data-robot-id='go1-0']\").dataset.trail")) == len(trail)
+        start = plan["waypoints"][0]
+        assert abs(trail[0][0] - start["x"]) < 1.0 and abs(trail[0][1] - start["y"]) < 1.0
+        if status == "succeeded":
+            goal = plan["waypoints"][-1]
+            assert ((trail[-1][0] - goal["x"]) ** 2 + (trail[-1][1] - goal["y"]) ** 2) ** 0.5 < 0.6
+        else:
+            assert js(drv, "document.querySelector('#layer-fail line.fail-edge')"), "the failed edge is marked"
+        time.sleep(0.5)
+        shot = os.environ.get("S3D_VIEW_SCREENSHOT")
+        drv.save_screenshot(shot or str(tmp_path / "live_view.png"))
+    finally:
+        assert stack.stop() == 0, stack.output()
+
+
+def test_page_with_an_api_token(browser):
+    token = "view-test-token"
+    with planner_server({"S3D_API_TOKEN": token, "S3D_ZENOH_ENABLED": "0"}) as url:
+        assert httpx.get(f"{url}/v1/maps", timeout=10).status_code == 401
+        drv = browser
+        drv.get(url + "/")  # the page and its assets need no token
+        wait_js(drv, "document.getElementById('status').textContent.includes('API token')", 30, "asks for token")
+        assert js(drv, "window.s3dView.map") is None
+        drv.find_element("id", "token").send_keys(token)
+        drv.find_element("css selector", "#token-form button").click()
+        wait_js(drv, "window.s3dView.map && window.s3dView.map.map_id === 'min_energy'", 30, "maps with token")
+        assert js(drv, "sessionStorage.getItem('s3d_api_token')") == token
+        drv.find_element("css selector", "#planner option[value='obstacle_avoidance']").click()
+        drv.find_element("id", "samples").clear()
+        drv.find_element("id", "samples").send_keys("400")
+        drv.find_element("id", "plan-btn").click()
+        wait_js(drv, "document.querySelector('#layer-plans g.plan.baseline polyline.plan-line')", 60, "baseline drawn")
+        pid, n_points = plan_polyline(drv)
+        plan = httpx.get(f"{url}/v1/plans/{pid}", headers={"Authorization": f"Bearer {token}"}, timeout=10).json()
+        assert n_points == len(plan["waypoints"]) and plan["request"]["planner"] == "obstacle_avoidance"
+        wait_js(drv, "window.s3dView.stream === 'off'", 10, "no live stream without zenoh")
+        assert "no zenoh" in js(drv, "document.getElementById('live').textContent")
