@@ -50,9 +50,12 @@ mutate: venv
 demo: venv
 	$(BIN)/python -m s3d_planner demo --out out/demo
 
-## make serve: zenoh router of our own + planner on 127.0.0.1:8080 + sim, in the foreground (Ctrl-C stops all)
+## make serve: zenoh router of our own + planner on 127.0.0.1:8080 + sim, in the foreground (Ctrl-C stops all);
+## the sim runs in real time (S3D_SIM_REALTIME=1 unless set) so that the live view at http://127.0.0.1:8080/ shows
+## the robot walking at its own pace
+S3D_SIM_REALTIME ?= 1
 serve: venv
-	$(BIN)/python -m s3d_shared.stack
+	S3D_SIM_REALTIME=$(S3D_SIM_REALTIME) $(BIN)/python -m s3d_shared.stack
 
 ## make bench: the benchmark tables (planner incl. OMPL reference, sim throughput, trainer env steps/s)
 bench: venv

@@ -28,7 +28,7 @@ CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
 FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--disable-dev-shm-usage", "--window-size=1400,900")
+         "--disable-dev-shm-usage", "--window-size=1400,1000")
 
 pytestmark = pytest.mark.skipif(
     not (os.access(CHROMIUM, os.X_OK) and os.access(CHROMEDRIVER, os.X_OK)),
@@ -66,10 +66,11 @@ def wait_js(drv, expr: str, timeout_s: float, what: str):
     return js(drv, expr)
 
 
-def plan_polyline(drv) -> tuple[str, int]:
-    """The drawn plan: its plan id and how many points its polyline has."""
-    pid = js(drv, "document.querySelector('#layer-plans g.plan').dataset.planId")
-    pts = js(drv, "document.querySelector('#layer-plans g.plan polyline.plan-line').getAttribute('points')")
+def plan_polyline(drv, planner: str) -> tuple[str, int]:
+    """The drawn plan of ``planner``: its plan id and how many points its polyline has."""
+    sel = f"#layer-plans g.plan[data-planner='{planner}']"
+    pid = js(drv, f"document.querySelector(\"{sel}\").dataset.planId")
+    pts = js(drv, f"document.querySelector(\"{sel} polyline.plan-line\").getAttribute('points')")
     return pid, len(pts.split())
 
 
@@ -97,13 +98,18 @@ def test_page_plans_min_energy_and_shows_the_robot_walking(browser, tmp_path):
         # the suggested start and goal are filled in; plan S3D on min_energy
         assert js(drv, "document.getElementById('sx').value") == "1.00"
         assert js(drv, "document.getElementById('objective').value") == "energy"
+        drv.find_element("css selector", "#planner option[value='both']").click()  # S3D, then the baseline
         drv.find_element("id", "plan-btn").click()
-        wait_js(drv, "document.querySelector('#layer-plans polyline.plan-line')", 60, "plan polyline drawn")
-        pid, n_points = plan_polyline(drv)
+        wait_js(drv, "document.querySelectorAll('#layer-plans polyline.plan-line').length === 2", 90,
+                "S3D and baseline polylines drawn")
+        pid, n_points = plan_polyline(drv, "s3d")
         plan = httpx.get(f"{url}/v1/plans/{pid}", timeout=10).json()
-        assert n_points == len(plan["waypoints"]) >= 3
-        assert js(drv, "document.querySelector('#layer-plans g.plan').dataset.planner") == "s3d"
-        assert js(drv, "document.querySelectorAll('#layer-plans line.edge-hit').length") == len(plan["edges"])
+        assert n_points == len(plan["waypoints"]) >= 3 and plan["request"]["objective"] == "energy"
+        bid, b_points = plan_polyline(drv, "obstacle_avoidance")
+        assert b_points == len(httpx.get(f"{url}/v1/plans/{bid}", timeout=10).json()["waypoints"])
+        assert js(drv, "window.s3dView.selected") == pid  # the S3D plan is the one to execute
+        hits = js(drv, f"document.querySelectorAll(\"g.plan[data-plan-id='{pid}'] line.edge-hit\").length")
+        assert hits == len(plan["edges"])
         # the idle robot's pose arrives over the relayed state stream (the sim publishes it at 2 Hz)
         wait_js(drv, "window.s3dView.robots['go1-0']", 60, "robot pose relayed")
         assert js(drv, "window.s3dView.stream") == "on"
@@ -146,7 +152,7 @@ def test_page_with_an_api_token(browser):
         drv.find_element("id", "samples").send_keys("400")
         drv.find_element("id", "plan-btn").click()
         wait_js(drv, "document.querySelector('#layer-plans g.plan.baseline polyline.plan-line')", 60, "baseline drawn")
-        pid, n_points = plan_polyline(drv)
+        pid, n_points = plan_polyline(drv, "obstacle_avoidance")
         plan = httpx.get(f"{url}/v1/plans/{pid}", headers={"Authorization": f"Bearer {token}"}, timeout=10).json()
         assert n_points == len(plan["waypoints"]) and plan["request"]["planner"] == "obstacle_avoidance"
         wait_js(drv, "window.s3dView.stream === 'off'", 10, "no live stream without zenoh")

@@ -230,6 +230,7 @@
     const which = $('planner').value === 'both' ? ['s3d', 'obstacle_avoidance'] : [$('planner').value];
     const btn = $('plan-btn');
     btn.disabled = true;
+    let first = null;
     try {
       for (const planner of which) {
         const body = {map_id: view.map.map_id, start, goal, objective: $('objective').value, planner,
@@ -240,7 +241,8 @@
         try {
           const p = await api('POST', '/v1/plans', body);
           view.plans.push(p);
-          view.selected = p.plan_id;
+          first = first || p.plan_id;
+          view.selected = first;  // with "both", the S3D plan stays the one to execute
           renderPlans();
           const t = p.totals || {};
           say(`${label(p)}: ${p.waypoints.length} waypoints, ${fmt(t.energy_j, 0)} J, ${fmt(t.time_s, 1)} s, ` +
