@@ -14,8 +14,16 @@ import pytest
 
 from s3d_shared import maps
 from s3d_shared.go1 import constants as C
-from s3d_shared.go1.state import EnergyMeter, energy_increment, foot_contacts, local_min_ground, trunk_contacts
+from s3d_shared.go1.state import (
+    EnergyMeter,
+    energy_increment,
+    fallen,
+    foot_contacts,
+    local_min_ground,
+    trunk_contacts,
+)
 from s3d_shared.maps import MapCanvas
+from s3d_shared.rules import FallLimits
 from s3d_shared.scene import build_scene
 
 PEN = 0.002  # m, how far a posed geom is pushed into the surface under it
@@ -217,3 +225,64 @@ def test_energy_meter_matches_kinetic_energy_for_each_integrator(integrator):
     assert dke > 0.05
     assert meter.energy_signed_j[0] == pytest.approx(dke, rel=0.02)
     assert meter.energy_j[0] >= abs(meter.energy_signed_j[0])
+
+
+def test_trunk_contact_as_the_only_contact():
+    """A post under a slightly rolled and pitched trunk, lowered until something touches: the one contact there is
+    (a post corner against the trunk's tilted bottom face) is the trunk's."""
+    top = AIR_Z - C.TRUNK_BOX[2] / 2
+    sc = build_scene(MapCanvas(4.0, 4.0).rect(1.95, 2.05, 1.95, 2.05, top).build("one_post"), 1, mode="boxes")
+    d = sc.make_data()
+    q = d.qpos[sc.qpos_idx[0]].copy()
+    r, p = 0.03, 0.04
+    q[3:7] = (np.cos(r / 2) * np.cos(p / 2), np.sin(r / 2) * np.cos(p / 2), np.cos(r / 2) * np.sin(p / 2),
+              -np.sin(r / 2) * np.sin(p / 2))
+    q[0:2], q[7:] = (2.0, 2.0), C.Q_STAND
+    for z in AIR_Z + 0.02 - 0.0005 * np.arange(80):
+        q[2] = z
+        d.qpos[sc.qpos_idx[0]] = q
+        mujoco.mj_forward(sc.model, d)
+        if d.ncon:
+            break
+    assert d.ncon == 1
+    assert trunk_contacts(sc, d).tolist() == [True]
+    assert foot_contacts(sc, d).tolist() == [[False] * 4]
+
+
+def test_fallen_with_the_trunk_contact_rule_off(posed):
+    """``FallLimits(trunk_contact=False)``: the robot on its back still falls (roll π > 1 rad), the one hanging on a
+    post under its trunk no longer does."""
+    sc, d = posed
+    fell, why = fallen(sc, d, FallLimits(trunk_contact=False))
+    assert fell.tolist() == [False, False, False, True, False]
+    assert why == ["", "", "", "roll", ""]
+    fell, why = fallen(sc, d)
+    assert why[3:] == ["trunk_contact", "trunk_contact"]
+
+
+def test_energy_meter_step_defaults_to_one_physics_step():
+    sc, d = _swinging_scene(1)
+    meter = EnergyMeter(sc)
+    t0 = d.time
+    meter.step(d)
+    assert d.time == pytest.approx(t0 + sc.model.opt.timestep)
+    meter.step(d, 3)
+    assert d.time == pytest.approx(t0 + 4 * sc.model.opt.timestep)
+
+
+def test_saturated_torques_get_no_damping_correction():
+    """Bang-bang targets keep ~70 % of the torques at their limit. There MuJoCo applies no implicit damping, so the
+    meter must not correct them: it stays within 15 % of ΔKE (correcting saturated torques too overshoots by ~280 %,
+    measured)."""
+    sc, d = _swinging_scene(1)
+    ke0 = d.energy[1]
+    meter = EnergyMeter(sc)
+    sat = 0
+    for k in range(20):
+        d.ctrl[sc.ctrl_idx[0]] = np.where((np.arange(12) + k) % 2 == 0, C.JOINT_UPPER - 0.1, C.JOINT_LOWER + 0.1)
+        for _ in range(C.DECIMATION):
+            meter.step(d, 1)
+            sat += int(np.sum(np.abs(d.actuator_force) >= C.TORQUE_LIMIT - 1e-9))
+    mujoco.mj_forward(sc.model, d)
+    assert sat / (20 * C.DECIMATION * 12) > 0.5
+    assert meter.energy_signed_j[0] == pytest.approx(d.energy[1] - ke0, rel=0.15)
