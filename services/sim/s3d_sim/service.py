@@ -278,11 +278,18 @@ class RobotWorker(threading.Thread):
             self.publish_event(ev)
 
         rrd = self._recorder(msg, scene, wps)
+        elog = self._edge_logger(msg, scene, wps, cfg)
         res: ExecutionResult = execute_plan(
-            scene, wps, policy, cfg, on_step=combine(on_step, rrd.on_step if rrd else None),
-            on_event=combine(rrd.on_event if rrd else None, on_event),
+            scene, wps, policy, cfg, on_step=combine(on_step, rrd.on_step if rrd else None,
+                                                     elog.on_step if elog else None),
+            on_event=combine(rrd.on_event if rrd else None, elog.on_event if elog else None, on_event),
             should_stop=lambda: self.shutdown.is_set() or self.preempt.is_set(),
         )
+        if elog is not None:
+            try:  # the data flywheel must never cost an execution its final event
+                elog.finish(res)
+            except Exception:
+                log.exception("%s: edge log of %s failed", self.robot_id, msg.execution_id)
         final = self._final_event(msg, res, held[0] if held else None, time.monotonic() - wall0)
         if rrd is not None:
             final.summary["recording"] = str(rrd.finish(res))
@@ -298,6 +305,18 @@ class RobotWorker(threading.Thread):
 
         return RrdRecorder(self.settings.record_dir() / f"{msg.execution_id or 'execution'}.rrd", scene.terrain,
                            np.asarray(wps, dtype=np.float64), recording_id=msg.execution_id or None)
+
+    def _edge_logger(self, msg: PlanMessage, scene: Scene, wps: list, cfg: ExecConfig) -> Any:
+        """With ``S3D_SIM_LOG_EDGES`` set: an ``s3d_shared.edgelog.EdgeLogger`` writing this execution's edges as
+        cost data under that folder (world ``executions``), else None."""
+        root = self.settings.log_edges_dir()
+        if root is None:
+            return None
+        from s3d_shared.edgelog import EdgeLogger
+
+        return EdgeLogger(root, scene.terrain, wps, cfg,
+                          policy=msg.policy or self.settings.sim_policy, source="s3d_sim service",
+                          name=msg.execution_id or None)
 
     def _final_event(self, msg: PlanMessage, res: ExecutionResult, held: RobotEvent | None,
                      wall_s: float) -> RobotEvent:

@@ -3,7 +3,8 @@
 1 = real time, 0 = as fast as possible), ``S3D_SIM_POLICY`` (``default`` | ``stand`` | path to a policy ``.npz``),
 ``S3D_SIM_IDLE_STATE_HZ``, ``S3D_SIM_STATE_EVERY`` (publish every n-th control step while executing; 1 = 50 Hz),
 ``S3D_SIM_MAX_PAYLOAD_BYTES`` / ``S3D_SIM_MAX_JSON_DEPTH`` (plan message guards), ``S3D_SIM_RECORD_DIR`` (``record:
-true`` executions write ``<execution_id>.rrd`` there), and zenoh: ``S3D_ZENOH_MODE``, ``S3D_ZENOH_CONNECT``,
+true`` executions write ``<execution_id>.rrd`` there), ``S3D_SIM_LOG_EDGES`` (a folder: every execution's edges become
+cost data there, ``s3d_shared.edgelog``), and zenoh: ``S3D_ZENOH_MODE``, ``S3D_ZENOH_CONNECT``,
 ``S3D_ZENOH_LISTEN`` (comma-separated), ``S3D_ZENOH_MULTICAST``, ``S3D_ZENOH_OPEN_WAIT_S`` (keep retrying to connect
 at start-up).
 """
@@ -35,6 +36,8 @@ class SimSettings(BaseSettings):
     sim_max_json_depth: int = Field(32, ge=4, le=1000)
     #: where executions with ``record: true`` write ``<execution_id>.rrd`` (relative paths: to the repo root)
     sim_record_dir: str = "runs/recordings"
+    #: when set, every execution's edges are written there as cost data (``s3d_shared.edgelog``; relative: repo root)
+    sim_log_edges: str = ""
     zenoh_mode: str = "peer"
     zenoh_connect: str = ""
     zenoh_listen: str = ""
@@ -44,6 +47,13 @@ class SimSettings(BaseSettings):
     def record_dir(self) -> Path:
         """``sim_record_dir`` as an absolute path."""
         p = Path(self.sim_record_dir)
+        return p if p.is_absolute() else REPO_ROOT / p
+
+    def log_edges_dir(self) -> Path | None:
+        """``sim_log_edges`` as an absolute path, None when unset (no logging)."""
+        if not self.sim_log_edges:
+            return None
+        p = Path(self.sim_log_edges)
         return p if p.is_absolute() else REPO_ROOT / p
 
     def robot_ids(self) -> list[str]:

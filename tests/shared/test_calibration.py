@@ -1,0 +1,154 @@
+"""Success calibration (issue 15): PAV against brute force, Platt recovering a known map, ECE/Brier by hand, JSON
+round trips, the committed predictors applying a calibration file at load, and the plan-level aggregation."""
+
+import itertools
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from s3d_shared.capability import models_dir
+from s3d_shared.costs.base import edge_features
+from s3d_shared.costs.calibration import (
+    EDGE_FILE,
+    EdgeCalibration,
+    PlanCalibration,
+    brier,
+    calibration_metrics,
+    ece,
+    load_edge_calibration,
+    load_plan_calibration,
+    pav,
+    sigmoid,
+)
+from s3d_shared.costs.predicted import PredictedCostModel
+from s3d_shared.patch import COLS, ROWS
+
+
+def _expand(vals, ends):
+    out, lo = [], 0
+    for v, e in zip(vals, ends, strict=True):
+        out += [v] * (e - lo)
+        lo = e
+    return np.array(out)
+
+
+def _brute_isotonic(y, w):
+    """The best non-decreasing step fit over every partition into consecutive blocks (small n only)."""
+    n, best = len(y), (np.inf, None)
+    for cuts in itertools.product([0, 1], repeat=n - 1):
+        ends = [i + 1 for i, c in enumerate(cuts) if c] + [n]
+        lo, vals = 0, []
+        for e in ends:
+            vals.append(np.average(y[lo:e], weights=w[lo:e]))
+            lo = e
+        if np.all(np.diff(vals) >= -1e-12):
+            fit = _expand(vals, ends)
+            err = float(np.sum(w * (y - fit) ** 2))
+            if err < best[0] - 1e-12:
+                best = (err, fit)
+    return best[1]
+
+
+@pytest.mark.parametrize("seed", range(6))
+def test_pav_is_the_least_squares_monotone_fit(seed):
+    rng = np.random.default_rng(seed)
+    y, w = rng.uniform(0, 1, 8), rng.uniform(0.5, 3, 8)
+    vals, wts, ends = pav(y, w)
+    fit = _expand(vals, ends)
+    assert np.all(np.diff(vals) > 0) and ends[-1] == len(y)
+    np.testing.assert_allclose(wts.sum(), w.sum())
+    np.testing.assert_allclose(fit, _brute_isotonic(y, w), atol=1e-9)
+
+
+def test_ece_and_brier_by_hand():
+    p = np.array([0.1, 0.15, 0.9])
+    rate = np.array([0.0, 0.5, 1.0])
+    w = np.array([2.0, 2.0, 4.0])
+    # bin 1: mean p 0.125, rate 0.25 (weight 4); bin 9: p 0.9, rate 1 (weight 4)
+    assert ece(p, rate, w) == pytest.approx((4 * 0.125 + 4 * 0.1) / 8)
+    # per trial: (p - r)^2 + r(1 - r)
+    assert brier(p, rate, w) == pytest.approx((2 * 0.01 + 2 * (0.35 ** 2 + 0.25) + 4 * 0.01) / 8)
+    m = calibration_metrics(p, rate, w)
+    assert m["trials"] == 8 and [b["n"] for b in m["bins"]] == [2, 1]
+    assert ece(np.array([0.3, 0.7]), np.array([0.3, 0.7])) == pytest.approx(0.0)
+
+
+def test_platt_recovers_a_known_distortion_and_isotonic_calibrates():
+    rng = np.random.default_rng(0)
+    z = rng.normal(0, 2.5, 20000)
+    p_raw = sigmoid(z)
+    true_p = sigmoid(0.5 * z - 1.0)  # the classifier is over-confident and optimistic
+    trials = np.full(len(z), 10.0)
+    rate = rng.binomial(10, true_p) / 10.0
+    platt = EdgeCalibration.fit("platt", p_raw, rate, trials)
+    assert platt.a == pytest.approx(0.5, abs=0.03) and platt.b == pytest.approx(-1.0, abs=0.05)
+    iso = EdgeCalibration.fit("isotonic", p_raw, rate, trials)
+    assert np.all(np.diff(iso.apply(np.sort(p_raw))) >= -1e-12)  # monotone: edge rankings are kept
+    for cal in (platt, iso):
+        assert ece(cal.apply(p_raw), rate, trials) < 0.02 < ece(p_raw, rate, trials)
+        out = cal.apply(np.array([0.0, 1e-30, 0.5, 1.0]))
+        assert np.all((out > 0) & (out < 1))  # -log p finite and >= 0
+
+
+def test_calibration_json_round_trip_and_schema(tmp_path):
+    cal = EdgeCalibration("isotonic", (-2.0, 0.0, 3.0), (0.1, 0.4, 0.95), metrics={"test_after": {"ece": 0.02}})
+    back = EdgeCalibration.from_json(json.loads(json.dumps(cal.to_json())))
+    p = np.linspace(0.01, 0.99, 7)
+    np.testing.assert_allclose(back.apply(p), cal.apply(p))
+    assert back.info()["ece"] == 0.02 and back.info()["loaded"]
+    with pytest.raises(ValueError, match="schema"):
+        EdgeCalibration.from_json({"schema": "other", "method": "platt"})
+    with pytest.raises(ValueError, match="length"):
+        EdgeCalibration.from_json({**cal.to_json(), "knots_p": [0.1]})
+    assert load_edge_calibration(tmp_path) is None and load_plan_calibration(tmp_path) is None
+
+
+def test_the_predictor_applies_a_calibration_next_to_it_at_the_success_output(tmp_path):
+    src = models_dir() / "predictors"
+    if not (src / "predictors.json").is_file():
+        pytest.skip("no trained predictors committed")
+    for f in ("predictors.json", "energy.pt", "time.pt", "success.pt"):
+        shutil.copy(src / f, tmp_path / f)
+    raw = PredictedCostModel.load(tmp_path)
+    assert raw.calibration is None and raw.info()["calibration"] == {"loaded": False}
+    cal = EdgeCalibration("platt", a=0.6, b=-0.4, metrics={"test_after": {"ece": 0.03}, "test_before": {"ece": 0.1}})
+    (tmp_path / EDGE_FILE).write_text(json.dumps(cal.to_json()))
+    model = PredictedCostModel.load(tmp_path)
+    rng = np.random.default_rng(1)
+    patches = rng.uniform(-0.2, 0.4, (16, ROWS, COLS)).astype(np.float32)
+    feats = edge_features(rng.uniform(0.5, 2.5, 16), rng.uniform(-2, 2, 16))
+    a, b = raw.costs(patches, feats), model.costs(patches, feats)
+    np.testing.assert_allclose(b.success_p, cal.apply(a.success_p), rtol=1e-6)
+    np.testing.assert_allclose(b.energy_j, a.energy_j)  # only the success output changes
+    np.testing.assert_allclose(model.forward_reference(patches, feats)["success_p"], b.success_p, rtol=1e-4)
+    info = model.info()["calibration"]
+    assert info["loaded"] and info["method"] == "platt" and info["ece"] == 0.03 and info["ece_before"] == 0.1
+
+
+def test_plan_aggregation_learns_what_correlated_edges_do():
+    """Plans whose edges fail together (one shared draw decides the run): Π p is pessimistic, min p is closer;
+    the learned aggregation fitted on such plans beats Π p on fresh ones."""
+    rng = np.random.default_rng(0)
+
+    def plans(n):
+        eps, rates = [], []
+        for _ in range(n):
+            k = rng.integers(2, 12)
+            p = rng.uniform(0.6, 1.0, k)
+            eps.append(p)
+            rates.append(rng.binomial(10, p.min()) / 10)  # comonotone edges: P(all) = min p
+        return eps, np.array(rates)
+
+    fit_p, fit_r = plans(200)
+    pc = PlanCalibration.fit(fit_p, fit_r, np.full(200, 10.0))
+    ev_p, ev_r = plans(200)
+    w = np.full(200, 10.0)
+    prod = np.array([np.prod(p) for p in ev_p])
+    learned = np.array([pc.predict(p) for p in ev_p])
+    assert ece(learned, ev_r, w) < 0.5 * ece(prod, ev_r, w)
+    back = PlanCalibration.from_json(json.loads(json.dumps(pc.to_json())))
+    assert back.predict(ev_p[0]) == pytest.approx(pc.predict(ev_p[0]))
+    with pytest.raises(ValueError, match="features"):
+        PlanCalibration.from_json({**pc.to_json(), "coef": [1.0]})
