@@ -72,7 +72,10 @@ def _sizes(args: argparse.Namespace, cap: Any) -> dict[str, list[float]]:
 def register(sub: argparse._SubParsersAction) -> None:
     """Add the cost subcommands to a subparsers object."""
     c = sub.add_parser("collect", help="cost dataset of the policy on a static block/gap/hurdle world")
-    c.add_argument("--world", required=True, choices=["block", "gap", "hurdle", "all"])
+    c.add_argument("--world", required=True, choices=["block", "gap", "hurdle", "all", "courses"],
+                   help="an obstacle world, all three, or 'courses': roadmap tasks on the maps of --courses-dir")
+    c.add_argument("--courses-dir", default=None, help="course JSON folder for --world courses "
+                   "(bench/courses/generate.py --out DIR); --layouts courses, --tasks-per-arena tasks each")
     c.add_argument("--out", default=None, help="dataset root (default models/datasets/costs)")
     c.add_argument("--policy", default=None, help="policy .npz or 'zero' (default models/policy/policy.npz)")
     c.add_argument("--layouts", type=int, default=5, help="world layouts (split unit: last=test, next=val)")
@@ -164,9 +167,10 @@ def dispatch(args: argparse.Namespace) -> bool:
             left = None if t_end is None else max(0.0, (t_end - time.time()) / 60)
             if t_end is not None and args.world == "all":  # share the budget over the remaining worlds
                 left = left / (len(worlds) - worlds.index(w))
-            cfg = CollectConfig(world=w, sizes=_sizes(args, cap)[w], layouts=args.layouts,
-                                tasks_per_arena=args.tasks_per_arena,
-                                trials=args.trials, seed=args.seed, require_heading=rh, shard_size=args.shard_size)
+            cfg = CollectConfig(world=w, sizes=_sizes(args, cap)[w] if w != "courses" else None,
+                                layouts=args.layouts, tasks_per_arena=args.tasks_per_arena,
+                                courses_dir=args.courses_dir, trials=args.trials, seed=args.seed,
+                                require_heading=rh, shard_size=args.shard_size)
             res = collect(cfg, root, pol, workers=args.workers, max_minutes=left, cap=cap, command=command,
                           overwrite=args.overwrite)
             print(json.dumps(res))

@@ -37,6 +37,8 @@ from .waypoints import Tasks, generate_tasks
 from .worlds import WORLD_KINDS, World, make_world
 
 SCHEMA = "s3d.costdata/1"
+#: the world of plan-like tasks on course-suite maps (``roadmap_tasks.py``)
+COURSES = "courses"
 #: Trial outcome codes of ``trial_status``.
 STATUS_CODES = {"reached": 0, "fell": 1, "timeout": 2, "not_started": 3, "cancelled": 4}
 #: Column descriptions (the datasheet prints them). N samples, K trials.
@@ -79,13 +81,25 @@ class CollectConfig:
     edge_timeout_per_m_s: float = COLLECT.edge_timeout_per_m_s
     shard_size: int = 10
     sizes: list[float] | None = None
+    #: ``world="courses"``: the folder of course JSON files (``bench/courses/generate.py``); one course per layout,
+    #: ``tasks_per_arena`` tasks each, drawn from a roadmap (``roadmap_tasks.py``)
+    courses_dir: str | None = None
 
 
 def world_and_tasks(cfg: CollectConfig, layout: int, cap: CapabilitySpec) -> tuple[World, Tasks]:
     """The layout's world and its (deterministic, shuffled) task list."""
-    world = make_world(cfg.world, layout, cap, sizes=cfg.sizes, seed=cfg.seed)
-    tasks = generate_tasks(world, cfg.tasks_per_arena, cap, seed=cfg.seed * 1000 + layout,
-                           cross_fraction=cfg.cross_fraction)
+    if cfg.world == COURSES:
+        from .roadmap_tasks import course_world, roadmap_tasks
+
+        if not cfg.courses_dir:
+            raise ValueError("world 'courses' needs courses_dir (--courses-dir)")
+        world = course_world(cfg.courses_dir, layout)
+        tasks = roadmap_tasks(world.terrain, cap, cfg.tasks_per_arena, seed=cfg.seed * 1000 + layout,
+                              cross_fraction=cfg.cross_fraction)
+    else:
+        world = make_world(cfg.world, layout, cap, sizes=cfg.sizes, seed=cfg.seed)
+        tasks = generate_tasks(world, cfg.tasks_per_arena, cap, seed=cfg.seed * 1000 + layout,
+                               cross_fraction=cfg.cross_fraction)
     # a seeded shuffle: shards (and a run cut short) mix all arenas / obstacle sizes of the layout
     order = np.random.default_rng(cfg.seed * 1000 + layout + 7).permutation(len(tasks))
     return world, tasks.take(order)
@@ -254,7 +268,7 @@ def collect(cfg: CollectConfig, out_dir: str | Path, policy_path: str | Path | N
     ``policy_path`` None or ``"zero"`` uses the zero-action policy. ``workers`` processes run shards in parallel.
     Refuses to resume a folder made with another policy, config or capability spec unless ``overwrite``.
     """
-    if cfg.world not in WORLD_KINDS:
+    if cfg.world not in (*WORLD_KINDS, COURSES):
         raise ValueError(f"unknown world {cfg.world!r}")
     cap = cap or load_capability()
     wdir = Path(out_dir) / cfg.world
@@ -370,7 +384,7 @@ def load_dataset(root: str | Path, worlds: Iterable[str] | None = WORLD_KINDS) -
     if not shards:
         return {}
     common = set.intersection(*(set(c) for _, c in shards))
-    out = {k: np.concatenate([c[k] for _, c in shards]) for k in sorted(common)}
+    out = {k: _concat(k, [c[k] for _, c in shards]) for k in sorted(common)}
     out["world"] = np.concatenate([np.full(len(c["layout"]), w, dtype="<U16") for w, c in shards])
     return out
 
@@ -390,4 +404,14 @@ def load_datasets(roots: Iterable[str | Path]) -> dict[str, np.ndarray]:
             lay[m] += offset.get(str(w), 0)
             offset[str(w)] = int(lay[m].max()) + 1
         d["layout"] = lay
-    return {k: np.concatenate([d[k] for d in parts]) for k in sorted(common)}
+    return {k: _concat(k, [d[k] for d in parts]) for k in sorted(common)}
+
+
+def _concat(key: str, arrays: list[np.ndarray]) -> np.ndarray:
+    """Concatenate one column; per-trial columns (N, K) of different K are padded to the largest K (status
+    ``not_started``, values NaN), which every summary column already counts that way."""
+    if key.startswith("trial_") and len({a.shape[1] for a in arrays}) > 1:
+        k = max(a.shape[1] for a in arrays)
+        fill = STATUS_CODES["not_started"] if key == "trial_status" else np.nan
+        arrays = [np.pad(a, ((0, 0), (0, k - a.shape[1])), constant_values=fill) for a in arrays]
+    return np.concatenate(arrays)
