@@ -2,21 +2,32 @@
 
 Edges are stored sorted by source node (CSR: ``out_ptr``), each with its length, heading and obstacle features
 (``s3d_shared.traversal``). Heading-implicit states of the search are exactly these directed edges.
+
+Candidate pairs come from a k-d tree (no M × M matrix), segment features are computed in the same length-sorted
+chunks ``segment_features`` uses internally (so the edges are the same as one call would give), with a deadline
+check between chunks. ``insert_nodes`` adds a query's start and goal to a cached roadmap of the samples without
+rebuilding it.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.rules import MAX_EDGE_M, MIN_EDGE_M
 from s3d_shared.terrain import TerrainMap
-from s3d_shared.traversal import segment_features, traversable
+from s3d_shared.traversal import SegmentFeatures, segment_features, traversable
 
 #: Most node pairs one roadmap may check (bounds node-generation time and memory: ~1 s and ~0.5 GB here).
 MAX_CANDIDATE_PAIRS = 1_500_000
+
+
+#: Segments per ``segment_features`` call (its own chunk size, so chunking here changes no feature).
+FEATURE_CHUNK = 16384
 
 
 class RoadmapTooLarge(Exception):
@@ -46,31 +57,132 @@ class Roadmap:
         return len(self.src)
 
 
-def build_roadmap(terrain: TerrainMap, xy: np.ndarray, cap: CapabilitySpec, baseline: bool = False) -> Roadmap:
-    """Connect every node pair within [MIN_EDGE_M, MAX_EDGE_M] whose segment is traversable (per direction)."""
-    m = len(xy)
+    @property
+    def nbytes(self) -> int:
+        return int(sum(getattr(self, k).nbytes for k in ("xy", "src", "dst", "length", "heading", "dx", "dy",
+                                                         "obstacles", "out_ptr")))
+
+
+def candidate_pairs(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Node pairs i < j with MIN_EDGE_M ≤ |ij| ≤ MAX_EDGE_M (float32 test), sorted by (i, j): (iu, ju)."""
+    if len(xy) < 2:
+        return np.zeros(0, np.int64), np.zeros(0, np.int64)
+    pairs = cKDTree(xy).query_pairs(MAX_EDGE_M + 1e-3, output_type="ndarray").astype(np.int64)
+    iu, ju = pairs.min(axis=1), pairs.max(axis=1)
     x = xy[:, 0].astype(np.float32)
     y = xy[:, 1].astype(np.float32)
-    d2 = np.square(x[:, None] - x[None, :])
-    d2 += np.square(y[:, None] - y[None, :])
-    pair = (d2 >= MIN_EDGE_M**2) & (d2 <= MAX_EDGE_M**2)
-    pair &= np.tri(m, k=-1, dtype=bool).T  # i < j
-    n_pairs = int(np.count_nonzero(pair))
-    if n_pairs > MAX_CANDIDATE_PAIRS:
-        raise RoadmapTooLarge(f"{n_pairs} node pairs within {MAX_EDGE_M} m (limit {MAX_CANDIDATE_PAIRS})")
-    iu, ju = np.nonzero(pair)
-    f = segment_features(terrain, xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1], cap.gap_depth_m)
+    d2 = np.square(x[iu] - x[ju])
+    d2 += np.square(y[iu] - y[ju])
+    ok = (d2 >= MIN_EDGE_M**2) & (d2 <= MAX_EDGE_M**2)
+    iu, ju = iu[ok], ju[ok]
+    order = np.lexsort((ju, iu))
+    return iu[order], ju[order]
+
+
+def pair_features(terrain: TerrainMap, xy: np.ndarray, iu: np.ndarray, ju: np.ndarray, gap_depth_m: float,
+                  check: Callable[[], None] | None = None) -> SegmentFeatures:
+    """``segment_features`` of the segments iu → ju, in ``FEATURE_CHUNK``s (``check()`` between them)."""
+    x0, y0, x1, y1 = xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1]
+    if len(iu) <= FEATURE_CHUNK:
+        return segment_features(terrain, x0, y0, x1, y1, gap_depth_m)
+    order = np.argsort(np.hypot(x1 - x0, y1 - y0), kind="stable")
+    parts = []
+    for lo in range(0, len(order), FEATURE_CHUNK):
+        if check is not None:
+            check()
+        sel = order[lo:lo + FEATURE_CHUNK]
+        parts.append(segment_features(terrain, x0[sel], y0[sel], x1[sel], y1[sel], gap_depth_m))
+    inv = np.empty_like(order)
+    inv[order] = np.arange(len(order))
+    return _concat_features(parts, inv)
+
+
+def _concat_features(parts: list[SegmentFeatures], inv: np.ndarray) -> SegmentFeatures:
+    """Concatenate chunked features and put them back in the original order (``inv``: position of each)."""
+    from dataclasses import fields, replace
+
+    def cat(objs: list) -> object:
+        out = {}
+        for fd in fields(objs[0]):
+            vals = [getattr(o, fd.name) for o in objs]
+            if vals[0] is None:
+                out[fd.name] = None
+            elif isinstance(vals[0], np.ndarray):
+                out[fd.name] = np.concatenate(vals)[inv]
+            else:
+                out[fd.name] = cat(vals)
+        return replace(objs[0], **out)
+
+    return cat(parts)  # type: ignore[return-value]
+
+
+def _directed(iu: np.ndarray, ju: np.ndarray, f: SegmentFeatures, cap: CapabilitySpec,
+              baseline: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Both directions of the pairs, kept where traversable: (src, dst, obstacles (n, 4) float32)."""
     fr = f.reversed()
     ok_f = traversable(f, cap, baseline)
     ok_r = traversable(fr, cap, baseline)
     src = np.concatenate([iu[ok_f], ju[ok_r]])
     dst = np.concatenate([ju[ok_f], iu[ok_r]])
     obst = np.concatenate([f.as_array()[ok_f], fr.as_array()[ok_r]]).astype(np.float32)
+    return src, dst, obst
+
+
+def _assemble(xy: np.ndarray, src: np.ndarray, dst: np.ndarray, obst: np.ndarray) -> Roadmap:
     order = np.lexsort((dst, src))
     src, dst, obst = src[order], dst[order], obst[order]
     delta = xy[dst] - xy[src]
-    out_ptr = np.zeros(m + 1, np.int64)
+    out_ptr = np.zeros(len(xy) + 1, np.int64)
     np.add.at(out_ptr, src + 1, 1)
     return Roadmap(xy=xy, src=src, dst=dst, length=np.hypot(delta[:, 0], delta[:, 1]),
                    heading=np.arctan2(delta[:, 1], delta[:, 0]), dx=delta[:, 0].copy(), dy=delta[:, 1].copy(),
                    obstacles=obst, out_ptr=np.cumsum(out_ptr))
+
+
+def build_roadmap(terrain: TerrainMap, xy: np.ndarray, cap: CapabilitySpec, baseline: bool = False,
+                  check: Callable[[], None] | None = None) -> Roadmap:
+    """Connect every node pair within [MIN_EDGE_M, MAX_EDGE_M] whose segment is traversable (per direction)."""
+    iu, ju = candidate_pairs(xy)
+    if len(iu) > MAX_CANDIDATE_PAIRS:
+        raise RoadmapTooLarge(f"{len(iu)} node pairs within {MAX_EDGE_M} m (limit {MAX_CANDIDATE_PAIRS})")
+    f = pair_features(terrain, xy, iu, ju, cap.gap_depth_m, check)
+    return _assemble(xy, *_directed(iu, ju, f, cap, baseline))
+
+
+def insert_nodes(rm: Roadmap, terrain: TerrainMap, new_xy: np.ndarray, cap: CapabilitySpec,
+                 baseline: bool = False) -> tuple[Roadmap, np.ndarray]:
+    """``rm`` with nodes ``new_xy`` (k, 2) appended (indices M..M+k−1) and their edges, without rebuilding:
+    (roadmap, base edge id of each new edge id or −1 for an inserted edge). Edge order stays (src, dst)."""
+    m, k = rm.n_nodes, len(new_xy)
+    xy = np.concatenate([rm.xy, new_xy])
+    x = xy[:, 0].astype(np.float32)
+    y = xy[:, 1].astype(np.float32)
+    iu_l, ju_l = [], []
+    for j in range(m, m + k):  # pairs (i, j), i < j, with j a new node
+        d2 = np.square(x[:j] - x[j])
+        d2 += np.square(y[:j] - y[j])
+        i = np.flatnonzero((d2 >= MIN_EDGE_M**2) & (d2 <= MAX_EDGE_M**2))
+        iu_l.append(i)
+        ju_l.append(np.full(len(i), j, np.int64))
+    iu, ju = np.concatenate(iu_l).astype(np.int64), np.concatenate(ju_l)
+    order = np.lexsort((ju, iu))
+    iu, ju = iu[order], ju[order]
+    f = segment_features(terrain, xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1], cap.gap_depth_m)
+    src, dst, obst = _directed(iu, ju, f, cap, baseline)
+    order = np.lexsort((dst, src))
+    src, dst, obst = src[order], dst[order], obst[order]
+    old = src < m  # edges from old nodes go at the end of their source's run (their dst is >= m)
+    pos = rm.out_ptr[src[old] + 1]
+    n_old = rm.n_edges
+    cat_src = np.concatenate([np.insert(rm.src, pos, src[old]), src[~old]])
+    cat_dst = np.concatenate([np.insert(rm.dst, pos, dst[old]), dst[~old]])
+    cat_obst = np.concatenate([np.insert(rm.obstacles, pos, obst[old], axis=0), obst[~old]])
+    base_of = np.concatenate([np.insert(np.arange(n_old, dtype=np.int64), pos, -1),
+                              np.full(int((~old).sum()), -1, np.int64)])
+    delta = xy[cat_dst] - xy[cat_src]
+    counts = np.bincount(cat_src, minlength=m + k)
+    out_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
+    new = Roadmap(xy=xy, src=cat_src, dst=cat_dst, length=np.hypot(delta[:, 0], delta[:, 1]),
+                  heading=np.arctan2(delta[:, 1], delta[:, 0]), dx=delta[:, 0].copy(), dy=delta[:, 1].copy(),
+                  obstacles=cat_obst, out_ptr=out_ptr)
+    return new, base_of

@@ -9,20 +9,26 @@ within ``GOAL_HEADING_TOL_RAD``. These limits are the planner ↔ trainer contra
 f = g + w·h with h from a backward Dijkstra over the 2-D roadmap with per-edge cost ``lb_per_m · |e|``, a lower
 bound of every transition cost on that edge (the cost models state it), so h is consistent and w = 1 returns the
 optimum; w = 0 is Dijkstra.
+
+The expansion loop is compiled (``kernels.astar_step``); this module's ``astar`` drives it: it allocates the
+per-state transition slots (``TransitionTable``, which a per-map cache may prefill), evaluates the transitions
+the kernel reports missing in one batch per A* batch, checks the deadline and the cancel flag between calls, and
+grows the open list when it is full.
 """
 
 from __future__ import annotations
 
-import heapq
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from s3d_planner.core import kernels
 from s3d_planner.core.roadmap import Roadmap
 from s3d_shared.geometry import wrap_angle
-from s3d_shared.rules import GOAL_HEADING_TOL_RAD, MAX_TURN_RAD, in_patch
+from s3d_shared.rules import GOAL_HEADING_TOL_RAD, MAX_TURN_RAD, PATCH_BACK_M, PATCH_LENGTH_M, PATCH_WIDTH_M, in_patch
 
 
 class SearchTimeout(Exception):
@@ -31,6 +37,10 @@ class SearchTimeout(Exception):
 
 class NoPath(Exception):
     """The open list emptied without reaching the goal."""
+
+
+class SearchCancelled(Exception):
+    """The caller set the cancel event (e.g. the HTTP client went away)."""
 
 
 @dataclass
@@ -50,46 +60,24 @@ class SearchResult:
     stats: SearchStats = field(default_factory=SearchStats)
 
 
-def backward_dijkstra(rm: Roadmap, goal: int, lb_per_m: float) -> np.ndarray:
-    """(M,) lower-bound cost-to-go to ``goal`` along directed edges weighted ``lb_per_m · length`` (inf if none)."""
+def in_edges(rm: Roadmap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Incoming-edge CSR of ``rm``: (in_ptr (M+1,), source node per entry, edge id per entry)."""
     order = np.argsort(rm.dst, kind="stable")
     in_ptr = np.zeros(rm.n_nodes + 1, np.int64)
     np.add.at(in_ptr, rm.dst + 1, 1)
-    in_ptr = np.cumsum(in_ptr)
-    in_src = rm.src[order]
-    in_w = rm.length[order] * lb_per_m
-    h = np.full(rm.n_nodes, np.inf)
-    h[goal] = 0.0
-    done = np.zeros(rm.n_nodes, bool)
-    heap = [(0.0, goal)]
-    while heap:
-        d, u = heapq.heappop(heap)
-        if done[u]:
-            continue
-        done[u] = True
-        lo, hi = in_ptr[u], in_ptr[u + 1]
-        if lo == hi:
-            continue
-        v = in_src[lo:hi]
-        nd = d + in_w[lo:hi]
-        better = nd < h[v]
-        for dv, vv in zip(nd[better].tolist(), v[better].tolist()):
-            h[vv] = dv
-            heapq.heappush(heap, (dv, vv))
-    return h
+    return np.cumsum(in_ptr), rm.src[order].astype(np.int64), order
+
+
+def backward_dijkstra(rm: Roadmap, goal: int, lb_per_m: float) -> np.ndarray:
+    """(M,) lower-bound cost-to-go to ``goal`` along directed edges weighted ``lb_per_m · length`` (inf if none)."""
+    in_ptr, in_src, order = in_edges(rm)
+    return kernels.dijkstra_in(in_ptr, in_src, np.ascontiguousarray(rm.length[order] * lb_per_m, np.float64),
+                               int(goal), rm.n_nodes)
 
 
 #: ``evaluate(src_states, edge_ids, delta) -> (cost (n,), keep mask (n,))`` for n candidate transitions, row r
 #: leaving state ``src_states[r]`` along edge ``edge_ids[r]`` with turn ``delta[r]`` (rad).
 Evaluator = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
-
-
-def _ranges(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Concatenated ``arange(lo[i], hi[i])`` and the owner index i of each element."""
-    counts = hi - lo
-    owner = np.repeat(np.arange(len(lo)), counts)
-    starts = np.cumsum(counts) - counts
-    return lo[owner] + (np.arange(int(counts.sum())) - starts[owner]), owner
 
 
 def goal_states(rm: Roadmap, goal: int, goal_heading: float | None = None) -> np.ndarray:
@@ -101,153 +89,133 @@ def goal_states(rm: Roadmap, goal: int, goal_heading: float | None = None) -> np
     return np.append(ok, False)
 
 
+def patch_params(weight: float, lb_per_m: float, batch: int) -> np.ndarray:
+    """The kernel's ``params``: the rulebook's turn limit and patch (``in_patch``: forward in [−back, front),
+    |left| < half width), the weight, the lower bound and the batch size."""
+    return np.array([weight, lb_per_m, np.cos(MAX_TURN_RAD), PATCH_BACK_M, PATCH_LENGTH_M - PATCH_BACK_M,
+                     PATCH_WIDTH_M / 2, batch])
+
+
+__all__ = ["in_patch"]  # the rule the kernel's inlined patch test implements (tests compare them)
+
+
+class TransitionTable:
+    """Transition costs of one search: per state, one slot per out edge of its node (CSR order), NaN until
+    evaluated, +inf where the success threshold drops the transition. Subclasses prefill slots from a cache
+    (``prefill``) and keep what was evaluated (``store``)."""
+
+    def __init__(self, rm: Roadmap, node_of: np.ndarray) -> None:
+        self.rm, self.node_of = rm, node_of
+        self.ptr = np.full(rm.n_edges + 1, -1, np.int64)
+        self.cost = np.empty(1024)
+        self.used = 0
+
+    def allocate(self, states: np.ndarray) -> None:
+        """Give ``states`` (without slots) their slots, NaN or prefilled."""
+        states = states[self.ptr[states] < 0]
+        if not len(states):
+            return
+        nodes = self.node_of[states]
+        deg = self.rm.out_ptr[nodes + 1] - self.rm.out_ptr[nodes]
+        off = self.used + np.cumsum(deg) - deg
+        need = self.used + int(deg.sum())
+        if need > len(self.cost):
+            grown = np.empty(max(need, 2 * len(self.cost)))
+            grown[:self.used] = self.cost[:self.used]
+            self.cost = grown
+        self.cost[self.used:need] = np.nan
+        self.ptr[states] = off
+        self.used = need
+        self.prefill(states)
+
+    def prefill(self, states: np.ndarray) -> None:
+        """Hook: fill known transition costs of freshly allocated ``states``."""
+
+    def store(self, states: np.ndarray, es: np.ndarray, cost: np.ndarray) -> None:
+        """Record evaluated transitions ``states`` → ``es`` costing ``cost`` (+inf: dropped)."""
+        self.cost[self.ptr[states] + es - self.rm.out_ptr[self.node_of[states]]] = cost
+
+
 def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarray, weight: float,
-          evaluate: Evaluator, goal_heading: float | None = None,
-          deadline: float | None = None, on_push: Callable[[np.ndarray, np.ndarray], None] | None = None,
-          batch: int = 16, lb_per_m: float = 0.0) -> SearchResult:
+          evaluate: Evaluator, goal_heading: float | None = None, deadline: float | None = None,
+          batch: int = 16, lb_per_m: float = 0.0, table: TransitionTable | None = None,
+          cancel: threading.Event | None = None) -> SearchResult:
     """Weighted A* from the virtual start state, expanding up to ``batch`` lowest-f states per step.
 
     Batched expansion keeps A*'s guarantee: a state is re-opened whenever a cheaper g reaches it, a goal state
-    found at push time becomes the incumbent, and the search stops once the lowest f left is no better than the
+    found at relax time becomes the incumbent, and the search stops once the lowest f left is no better than the
     incumbent, so with an admissible h and w = 1 the result is optimal (w = 0: Dijkstra; w > 1: within w× of it).
-    Raises ``NoPath`` or ``SearchTimeout``. ``on_push(states, f)`` is told about every push (the lazy cost
-    evaluator prefetches patch contexts with it). ``lb_per_m``: the cost model's lower bound per metre; a
-    transition that could not improve its successor's g (or beat the incumbent) even at that bound is never
-    evaluated, which changes no result.
+    Raises ``NoPath``, ``SearchTimeout`` or ``SearchCancelled``. ``lb_per_m``: the cost model's lower bound per
+    metre; a transition that could not improve its successor's g (or beat the incumbent) even at that bound is
+    never evaluated, which changes no result. ``table``: where transition costs are kept (a cache's subclass
+    reuses them across plans). An ``evaluate`` with a ``set_open`` method is handed a view of the open list
+    (states, f) so it can prefetch.
     """
-    search = _Search(rm, start, start_heading, h, weight, goal_states(rm, goal, goal_heading), lb_per_m)
-    while search.heap and search.heap[0][0] < search.best:
-        popped = search.pop_batch(batch)
-        if not popped:
-            continue
-        search.stats.expansions += len(popped)
+    n_states = rm.n_edges + 1
+    start_state = rm.n_edges
+    heading_of = np.append(rm.heading, start_heading).astype(np.float64)
+    node_of = np.append(rm.dst, start).astype(np.int64)
+    table = table or TransitionTable(rm, node_of)
+    g = np.full(n_states, np.inf)
+    g[start_state] = 0.0
+    expanded_g = np.full(n_states, np.inf)
+    parent = np.full(n_states, -2, np.int64)
+    step = np.zeros(n_states)
+    hf = np.empty(max(1024, n_states // 4))
+    hs = np.empty(len(hf), np.int64)
+    ints = np.zeros(6, np.int64)
+    ints[0] = kernels.heap_push(hf, hs, 0, weight * float(h[start]), start_state)
+    best = np.array([np.inf, -1.0])
+    buf = np.zeros(batch, np.int64)
+    deg = np.diff(rm.out_ptr)
+    room = batch * max(int(deg.max()) if len(deg) else 1, 1)
+    miss_s, miss_e, miss_d = np.zeros(room, np.int64), np.zeros(room, np.int64), np.zeros(room)
+    cand_g, cand_p, cand_c, touch = np.full(n_states, np.inf), np.zeros(n_states, np.int64), np.zeros(n_states), \
+        np.zeros(n_states, np.int64)
+    params = patch_params(weight, lb_per_m, batch)
+    arrays = (rm.out_ptr.astype(np.int64), rm.dst.astype(np.int64), rm.dx.astype(np.float64),
+              rm.dy.astype(np.float64), rm.length.astype(np.float64), heading_of, node_of, h.astype(np.float64),
+              goal_states(rm, goal, goal_heading))
+    if hasattr(evaluate, "set_open"):
+        evaluate.set_open(lambda: (hs[:ints[0]], hf[:ints[0]]))
+    stats = SearchStats()
+    while True:
         if deadline is not None and time.perf_counter() > deadline:
             raise SearchTimeout
-        search.expand(np.asarray(popped, np.int64), evaluate, on_push)
-    if search.best_state < 0:
+        if cancel is not None and cancel.is_set():
+            raise SearchCancelled
+        status = kernels.astar_step(*arrays, g, expanded_g, parent, step, hf, hs, ints, best, table.ptr, table.cost,
+                                    buf, miss_s, miss_e, miss_d, cand_g, cand_p, cand_c, touch, params, 32)
+        if status == kernels.DONE:
+            break
+        if status == kernels.NEED_SLOTS:
+            table.allocate(buf[:ints[1]].copy())
+        elif status == kernels.NEED_COSTS:
+            k = int(ints[3])
+            s_, e_, d_ = miss_s[:k].copy(), miss_e[:k].copy(), miss_d[:k].copy()
+            t0 = time.perf_counter()
+            cost, keep = evaluate(s_, e_, d_)
+            stats.cost_eval_s += time.perf_counter() - t0
+            stats.transitions += k
+            table.store(s_, e_, np.where(keep, cost, np.inf))
+        elif status == kernels.NEED_HEAP:
+            hf = np.concatenate([hf, np.empty(len(hf))])
+            hs = np.concatenate([hs, np.empty(len(hs), np.int64)])
+    stats.expansions = int(ints[4])
+    if best[1] < 0:
         raise NoPath
-    return search.unwind()
+    return _unwind(int(best[1]), start_state, parent, step, stats)
 
 
-class _Search:
-    """The state of one ``astar`` run and its phases: ``pop_batch`` (the open list), ``expand`` = ``successors``
-    (the transition rule and the exact prune) → evaluation → ``relax`` (g, parents, incumbent, pushes), ``unwind``.
-
-    States are the roadmap's E directed edges plus the virtual start state (index E). Per state: ``g``, the g it
-    was last expanded with, its parent, the cost of the transition into it, its heading and the node it stands on.
-    """
-
-    def __init__(self, rm: Roadmap, start: int, start_heading: float, h: np.ndarray, weight: float,
-                 goal_ok: np.ndarray, lb_per_m: float) -> None:
-        self.rm, self.h, self.weight, self.goal_ok, self.lb_per_m = rm, h, weight, goal_ok, lb_per_m
-        n_states = rm.n_edges + 1
-        self.start_state = rm.n_edges
-        self.g = np.full(n_states, np.inf)
-        self.expanded_g = np.full(n_states, np.inf)
-        self.parent = np.full(n_states, -2, np.int64)
-        self.step = np.zeros(n_states)
-        self.g[self.start_state] = 0.0
-        self.heap: list[tuple[float, int]] = [(weight * float(h[start]), self.start_state)]
-        self.stats = SearchStats()
-        self.cos_max_turn = float(np.cos(MAX_TURN_RAD))
-        self.heading_of_state = np.append(rm.heading, start_heading)
-        self.node_of_state = np.append(rm.dst, start)
-        self.best, self.best_state = np.inf, -1  # the incumbent: cheapest goal state found so far
-
-    def pop_batch(self, batch: int) -> list[int]:
-        """Pop up to ``batch`` open states with f below the incumbent, skipping stale entries (a cheaper g was
-        pushed since) and states already expanded with their current g."""
-        g, h, heap = self.g, self.h, self.heap
-        popped: list[int] = []
-        while heap and len(popped) < batch and heap[0][0] < self.best:
-            f, s = heapq.heappop(heap)
-            if g[s] >= self.expanded_g[s] or f > g[s] + self.weight * h[self.node_of_state[s]] + 1e-9:
-                continue  # stale entry, or already expanded with this g
-            self.expanded_g[s] = g[s]
-            popped.append(s)
-        return popped
-
-    def successors(self, src: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
-        """The allowed, not pruned transitions out of states ``src``: (edge ids, index into ``src``, turn δ rad),
-        or None if there are none.
-
-        Allowed: |δ| ≤ MAX_TURN_RAD and the successor node inside the patch at the robot's pose. Pruned (exact,
-        since cost ≥ lb·d): transitions whose lower bound cannot improve the successor's g or beat the incumbent,
-        so the (expensive) cost model never sees them.
-        """
-        rm = self.rm
-        nodes = self.node_of_state[src]
-        es, owner = _ranges(rm.out_ptr[nodes], rm.out_ptr[nodes + 1])
-        if len(es) == 0:
-            return None
-        psi = self.heading_of_state[src]
-        c, sn = np.cos(psi)[owner], np.sin(psi)[owner]
-        dx, dy, length = rm.dx[es], rm.dy[es], rm.length[es]
-        fwd = dx * c + dy * sn  # successor k in the robot frame at j: forward = d cos δ, lateral = d sin δ
-        lat = dy * c - dx * sn
-        ok = (fwd >= self.cos_max_turn * length) & in_patch(fwd, lat)
-        if not ok.any():
-            return None
-        g_lb = self.g[src][owner] + self.lb_per_m * length
-        ok &= (g_lb < self.g[es]) & (g_lb + self.weight * self.h[rm.dst[es]] < self.best)
-        if not ok.any():
-            return None
-        return es[ok], owner[ok], np.arctan2(lat[ok], fwd[ok])
-
-    def expand(self, src: np.ndarray, evaluate: Evaluator,
-               on_push: Callable[[np.ndarray, np.ndarray], None] | None) -> None:
-        """Expand the popped states ``src``: their successors, evaluated by ``evaluate``, relaxed."""
-        succ = self.successors(src)
-        if succ is None:
-            return
-        es, owner, delta = succ
-        t0 = time.perf_counter()
-        cost, keep = evaluate(src[owner], es, delta)
-        self.stats.cost_eval_s += time.perf_counter() - t0
-        self.stats.transitions += len(es)
-        self.relax(src, es[keep], owner[keep], cost[keep], on_push)
-
-    def relax(self, src: np.ndarray, es: np.ndarray, owner: np.ndarray, cost: np.ndarray,
-              on_push: Callable[[np.ndarray, np.ndarray], None] | None) -> None:
-        """Apply the transitions src[owner] → es costing ``cost``: every successor reached more cheaply than
-        before gets its new g and parent, becomes the incumbent if it is a goal state (never pushed) and is
-        pushed otherwise if it can reach the goal at all."""
-        gn = self.g[src][owner] + cost
-        # the same successor reached from two popped states: keep the cheaper (sort by state, then g)
-        order = np.lexsort((gn, es))
-        es, owner, cost, gn = es[order], owner[order], cost[order], gn[order]
-        first = np.ones(len(es), bool)
-        first[1:] = es[1:] != es[:-1]
-        es, owner, cost, gn = es[first], owner[first], cost[first], gn[first]
-        better = gn < self.g[es]
-        if not better.any():
-            return
-        es, owner, cost, gn = es[better], owner[better], cost[better], gn[better]
-        self.g[es] = gn
-        self.parent[es] = src[owner]
-        self.step[es] = cost
-        at_goal = self.goal_ok[es]
-        if at_goal.any():
-            i = int(np.argmin(np.where(at_goal, gn, np.inf)))
-            if gn[i] < self.best:
-                self.best, self.best_state = float(gn[i]), int(es[i])
-        hv = self.h[self.rm.dst[es]]
-        push = np.isfinite(hv) & ~at_goal  # never push states that cannot reach the goal; goals are incumbents
-        fn = gn[push] + self.weight * hv[push]
-        es = es[push]
-        for fv, ev in zip(fn.tolist(), es.tolist()):
-            heapq.heappush(self.heap, (fv, ev))
-        if on_push is not None and len(es):
-            on_push(es, fn)
-
-    def unwind(self) -> SearchResult:
-        """The path from the virtual start to the incumbent, by parents, with the cost of each transition."""
-        states, costs = [], []
-        s = self.best_state
-        while s != self.start_state:
-            states.append(s)
-            costs.append(float(self.step[s]))
-            s = int(self.parent[s])
-        states.reverse()
-        costs.reverse()
-        return SearchResult(states=[-1] + states, step_costs=costs, total_cost=float(sum(costs)), stats=self.stats)
+def _unwind(best_state: int, start_state: int, parent: np.ndarray, step: np.ndarray,
+            stats: SearchStats) -> SearchResult:
+    """The path from the virtual start to the incumbent, by parents, with the cost of each transition."""
+    states, costs = [], []
+    s = best_state
+    while s != start_state:
+        states.append(s)
+        costs.append(float(step[s]))
+        s = int(parent[s])
+    states.reverse()
+    costs.reverse()
+    return SearchResult(states=[-1] + states, step_costs=costs, total_cost=float(sum(costs)), stats=stats)

@@ -1,0 +1,275 @@
+"""Per-map planning caches (issue 14): what a stored map keeps between plans, and what invalidates it.
+
+One ``MapCache`` lives with one stored map (``store.StoredMap``); a map's heights never change under its id, so
+the map itself is part of every key by construction, and evicting the map drops its caches. Inside it, one
+``RoadmapEntry`` per roadmap key, least recently used first out when ``max_bytes`` is exceeded:
+
+- **roadmap**, keyed by capability spec, ``unknown``, planner kind, samples, seed: the samples, their roadmap
+  (without start and goal) and its incoming-edge CSR;
+- **contexts**, + model fingerprint, the objective's nets, heading bins (> 0): CNN patch contexts per
+  (sample node, heading bin);
+- **transitions**, + model fingerprint, objective, success threshold, heading bins: the objective cost of every
+  evaluated transition between sample-node edges;
+- **heuristic**, + start, goal, objective lower bound: the backward-Dijkstra cost-to-go.
+
+A query's start and goal are inserted into the cached roadmap per plan (``roadmap.insert_nodes``); contexts and
+transitions that touch them are not kept. A model's fingerprint hashes its ``info()`` and its weights, so a
+retrained or reloaded model never reads another's contexts or costs. A plan holds its entry's lock while it runs
+(plans on the same roadmap run one at a time; others run in parallel).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import threading
+import time
+from collections import OrderedDict
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from s3d_planner.core import kernels
+from s3d_planner.core.evaluate import ContextStore
+from s3d_planner.core.roadmap import Roadmap, build_roadmap
+from s3d_planner.core.search import TransitionTable, in_edges
+from s3d_shared.capability import CapabilitySpec
+from s3d_shared.costs.base import EdgeCostModel
+from s3d_shared.terrain import TerrainMap
+
+#: Default memory bound of one map's caches (bytes).
+DEFAULT_MAX_BYTES = 256 * 1024 * 1024
+#: Heuristics kept per roadmap entry (a robot replanning to one goal needs one per start).
+MAX_HEURISTICS = 8
+
+
+def model_fingerprint(model: EdgeCostModel) -> str:
+    """A short hash of the model's ``info()`` and (for torch models) its weights; memoised on the model."""
+    fp = getattr(model, "_s3d_fingerprint", None)
+    if fp is None:
+        h = hashlib.sha1(json.dumps(model.info(), sort_keys=True, default=str).encode())
+        for name, net in sorted(getattr(model, "nets", {}).items()):
+            for k, v in net.state_dict().items():
+                h.update(f"{name}.{k}".encode())
+                h.update(v.detach().cpu().numpy().tobytes())
+        fp = h.hexdigest()[:16]
+        try:
+            model._s3d_fingerprint = fp  # type: ignore[attr-defined]
+        except AttributeError:  # a model that refuses attributes is hashed each time
+            pass
+    return fp
+
+
+def roadmap_key(cap: CapabilitySpec, unknown: str, planner: str, samples: int, seed: int) -> tuple:
+    return (hashlib.sha1(cap.model_dump_json().encode()).hexdigest()[:16], unknown, planner, samples, seed)
+
+
+class CachedTransitions:
+    """Objective costs of transitions between sample-node edges (base edge ids), per base state: one slot per
+    out edge of its node in the base roadmap, NaN until evaluated, +inf where the threshold drops it."""
+
+    def __init__(self, base: Roadmap) -> None:
+        self.base = base
+        self.ptr = np.full(base.n_edges, -1, np.int64)
+        self.cost = np.empty(0)
+        self.used = 0
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.ptr.nbytes + self.cost.nbytes)
+
+    def allocate(self, sb: np.ndarray) -> None:
+        sb = np.unique(sb[self.ptr[sb] < 0])
+        if not len(sb):
+            return
+        nodes = self.base.dst[sb]
+        deg = self.base.out_ptr[nodes + 1] - self.base.out_ptr[nodes]
+        need = self.used + int(deg.sum())
+        if need > len(self.cost):
+            grown = np.empty(max(need, 2 * len(self.cost), 4096))
+            grown[:self.used] = self.cost[:self.used]
+            self.cost = grown
+        self.cost[self.used:need] = np.nan
+        self.ptr[sb] = self.used + np.cumsum(deg) - deg
+        self.used = need
+
+
+class _Table(TransitionTable):
+    """A search's transition table that starts from, and adds to, a ``CachedTransitions``."""
+
+    def __init__(self, rm: Roadmap, node_of: np.ndarray, base_of: np.ndarray, kept: CachedTransitions,
+                 may_grow: Callable[[], bool]) -> None:
+        super().__init__(rm, node_of)
+        self.base_of, self.kept, self.may_grow = np.append(base_of, -1), kept, may_grow
+        self.reused = 0
+
+    def prefill(self, states: np.ndarray) -> None:
+        sb = self.base_of[states]
+        have = sb >= 0
+        have[have] = self.kept.ptr[sb[have]] >= 0
+        if not have.any():
+            return
+        states, sb = states[have], sb[have]
+        nodes = self.kept.base.dst[sb]
+        deg = self.kept.base.out_ptr[nodes + 1] - self.kept.base.out_ptr[nodes]
+        owner = np.repeat(np.arange(len(sb)), deg)
+        within = np.arange(int(deg.sum())) - np.repeat(np.cumsum(deg) - deg, deg)
+        vals = self.kept.cost[self.kept.ptr[sb][owner] + within]
+        self.cost[self.ptr[states][owner] + within] = vals
+        self.reused += int(np.isfinite(vals).sum())
+
+    def store(self, states: np.ndarray, es: np.ndarray, cost: np.ndarray) -> None:
+        super().store(states, es, cost)
+        sb, eb = self.base_of[states], self.base_of[es]
+        ok = (sb >= 0) & (eb >= 0)
+        if not ok.any() or not self.may_grow():
+            return
+        sb, eb, cost = sb[ok], eb[ok], cost[ok]
+        self.kept.allocate(sb)
+        base = self.kept.base
+        self.kept.cost[self.kept.ptr[sb] + eb - base.out_ptr[base.dst[sb]]] = cost
+
+
+@dataclass
+class RoadmapEntry:
+    """The cached roadmap of one key and everything keyed below it (module docstring)."""
+
+    key: tuple
+    samples: np.ndarray
+    n_cross: int
+    base: Roadmap
+    in_ptr: np.ndarray
+    in_src: np.ndarray
+    in_len: np.ndarray
+    build_s: float
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    contexts: dict[tuple, ContextStore] = field(default_factory=dict)
+    transitions: dict[tuple, CachedTransitions] = field(default_factory=dict)
+    heuristics: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.samples.nbytes + self.base.nbytes + self.in_ptr.nbytes + self.in_src.nbytes
+                   + self.in_len.nbytes + sum(c.nbytes for c in self.contexts.values())
+                   + sum(t.nbytes for t in self.transitions.values())
+                   + sum(h.nbytes for h in self.heuristics.values()))
+
+    def context_store(self, fp: str, which: tuple[str, ...], heading_bins: int) -> ContextStore | None:
+        if heading_bins <= 0:
+            return None
+        k = (fp, which, heading_bins)
+        if k not in self.contexts:
+            self.contexts[k] = ContextStore(self.base.n_nodes * heading_bins)
+        return self.contexts[k]
+
+    def table(self, rm: Roadmap, start: int, base_of: np.ndarray, key: tuple,
+              may_grow: Callable[[], bool]) -> _Table:
+        if key not in self.transitions:
+            self.transitions[key] = CachedTransitions(self.base)
+        node_of = np.append(rm.dst, start).astype(np.int64)
+        return _Table(rm, node_of, base_of, self.transitions[key], may_grow)
+
+    def heuristic(self, rm: Roadmap, goal: int, lb_per_m: float, key: tuple) -> tuple[np.ndarray, bool]:
+        """Backward Dijkstra to ``goal`` on ``rm`` (the base plus the query's nodes), memoised by ``key``:
+        (h (M,), whether it was cached)."""
+        if key in self.heuristics:
+            self.heuristics.move_to_end(key)
+            return self.heuristics[key], True
+        h = dijkstra_inserted(self, rm, goal, lb_per_m)
+        self.heuristics[key] = h
+        while len(self.heuristics) > MAX_HEURISTICS:
+            self.heuristics.popitem(last=False)
+        return h, False
+
+
+def dijkstra_inserted(entry: RoadmapEntry, rm: Roadmap, goal: int, lb_per_m: float) -> np.ndarray:
+    """``search.backward_dijkstra`` on ``rm`` (the entry's base plus inserted nodes), reusing the base's
+    incoming-edge CSR: only the inserted edges are sorted per query."""
+    m = entry.base.n_nodes
+    new = (rm.src >= m) | (rm.dst >= m)
+    n = rm.n_nodes
+    src_n, dst_n, len_n = rm.src[new], rm.dst[new], rm.length[new]
+    order = np.argsort(dst_n, kind="stable")
+    cnt_new = np.bincount(dst_n, minlength=n)
+    cnt_old = np.zeros(n, np.int64)
+    cnt_old[:m] = np.diff(entry.in_ptr)
+    in_ptr = np.concatenate([[0], np.cumsum(cnt_old + cnt_new)]).astype(np.int64)
+    in_src = np.empty(int(in_ptr[-1]), np.int64)
+    in_w = np.empty(int(in_ptr[-1]))
+    # per node: its base in-edges, then its inserted in-edges (order does not change Dijkstra's distances)
+    owner = np.repeat(np.arange(m), np.diff(entry.in_ptr))
+    old_pos = in_ptr[owner] + np.arange(len(owner)) - entry.in_ptr[owner]
+    in_src[old_pos] = entry.in_src
+    in_w[old_pos] = entry.in_len * lb_per_m
+    ds = dst_n[order]
+    new_pos = in_ptr[ds] + cnt_old[ds] + np.arange(len(ds)) - (np.cumsum(cnt_new) - cnt_new)[ds]
+    in_src[new_pos] = src_n[order]
+    in_w[new_pos] = len_n[order] * lb_per_m
+    return kernels.dijkstra_in(in_ptr, in_src, in_w, int(goal), n)
+
+
+class MapCache:
+    """The planning caches of one stored map, bounded by ``max_bytes`` (module docstring)."""
+
+    def __init__(self, max_bytes: int = DEFAULT_MAX_BYTES) -> None:
+        self.max_bytes = max_bytes
+        self._lock = threading.Lock()
+        self._entries: OrderedDict[tuple, RoadmapEntry] = OrderedDict()
+        self.hits = {"roadmap": 0, "heuristic": 0}
+        self.misses = {"roadmap": 0, "heuristic": 0}
+
+    @property
+    def nbytes(self) -> int:
+        with self._lock:
+            return sum(e.nbytes for e in self._entries.values())
+
+    def under_budget(self) -> bool:
+        return self.nbytes < self.max_bytes
+
+    def entry(self, key: tuple, terrain: TerrainMap, cap: CapabilitySpec, baseline: bool,
+              sample: Callable[[], tuple[np.ndarray, int]], check: Callable[[], None] | None = None
+              ) -> tuple[RoadmapEntry, bool]:
+        """The roadmap entry for ``key``, built (``sample()`` then ``build_roadmap``) on a miss: (entry, hit)."""
+        with self._lock:
+            e = self._entries.get(key)
+            if e is not None:
+                self._entries.move_to_end(key)
+                self.hits["roadmap"] += 1
+                return e, True
+        t0 = time.perf_counter()
+        samples, n_cross = sample()
+        base = build_roadmap(terrain, samples, cap, baseline=baseline, check=check)
+        in_ptr, in_src, order = in_edges(base)
+        e = RoadmapEntry(key, samples, n_cross, base, in_ptr, in_src, base.length[order],
+                         time.perf_counter() - t0)
+        with self._lock:
+            self.misses["roadmap"] += 1
+            e = self._entries.setdefault(key, e)
+        self.trim()
+        return e, False
+
+    def trim(self) -> None:
+        """Drop least recently used entries (never the newest) until within ``max_bytes``."""
+        with self._lock:
+            while len(self._entries) > 1 and sum(e.nbytes for e in self._entries.values()) > self.max_bytes:
+                self._entries.popitem(last=False)
+
+    def clear(self) -> None:
+        with self._lock:
+            self._entries.clear()
+
+    def report(self) -> dict[str, Any]:
+        """What ``GET /v1/maps/{id}`` shows under ``cache``: bytes used and allowed, entries, hits and misses."""
+        with self._lock:
+            entries = [{"samples": e.key[3], "seed": e.key[4], "planner": e.key[2], "unknown": e.key[1],
+                        "nodes": e.base.n_nodes, "edges": e.base.n_edges, "bytes": e.nbytes,
+                        "build_s": round(e.build_s, 4),
+                        "context_sets": len(e.contexts),
+                        "contexts": int(sum(c.n for c in e.contexts.values())),
+                        "transition_sets": len(e.transitions),
+                        "transitions": int(sum(t.used for t in e.transitions.values())),
+                        "heuristics": len(e.heuristics)} for e in self._entries.values()]
+            return {"bytes": int(sum(x["bytes"] for x in entries)), "max_bytes": self.max_bytes,
+                    "roadmaps": entries, "hits": dict(self.hits), "misses": dict(self.misses)}

@@ -1,0 +1,232 @@
+"""Lazy, batched cost evaluation of A* transitions, optionally backed by a per-map context cache.
+
+Costs are computed only for the successors of states A* expands. The learned model is factored
+(``PredictedCostModel.encode`` / ``transition_costs``): the CNN runs once per patch context, a (node, quantised
+heading) pair, in batches of up to ``ENCODE_BATCH`` contexts (the missing ones plus the not-yet-encoded contexts of
+the open states with the lowest f, the ones A* will expand next), and the small per-transition MLP runs in numpy.
+``heading_bins = 0`` uses each state's exact heading (the exact reference; never cached across plans).
+
+Batch invariance: torch's convolutions and BLAS give a row results that depend (in the last bits) on the batch it
+is computed in. So the CNN runs in fixed chunks of ``CHUNK`` patches (zero-padded) and the MLP on arrays padded
+to a multiple of ``CHUNK`` rows: a context or a transition cost is then the same number whatever else shares its
+batch, and a plan from warm caches equals the plan from cold ones bit for bit.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+
+import numpy as np
+
+from s3d_planner.core.roadmap import Roadmap
+from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, edge_features
+from s3d_shared.geometry import wrap_angle
+from s3d_shared.patch import extract_patches
+from s3d_shared.terrain import TerrainMap
+
+ENCODE_BATCH = 384
+CHUNK = 64
+OBJECTIVE_OUTPUT = {"energy": "energy_j", "time": "time_s", "success": "success_p"}
+#: The context a model that ``needs_patches`` is False gets: one empty row, shared by every transition.
+NO_CONTEXT = np.zeros((1, 0), np.float32)
+
+
+class Deadline(Exception):
+    """The plan's deadline passed (or it was cancelled) inside cost evaluation."""
+
+
+def encode_fixed(model: EdgeCostModel, patches: np.ndarray, which: tuple[str, ...]) -> np.ndarray:
+    """``model.encode`` in zero-padded chunks of ``CHUNK`` patches (batch-invariant results): (N, C) float32."""
+    out = []
+    for lo in range(0, len(patches), CHUNK):
+        part = patches[lo:lo + CHUNK]
+        if len(part) < CHUNK:
+            part = np.concatenate([part, np.zeros((CHUNK - len(part),) + patches.shape[1:], patches.dtype)])
+        out.append(model.encode(part, which)[:min(CHUNK, len(patches) - lo)])
+    return np.concatenate(out) if out else np.zeros((0, 0), np.float32)
+
+
+def transition_fixed(model: EdgeCostModel, ctx: np.ndarray, feats: np.ndarray, obstacles: np.ndarray,
+                     which: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """``model.transition_costs`` on rows padded to a multiple of ``CHUNK`` (batch-invariant results)."""
+    n = len(feats)
+    pad = -n % CHUNK
+    if pad and model.needs_patches:
+        feats = np.concatenate([feats, np.zeros((pad, feats.shape[1]), feats.dtype)])
+        obstacles = np.concatenate([obstacles, np.zeros((pad, obstacles.shape[1]), obstacles.dtype)])
+        if len(ctx) > 1:
+            ctx = np.concatenate([ctx, np.zeros((pad, ctx.shape[1]), ctx.dtype)])
+    o = model.transition_costs(ctx, feats, obstacles, which)
+    return {k: v[:n] for k, v in o.items()}
+
+
+class ContextStore:
+    """Patch contexts of one (roadmap, model, objective nets, heading bins), keyed by base key (node · bins + bin).
+
+    Only nodes of the cached roadmap (not a query's start and goal) are stored. ``row[key]`` is −1 until stored.
+    """
+
+    def __init__(self, n_keys: int) -> None:
+        self.row = np.full(n_keys, -1, np.int64)
+        self.ctx = np.zeros((0, 0), np.float32)
+        self.n = 0
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.row.nbytes + self.ctx.nbytes)
+
+    def add(self, keys: np.ndarray, ctx: np.ndarray) -> None:
+        fresh = self.row[keys] < 0
+        keys, ctx = keys[fresh], ctx[fresh]
+        if not len(keys):
+            return
+        need = self.n + len(keys)
+        if need > len(self.ctx):
+            grown = np.zeros((max(need, 2 * len(self.ctx), 1024), ctx.shape[1]), np.float32)
+            if self.n:
+                grown[:self.n] = self.ctx[:self.n]
+            self.ctx = grown
+        self.ctx[self.n:need] = ctx
+        self.row[keys] = np.arange(self.n, need)
+        self.n = need
+
+
+class CostEvaluator:
+    """The search's ``Evaluator`` (see the module docstring).
+
+    Patch contexts are keyed by (node, heading bin) — or by state with ``heading_bins = 0`` — in flat arrays:
+    ``row[key]`` (−1 until encoded). ``store`` (optional) holds the contexts of the first ``n_base`` nodes across
+    plans. ``check()`` raises ``Deadline`` once the plan's deadline passed or it was cancelled.
+    """
+
+    def __init__(self, terrain: TerrainMap, rm: Roadmap, model: EdgeCostModel, objective: str,
+                 threshold: float | None, heading_bins: int, start: int, start_heading: float,
+                 store: ContextStore | None = None, n_base: int = 0,
+                 check: Callable[[], None] | None = None) -> None:
+        self.terrain, self.rm, self.model = terrain, rm, model
+        self.out = OBJECTIVE_OUTPUT[objective]
+        self.threshold = threshold
+        self.which = tuple(sorted({self.out} | ({"success_p"} if threshold is not None else set())))
+        self.start_state, self.start_heading = rm.n_edges, start_heading
+        self.check = check or (lambda: None)
+        self.store = store if heading_bins > 0 else None
+        self.n_base_keys = n_base * heading_bins
+        if heading_bins > 0:
+            ebin = np.floor((rm.heading + np.pi) / (2 * np.pi) * heading_bins + 0.5).astype(np.int64) % heading_bins
+            sbin = int(np.floor((start_heading + np.pi) / (2 * np.pi) * heading_bins + 0.5)) % heading_bins
+            self.edge_key = np.append(rm.dst * heading_bins + ebin, start * heading_bins + sbin)
+            n_keys = rm.n_nodes * heading_bins
+            keys = np.arange(n_keys)
+            self.key_node = keys // heading_bins
+            self.key_heading = -np.pi + (keys % heading_bins) * (2 * np.pi / heading_bins)
+        else:
+            n_keys = rm.n_edges + 1
+            self.edge_key = np.arange(n_keys)
+            self.key_node = np.append(rm.dst, start)
+            self.key_heading = np.append(rm.heading, start_heading)
+        self.row = np.full(n_keys, -1, np.int64)
+        self.ctx = np.zeros((0, 0), np.float32)
+        self.n_ctx = 0
+        self.encode_s = 0.0
+        self.encoded = 0
+        self._open: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
+
+    def set_open(self, view: Callable[[], tuple[np.ndarray, np.ndarray]]) -> None:
+        """The search's open list, (states, f), for prefetching."""
+        self._open = view
+
+    def _append(self, keys: np.ndarray, new: np.ndarray) -> None:
+        need = self.n_ctx + len(keys)
+        if need > len(self.ctx):
+            grown = np.zeros((max(need, 2 * len(self.ctx), 1024), new.shape[1]), np.float32)
+            if self.n_ctx:
+                grown[:self.n_ctx] = self.ctx[:self.n_ctx]
+            self.ctx = grown
+        self.ctx[self.n_ctx:need] = new
+        self.row[keys] = np.arange(self.n_ctx, need)
+        self.n_ctx = need
+
+    def _encode(self, keys: np.ndarray) -> None:
+        t0 = time.perf_counter()
+        for lo in range(0, len(keys), ENCODE_BATCH):
+            self.check()
+            part = keys[lo:lo + ENCODE_BATCH]
+            nodes = self.key_node[part]
+            patches = extract_patches(self.terrain, self.rm.xy[nodes, 0], self.rm.xy[nodes, 1],
+                                      self.key_heading[part])
+            new = encode_fixed(self.model, patches, self.which)
+            self._append(part, new)
+            self.encoded += len(part)
+            if self.store is not None:
+                base = part < self.n_base_keys
+                self.store.add(part[base], new[base])
+        self.encode_s += time.perf_counter() - t0
+
+    def _prefetch(self, take: int) -> np.ndarray:
+        """Up to ``take`` not-yet-encoded keys of the open states with the lowest f."""
+        if self._open is None or take <= 0:
+            return np.zeros(0, np.int64)
+        states, f = self._open()
+        keys = self.edge_key[states]
+        fresh = self.row[keys] < 0
+        keys, f = keys[fresh], f[fresh]
+        if self.store is not None:
+            stored = keys < self.n_base_keys
+            stored[stored] = self.store.row[keys[stored]] >= 0
+            keys, f = keys[~stored], f[~stored]
+        keys, first = np.unique(keys, return_index=True)
+        if len(keys) > take:
+            keys = keys[np.argpartition(f[first], take - 1)[:take]]
+        return keys
+
+    def contexts(self, states: np.ndarray) -> np.ndarray:
+        """(n, C) patch contexts of the robot poses of ``states`` (from the store, else encoding a batch)."""
+        if not self.model.needs_patches:
+            return NO_CONTEXT
+        keys = self.edge_key[states]
+        missing = np.unique(keys[self.row[keys] < 0])
+        if len(missing) and self.store is not None:
+            base = missing[missing < self.n_base_keys]
+            rows = self.store.row[base]
+            hit = rows >= 0
+            if hit.any():
+                self._append(base[hit], self.store.ctx[rows[hit]])
+            missing = missing[self.row[missing] < 0]
+        if len(missing):
+            extra = self._prefetch(ENCODE_BATCH - len(missing))
+            self._encode(np.unique(np.concatenate([missing, extra])).astype(np.int64))
+        return self.ctx[self.row[keys]]
+
+    def report(self, states: list[int]) -> dict[str, list[float]]:
+        """All three predicted costs of a path's transitions (patches re-encoded with every net)."""
+        rm = self.rm
+        if len(states) < 2:
+            return {k: [] for k in OUTPUTS}
+        prev = np.array(states[:-1])
+        nxt = np.array(states[1:])
+        prev_heading = np.where(prev == self.start_state, self.start_heading,
+                                rm.heading[np.minimum(prev, rm.n_edges - 1)])
+        delta = wrap_angle(rm.heading[nxt] - prev_heading)
+        feats = edge_features(rm.length[nxt], delta)
+        if self.model.needs_patches:
+            keys = self.edge_key[prev]
+            nodes = self.key_node[keys]
+            patches = extract_patches(self.terrain, rm.xy[nodes, 0], rm.xy[nodes, 1], self.key_heading[keys])
+            ctx = encode_fixed(self.model, patches, OUTPUTS)
+        else:
+            ctx = NO_CONTEXT
+        o = transition_fixed(self.model, ctx, feats, rm.obstacles[nxt], OUTPUTS)
+        return {k: [float(v) for v in o[k]] for k in OUTPUTS}
+
+    def __call__(self, states: np.ndarray, es: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(objective cost (n,), kept by the success threshold (n,)) of the transitions leaving ``states`` (n,)
+        along edges ``es`` (n,) with turns ``delta`` (n,) rad."""
+        self.check()
+        feats = edge_features(self.rm.length[es], delta)
+        o = transition_fixed(self.model, self.contexts(states), feats, self.rm.obstacles[es], self.which)
+        keep = np.ones(len(es), bool)
+        if self.threshold is not None:
+            keep = o["success_p"] >= self.threshold
+        cost = -np.log(o["success_p"]) if self.out == "success_p" else o[self.out]
+        return cost, keep

@@ -1,0 +1,223 @@
+"""Compiled inner loops of the planner (numba): the backward Dijkstra and the A* expansion step.
+
+``jit`` compiles with ``cache=True`` (to ``__pycache__`` beside this file, or numba's user-wide cache dir) when a
+cache location is writable, and without a disk cache otherwise; either way the first call in a process compiles
+(about 1–3 s per kernel) unless a disk cache holds it. The plain Python bodies stay reachable as ``.py_func`` (the
+tests run them too, so both forms are exercised and compared).
+
+The A* step works on flat arrays (see ``search.astar`` for the driver): it pops a batch of open states, computes
+their allowed, not-pruned successors, and looks every transition's cost up in the per-query transition table
+``tcost`` (NaN = not evaluated yet). If any is missing it returns ``NEED_COSTS`` with the missing transitions,
+the driver evaluates them in one batch and calls again with the same batch (``resume``); otherwise it relaxes
+them and pushes, and continues with the next batch, up to ``max_batches`` batches per call.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numba import njit
+
+#: ``astar_step`` status codes.
+DONE, CONTINUE, NEED_SLOTS, NEED_COSTS, NEED_HEAP = 0, 1, 2, 3, 4
+
+
+def jit(fn: Callable[..., Any]) -> Any:
+    """``numba.njit(cache=True)`` where a cache dir is usable, else ``njit`` without a disk cache."""
+    try:
+        with warnings.catch_warnings():
+            warnings.simplefilter("error")  # a NumbaWarning about an unusable cache dir → compile without one
+            return njit(cache=True)(fn)
+    except Exception:  # noqa: BLE001 (numba raises RuntimeError or a warning subclass here)
+        return njit(cache=False)(fn)
+
+
+@jit
+def heap_push(hf: np.ndarray, hs: np.ndarray, n: int, f: float, s: int) -> int:
+    """Push (f, s) onto the binary min-heap ``hf``/``hs`` of size ``n`` (ordered by f, then s); the new size."""
+    i = n
+    hf[i] = f
+    hs[i] = s
+    while i > 0:
+        p = (i - 1) // 2
+        if hf[p] < hf[i] or (hf[p] == hf[i] and hs[p] <= hs[i]):
+            break
+        hf[p], hf[i] = hf[i], hf[p]
+        hs[p], hs[i] = hs[i], hs[p]
+        i = p
+    return n + 1
+
+
+@jit
+def heap_pop(hf: np.ndarray, hs: np.ndarray, n: int) -> int:
+    """Remove the top of the heap of size ``n`` (read it first at ``hf[0], hs[0]``); the new size."""
+    n -= 1
+    hf[0] = hf[n]
+    hs[0] = hs[n]
+    i = 0
+    while True:
+        lo = 2 * i + 1
+        if lo >= n:
+            break
+        c = lo
+        r = lo + 1
+        if r < n and (hf[r] < hf[lo] or (hf[r] == hf[lo] and hs[r] < hs[lo])):
+            c = r
+        if hf[i] < hf[c] or (hf[i] == hf[c] and hs[i] <= hs[c]):
+            break
+        hf[c], hf[i] = hf[i], hf[c]
+        hs[c], hs[i] = hs[i], hs[c]
+        i = c
+    return n
+
+
+@jit
+def dijkstra_in(in_ptr: np.ndarray, in_src: np.ndarray, in_w: np.ndarray, goal: int, n: int) -> np.ndarray:
+    """(n,) shortest distance to ``goal`` over incoming-edge CSR (``in_ptr`` (n+1,), ``in_src``, ``in_w`` ≥ 0)."""
+    dist = np.full(n, np.inf)
+    done = np.zeros(n, np.bool_)
+    hf = np.empty(len(in_src) + 1)
+    hs = np.empty(len(in_src) + 1, np.int64)
+    dist[goal] = 0.0
+    size = heap_push(hf, hs, 0, 0.0, goal)
+    while size > 0:
+        d = hf[0]
+        u = hs[0]
+        size = heap_pop(hf, hs, size)
+        if done[u]:
+            continue
+        done[u] = True
+        for k in range(in_ptr[u], in_ptr[u + 1]):
+            v = in_src[k]
+            nd = d + in_w[k]
+            if nd < dist[v]:
+                dist[v] = nd
+                size = heap_push(hf, hs, size, nd, v)
+    return dist
+
+
+@jit
+def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndarray, length: np.ndarray,
+               heading_of: np.ndarray, node_of: np.ndarray, h: np.ndarray, goal_ok: np.ndarray,
+               g: np.ndarray, expanded_g: np.ndarray, parent: np.ndarray, step: np.ndarray,
+               hf: np.ndarray, hs: np.ndarray, ints: np.ndarray, best: np.ndarray,
+               tptr: np.ndarray, tcost: np.ndarray, batch_buf: np.ndarray,
+               miss_s: np.ndarray, miss_e: np.ndarray, miss_d: np.ndarray, cand_g: np.ndarray,
+               cand_p: np.ndarray, cand_c: np.ndarray, touch: np.ndarray, params: np.ndarray, max_batches: int) -> int:
+    """Run A* batches until done, ``max_batches`` ran, or the driver must act; the status code.
+
+    ``ints``: [heap size, batch size held in ``batch_buf``, resume flag, missing count, expansions, pushes].
+    ``best``: [incumbent cost, incumbent state]. ``params``: [weight, lb per metre, cos(max turn), patch back,
+    patch front, patch half width, batch]. ``tptr[s]``: offset of state s's transitions (one per out edge of
+    its node, in CSR order) in ``tcost``, −1 until the driver allocates them (``NEED_SLOTS``: the states are
+    ``batch_buf[:ints[1]]``). ``cand_g``, ``cand_p``, ``cand_c``, ``touch``: (E+1,) scratch (``cand_g`` all
+    +inf between calls); ``miss_*``: room for every transition of one batch.
+    """
+    weight, lb, cos_turn = params[0], params[1], params[2]
+    back, front, half_w = params[3], params[4], params[5]
+    batch = int(params[6])
+    for _ in range(max_batches):
+        if ints[2] == 0:  # pop a fresh batch
+            nb = 0
+            while ints[0] > 0 and nb < batch and hf[0] < best[0]:
+                f = hf[0]
+                s = hs[0]
+                ints[0] = heap_pop(hf, hs, ints[0])
+                if g[s] >= expanded_g[s] or f > g[s] + weight * h[node_of[s]] + 1e-9:
+                    continue  # stale entry, or already expanded with this g
+                expanded_g[s] = g[s]
+                batch_buf[nb] = s
+                nb += 1
+            ints[1] = nb
+            ints[4] += nb
+            if nb == 0:
+                return DONE
+        nb = ints[1]
+        ints[2] = 1  # until relaxed, a return resumes this batch
+        for b in range(nb):
+            if tptr[batch_buf[b]] < 0:
+                return NEED_SLOTS
+        # successors: allowed by the turn and patch rules, not pruned by the lower bound
+        n_miss = 0
+        n_push = 0
+        for b in range(nb):
+            s = batch_buf[b]
+            node = node_of[s]
+            c = np.cos(heading_of[s])
+            sn = np.sin(heading_of[s])
+            gs = g[s]
+            for e in range(out_ptr[node], out_ptr[node + 1]):
+                fwd = dx[e] * c + dy[e] * sn
+                lat = dy[e] * c - dx[e] * sn
+                if fwd < cos_turn * length[e] or fwd < -back or fwd >= front or abs(lat) >= half_w:
+                    continue
+                g_lb = gs + lb * length[e]
+                if not (g_lb < g[e] and g_lb + weight * h[dst[e]] < best[0]):
+                    continue
+                v = tcost[tptr[s] + e - out_ptr[node]]
+                if np.isnan(v):
+                    miss_s[n_miss] = s
+                    miss_e[n_miss] = e
+                    miss_d[n_miss] = np.arctan2(lat, fwd)
+                    n_miss += 1
+                else:
+                    n_push += 1
+        if n_miss > 0:
+            ints[3] = n_miss
+            return NEED_COSTS
+        if ints[0] + n_push >= len(hf):
+            return NEED_HEAP
+        # relax: the cheapest way into each successor among this batch's transitions (first one on ties)
+        n_touch = 0
+        for b in range(nb):
+            s = batch_buf[b]
+            node = node_of[s]
+            c = np.cos(heading_of[s])
+            sn = np.sin(heading_of[s])
+            gs = g[s]
+            for e in range(out_ptr[node], out_ptr[node + 1]):
+                fwd = dx[e] * c + dy[e] * sn
+                lat = dy[e] * c - dx[e] * sn
+                if fwd < cos_turn * length[e] or fwd < -back or fwd >= front or abs(lat) >= half_w:
+                    continue
+                g_lb = gs + lb * length[e]
+                if not (g_lb < g[e] and g_lb + weight * h[dst[e]] < best[0]):
+                    continue
+                cost = tcost[tptr[s] + e - out_ptr[node]]
+                gn = gs + cost
+                if gn < cand_g[e]:
+                    if cand_g[e] == np.inf:
+                        touch[n_touch] = e
+                        n_touch += 1
+                    cand_g[e] = gn
+                    cand_p[e] = s
+                    cand_c[e] = cost
+        touched = np.sort(touch[:n_touch])
+        best_new = np.inf
+        best_new_state = -1
+        for i in range(n_touch):
+            e = touched[i]
+            gn = cand_g[e]
+            cand_g[e] = np.inf
+            if not gn < g[e]:
+                continue
+            g[e] = gn
+            parent[e] = cand_p[e]
+            step[e] = cand_c[e]
+            if goal_ok[e]:
+                if gn < best_new:
+                    best_new = gn
+                    best_new_state = e
+                continue
+            hv = h[dst[e]]
+            if np.isfinite(hv):
+                ints[0] = heap_push(hf, hs, ints[0], gn + weight * hv, e)
+                ints[5] += 1
+        if best_new < best[0]:
+            best[0] = best_new
+            best[1] = best_new_state
+        ints[2] = 0
+    return CONTINUE
