@@ -1,10 +1,15 @@
 """The planner relays the robots' zenoh state and event streams (``GET /v1/robots``, ``GET /v1/robots/stream``):
 a real uvicorn, real zenoh (a peer in this process publishes as a robot would). Forged and non-finite states are
-dropped, a burst of states is thinned to the latest, and events are relayed."""
+dropped, a burst of states is thinned to the latest, and events are relayed; SIGTERM ends a planner with a
+stream open."""
 
 from __future__ import annotations
 
 import json
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
 
@@ -13,7 +18,7 @@ import pytest
 
 from s3d_shared.messages import RobotEvent, RobotState
 from s3d_shared.zenoh_io import ZenohSettings, events_key, open_session, put_json, state_key
-from tests.helpers import free_port, planner_server, wait_for
+from tests.helpers import free_port, planner_server, stop_process, wait_for
 
 
 @pytest.fixture(scope="module")
@@ -99,4 +104,32 @@ def test_states_and_events_are_relayed(relay_stack):
             second.close()
     finally:
         reader.close()
-    time.sleep(0.2)
+
+
+def test_sigterm_ends_a_planner_with_an_open_stream():
+    """A stream never ends by itself; the planner's uvicorn cancels it after its graceful 5 s and exits."""
+    port, endpoint = free_port(), f"tcp/127.0.0.1:{free_port()}"
+    env = {**os.environ, "S3D_PLANNER_HOST": "127.0.0.1", "S3D_PLANNER_PORT": str(port), "S3D_ZENOH_MODE": "peer",
+           "S3D_ZENOH_LISTEN": endpoint, "S3D_ZENOH_CONNECT": "", "S3D_ZENOH_MULTICAST": "0"}
+    proc = subprocess.Popen([sys.executable, "-m", "s3d_planner", "serve"], env=env, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    url = f"http://127.0.0.1:{port}"
+    reader = None
+    try:
+        def up() -> bool:
+            try:
+                return httpx.get(url + "/health", timeout=1.0).status_code == 200
+            except httpx.HTTPError:
+                return False
+
+        assert wait_for(up, 60, 0.2)
+        reader = Reader(url)
+        assert wait_for(lambda: reader.of("hello"), 10)
+        t0 = time.monotonic()
+        proc.send_signal(signal.SIGTERM)
+        assert proc.wait(timeout=15) in (0, -signal.SIGTERM)  # uvicorn re-raises the signal it handled
+        assert time.monotonic() - t0 < 9, "the open stream held the planner past its 5 s of grace"
+    finally:
+        if reader is not None:
+            reader.close()
+        stop_process(proc, timeout_s=5)
