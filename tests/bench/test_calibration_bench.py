@@ -1,0 +1,62 @@
+"""bench/calibration.py: a tiny real run (plan, execute K = 2 in MuJoCo, log edges, report) and the analysis on
+hand-made records (cross-fitting, bias)."""
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "bench"))
+
+import calibration as bench  # noqa: E402
+
+
+def test_tiny_run_writes_report_plots_cache_and_edge_data(tmp_path):
+    args = ["--families", "blocks", "--levels", "0", "--pairs", "1", "--k", "2", "--planners", "energy",
+            "--out-dir", str(tmp_path), "--json", str(tmp_path / "plans.json"), "--log-edges", str(tmp_path / "edges")]
+    assert bench.main(args) == 0
+    recs = json.loads((tmp_path / "plans.json").read_text())
+    assert len(recs) == 1 and recs[0]["planned"] and recs[0]["k"] == 2
+    r = recs[0]
+    assert len(r["edge_p_raw"]) == len(r["edge_p_cal"]) == len(r["waypoints"]) - 1 == len(r["edge_attempts"])
+    md = (tmp_path / "calibration.md").read_text()
+    assert "**1 executed × K = 2**" in md and "Π p, calibrated edges" in md
+    assert (tmp_path / "calibration_plans.png").is_file() and (tmp_path / "calibration_costs.png").is_file()
+    shards = list((tmp_path / "edges" / "plans").glob("shard_*.npz"))
+    assert len(shards) == 1
+    with np.load(shards[0], allow_pickle=False) as z:
+        assert z["n_trials"].tolist() == [2] * len(r["edge_p_raw"])
+        assert z["n_attempts"].tolist() == r["edge_attempts"]
+    # a rerun reuses the cached execution (no new shard, same record)
+    assert bench.main(args) == 0
+    assert json.loads((tmp_path / "plans.json").read_text()) == recs
+
+
+def _rec(course, edge_p, success, k=10, e_pred=100.0, e_meas=80.0, t_pred=10.0, t_meas=12.5, family="f"):
+    return {"course": course, "family": family, "planned": True, "k": k, "success": success, "edge_p_raw": edge_p,
+            "edge_p_cal": edge_p, "edge_attempts": [k] * len(edge_p), "edge_successes": [k] * len(edge_p),
+            "predicted": {"energy_j": e_pred, "time_s": t_pred, "success_p": float(np.prod(edge_p))},
+            "energy_j_mean": e_meas, "time_s_mean": t_meas}
+
+
+def test_analysis_cross_fits_by_course_and_measures_bias():
+    rng = np.random.default_rng(0)
+    names = [f"c{i}" for i in range(40)]
+    assert {bench.course_fold(n) for n in names} == {0, 1}
+    recs = []
+    for n in names:
+        p = list(rng.uniform(0.7, 1.0, rng.integers(3, 10)))
+        recs.append(_rec(n, p, int(rng.binomial(10, min(p)))))
+    recs.append({"course": "x", "family": "f", "planned": False, "code": "no_valid_path"})
+    res = bench.analyse(recs)
+    assert res["plans_executed"] == 40 and res["plans_refused"] == 1 and res["executions"] == 400
+    pp = res["_pp"]
+    assert np.isfinite(pp["learned"]).all()  # every plan predicted by the fold it was not fitted on
+    pl = res["plan_level"]
+    assert pl["learned"]["ece"] < pl["prod_cal"]["ece"]  # these plans fail as their weakest edge does
+    b = res["cost_bias"]["all"]
+    assert b["energy_bias"] == pytest.approx(0.25) and b["time_bias"] == pytest.approx(-0.2)
+    assert b["energy_spread"] == pytest.approx(0.0, abs=1e-12)
+    assert res["edge_level_on_plans"]["raw"]["n"] == sum(len(r["edge_p_raw"]) for r in recs[:-1])
