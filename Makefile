@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 PKGS := -e shared -e services/planner -e services/sim -e services/trainer
 
-.PHONY: venv lock test demo serve bench lint clean gl-deps render coverage mutate
+.PHONY: venv lock test demo serve bench lint clean gl-deps render coverage mutate calibration flywheel
 
 $(STAMP): requirements.lock shared/pyproject.toml services/planner/pyproject.toml services/sim/pyproject.toml services/trainer/pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -62,6 +62,25 @@ bench: venv
 	$(BIN)/python bench/planner.py --quick
 	$(BIN)/python bench/sim.py --quick
 	$(BIN)/python bench/trainer_env.py --quick
+
+## make calibration: refit the per-edge success calibration (models/predictors/calibration.md) and measure plan-level
+## calibration on executed plans (bench/results/calibration.md, models/predictors/plan_calibration.json); CAL_ARGS
+## sizes the plan run (default 10 families x 3 levels x 2 pairs x 2 course seeds x 3 planners + built-in maps, K = 10)
+CAL_ARGS ?= --course-seeds 0 1 --pairs 2 --builtin --k 10
+calibration: venv
+	$(BIN)/python -m s3d_trainer calibrate
+	$(BIN)/python bench/calibration.py $(CAL_ARGS) --fresh --write-plan-model
+
+## make flywheel: plan-like cost data on course maps (generator seed 2, never the benchmark's 0 and 1), predictors on
+## the union with the sim's logged executions in runs/edges (S3D_SIM_LOG_EDGES=runs/edges), then make calibration
+## (long: collection ~20 min, the predictors train 6 min)
+flywheel: venv
+	$(BIN)/python bench/courses/generate.py --out out/courses_collect --sizes 10 20 --seed 2 --pairs 1 --no-png
+	$(BIN)/python -m s3d_trainer collect --world courses --courses-dir out/courses_collect --layouts 60 \
+		--tasks-per-arena 12
+	$(BIN)/python -m s3d_trainer predictors --datasets models/datasets/costs $$(test -d runs/edges && echo runs/edges) \
+		--minutes 6
+	$(MAKE) calibration
 
 ## make gl-deps: the Debian GL libraries headless rendering needs (EGL, OSMesa), installed only when missing
 gl-deps:
