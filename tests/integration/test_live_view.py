@@ -4,9 +4,11 @@ chromedriver (no Selenium Manager, no download), against a real planner.
 1. The whole stack (``python -m s3d_shared.stack``, what ``make serve`` runs: router, planner, sim with the
    committed policy): the page loads ``min_energy``, plans S3D on min_energy, draws the plan's polyline with every
    waypoint, receives the idle robot's pose over the relayed state stream, executes the plan and draws the robot's
-   trail while the execution ends. ``S3D_VIEW_SCREENSHOT=path`` also saves a screenshot there (the README's).
+   trail while the execution ends, shows an edge's costs on hover, and marks edge 0 as failed when a standing
+   robot times out on it. ``S3D_VIEW_SCREENSHOT=path`` also saves a screenshot there (the README's).
 2. A planner with ``S3D_API_TOKEN`` (and no zenoh): the page itself loads without the token, asks for it, and
-   after it is entered loads the maps, plans and says that there is no live stream.
+   after it is entered loads the maps, plans and says that there is no live stream; clicks on the map set the
+   start and the goal.
 
 Skipped, saying so, when chromium or chromedriver is missing (``.ci/run`` installs them).
 """
@@ -24,6 +26,11 @@ import pytest
 
 from tests.helpers import StackProcess, free_port, planner_server, wait_for
 
+try:
+    from selenium.webdriver.common.action_chains import ActionChains
+except ImportError:  # selenium is in requirements.lock; without it the browser tests skip below
+    ActionChains = None
+
 CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
 CHROMEDRIVER = shutil.which("chromedriver") or "/usr/bin/chromedriver"
 FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -31,7 +38,7 @@ FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "-
          "--disable-dev-shm-usage", "--window-size=1400,1000")
 
 pytestmark = pytest.mark.skipif(
-    not (os.access(CHROMIUM, os.X_OK) and os.access(CHROMEDRIVER, os.X_OK)),
+    ActionChains is None or not (os.access(CHROMIUM, os.X_OK) and os.access(CHROMEDRIVER, os.X_OK)),
     reason=f"live-view browser test needs Debian chromium and chromium-driver ({CHROMIUM}, {CHROMEDRIVER}); "
            "`apt-get install chromium chromium-driver` (.ci/run does)")
 
@@ -128,9 +135,25 @@ def test_page_plans_min_energy_and_shows_the_robot_walking(browser, tmp_path):
             assert ((trail[-1][0] - goal["x"]) ** 2 + (trail[-1][1] - goal["y"]) ** 2) ** 0.5 < 0.6
         else:
             assert js(drv, "document.querySelector('#layer-fail line.fail-edge')"), "the failed edge is marked"
+        # hovering an edge shows its predicted (and now measured) costs
+        edge = drv.find_element("css selector", f"g.plan[data-plan-id='{pid}'] line.edge-hit[data-edge='1']")
+        ActionChains(drv).move_to_element(edge).perform()
+        tip = wait_js(drv, "!document.getElementById('tooltip').hidden && "
+                           "document.getElementById('tooltip').textContent", 10, "edge tooltip")
+        assert "edge 1" in tip and "predicted" in tip and f"{plan['edges'][1]['energy_j']:.0f} J" in tip
+        assert "measured" in tip or status != "succeeded"
+        ActionChains(drv).move_to_element(drv.find_element("id", "plan-btn")).perform()  # tooltip away
         time.sleep(0.5)
         shot = os.environ.get("S3D_VIEW_SCREENSHOT")
         drv.save_screenshot(shot or str(tmp_path / "live_view.png"))
+        # a robot that only stands times out on the first edge: the page says so and marks that edge
+        drv.find_element("id", "policy").send_keys("stand")
+        first = js(drv, "window.s3dView.execution.execution_id")
+        drv.find_element("id", "exec-btn").click()
+        wait_js(drv, f"window.s3dView.execution.execution_id !== '{first}' && "
+                     "document.querySelector('#exec-status').dataset.status === 'failed'", 60, "stand fails")
+        assert "failed on edge 0: timeout" in js(drv, "document.getElementById('exec-failed-edge').textContent")
+        assert js(drv, "document.querySelector('#layer-fail line.fail-edge').dataset.edge") == "0"
     finally:
         assert stack.stop() == 0, stack.output()
 
@@ -157,3 +180,11 @@ def test_page_with_an_api_token(browser):
         assert n_points == len(plan["waypoints"]) and plan["request"]["planner"] == "obstacle_avoidance"
         wait_js(drv, "window.s3dView.stream === 'off'", 10, "no live stream without zenoh")
         assert "no zenoh" in js(drv, "document.getElementById('live').textContent")
+        # clicks on the map set the start, then the goal, in world metres
+        overlay = drv.find_element("id", "overlay")
+        w = js(drv, "document.getElementById('overlay').getBoundingClientRect().width")
+        ActionChains(drv).move_to_element_with_offset(overlay, -w / 4, 0).click().perform()  # x = 2.5 m, y = 5 m
+        ActionChains(drv).move_to_element_with_offset(overlay, w / 4, -w / 4).click().perform()  # x = 7.5, y = 7.5
+        got = [float(js(drv, f"document.getElementById('{i}').value")) for i in ("sx", "sy", "gx", "gy")]
+        assert got == pytest.approx([2.5, 5.0, 7.5, 7.5], abs=0.15)
+        assert js(drv, "document.querySelector('#layer-query circle.q-start').getAttribute('cx')").startswith("2.")

@@ -331,6 +331,8 @@
     const p = view.plans.find((q) => q.plan_id === view.selected);
     if (!p) return;
     const body = {robot_id: $('robot').value, trials: Number($('trials').value) || 1};
+    const policy = $('policy').value.trim();
+    if (policy) body.policy = policy;
     const btn = $('exec-btn');
     btn.disabled = true;
     try {
