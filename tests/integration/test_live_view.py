@@ -39,8 +39,8 @@ FLAGS = ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-quic", "-
 
 pytestmark = pytest.mark.skipif(
     ActionChains is None or not (os.access(CHROMIUM, os.X_OK) and os.access(CHROMEDRIVER, os.X_OK)),
-    reason=f"live-view browser test needs Debian chromium and chromium-driver ({CHROMIUM}, {CHROMEDRIVER}); "
-           "`apt-get install chromium chromium-driver` (.ci/run does)")
+    reason=f"the live-view browser test needs selenium and Debian's chromium and chromium-driver ({CHROMIUM}, "
+           f"{CHROMEDRIVER}): `apt-get install chromium chromium-driver` (.ci/run does)")
 
 
 @pytest.fixture
@@ -155,7 +155,8 @@ def test_page_plans_min_energy_and_shows_the_robot_walking(browser, tmp_path):
         assert "failed on edge 0: timeout" in js(drv, "document.getElementById('exec-failed-edge').textContent")
         assert js(drv, "document.querySelector('#layer-fail line.fail-edge').dataset.edge") == "0"
     finally:
-        assert stack.stop() == 0, stack.output()
+        code = stack.stop()
+    assert code == 0, stack.output()
 
 
 def test_page_with_an_api_token(browser):
