@@ -2,10 +2,11 @@
 chromedriver (no Selenium Manager, no download), against a real planner.
 
 1. The whole stack (``python -m s3d_shared.stack``, what ``make serve`` runs: router, planner, sim with the
-   committed policy): the page loads ``min_energy``, plans S3D on min_energy, draws the plan's polyline with every
+   committed policy): the page loads ``min_energy``, plans S3D and the baseline on it, draws each polyline with every
    waypoint, receives the idle robot's pose over the relayed state stream, executes the plan and draws the robot's
-   trail while the execution ends, shows an edge's costs on hover, and marks edge 0 as failed when a standing
-   robot times out on it. ``S3D_VIEW_SCREENSHOT=path`` also saves a screenshot there (the README's).
+   trail while the execution ends, shows an edge's costs on hover, marks edge 0 as failed when a standing robot
+   times out on it, and follows an execution started over HTTP by someone else. ``S3D_VIEW_SCREENSHOT=path``
+   also saves a screenshot there (the README's).
 2. A planner with ``S3D_API_TOKEN`` (and no zenoh): the page itself loads without the token, asks for it, and
    after it is entered loads the maps, plans and says that there is no live stream; clicks on the map set the
    start and the goal.
@@ -154,6 +155,13 @@ def test_page_plans_min_energy_and_shows_the_robot_walking(browser, tmp_path):
                      "document.querySelector('#exec-status').dataset.status === 'failed'", 60, "stand fails")
         assert "failed on edge 0: timeout" in js(drv, "document.getElementById('exec-failed-edge').textContent")
         assert js(drv, "document.querySelector('#layer-fail line.fail-edge').dataset.edge") == "0"
+        # an execution started elsewhere (here over HTTP, as with curl) is picked up from the stream and followed
+        r = httpx.post(f"{url}/v1/plans/{bid}/executions", json={"robot_id": "go1-0", "policy": "stand"}, timeout=30)
+        assert r.status_code == 202, r.text
+        eid = r.json()["execution_id"]
+        wait_js(drv, f"window.s3dView.execution.execution_id === '{eid}' && "
+                     "document.querySelector('#exec-status').dataset.status === 'failed'", 60, "foreign execution")
+        assert js(drv, "window.s3dView.selected") == bid
     finally:
         code = stack.stop()
     assert code == 0, stack.output()

@@ -335,8 +335,10 @@
     if (policy) body.policy = policy;
     const btn = $('exec-btn');
     btn.disabled = true;
+    view.starting = true;  // states of the new execution may come before its id: do not adopt it meanwhile
     try {
       const rec = await api('POST', `/v1/plans/${p.plan_id}/executions`, body);
+      adopted.add(rec.execution_id);
       view.execution = rec;
       const r = view.robots[body.robot_id];
       if (r) r.trail = [];
@@ -347,6 +349,7 @@
       const hint = e.code === 'robot_unavailable' ? ' — is a sim running? `make serve` starts one' : '';
       say(`execution failed: ${e.message}${hint}`, true);
     } finally {
+      view.starting = false;
       btn.disabled = !view.selected;
     }
   }
@@ -369,12 +372,50 @@
       await sleep(400);
     }
   }
+  // Watch an execution this page did not start (curl, another tab, ?execution=): load its plan, show its map.
+  const adopted = new Set();
+  async function adopt(eid) {
+    if (adopted.has(eid)) return;
+    adopted.add(eid);
+    try {
+      const x = await api('GET', `/v1/executions/${encodeURIComponent(eid)}`);
+      const p = await loadPlan(x.plan_id);
+      if (view.map && p.map_id !== view.map.map_id) {
+        $('map').value = p.map_id;
+        await selectMap(p.map_id);
+      }
+      view.selected = p.plan_id;
+      view.execution = x;
+      renderPlans();
+      renderExecution();
+      say(`watching ${eid} on ${x.robot_id} (${label(p)})`);
+      await follow(eid);
+    } catch (e) {
+      say(`could not follow ${eid}: ${e.message}`, true);
+    }
+  }
+  async function loadPlan(pid) {
+    let p = view.plans.find((q) => q.plan_id === pid);
+    if (!p) {
+      p = await api('GET', `/v1/plans/${encodeURIComponent(pid)}`);
+      if (!view.plans.some((q) => q.plan_id === pid)) view.plans.push(p);
+    }
+    return p;
+  }
+
   // The edge an execution failed on: the first measured edge not reached, else the one after the last reached.
   function failedEdge(x) {
     if (!x || (x.status !== 'failed' && x.status !== 'error')) return null;
     const bad = (x.edges || []).find((e) => e.status !== 'reached');
     if (bad) return {edge: bad.edge, why: bad.status};
     return {edge: x.waypoints_reached || 0, why: x.outcome || x.status};
+  }
+  function renderLive(s) {
+    const el = $('exec-live');
+    if (!el) return;
+    el.textContent = s.status === 'executing'
+      ? `live: toward waypoint ${s.waypoint_index ?? '–'}, ${fmt(s.energy_j, 0)} J, sim ${fmt(s.sim_time_s, 1)} s`
+      : '';
   }
   function renderExecution() {
     const x = view.execution;
@@ -388,6 +429,12 @@
     head.id = 'exec-status';
     head.dataset.status = x.status;
     box.appendChild(head);
+    const live = document.createElement('p');
+    live.id = 'exec-live';
+    live.className = 'muted';
+    box.appendChild(live);
+    const r = view.robots[x.robot_id];
+    if (r && r.state.execution_id === x.execution_id && !TERMINAL.has(x.status)) renderLive(r.state);
     const fe = failedEdge(x);
     if (fe) {
       const f = document.createElement('p');
@@ -459,6 +506,10 @@
       if (r.trail.length > TRAIL_MAX) r.trail.splice(0, r.trail.length - TRAIL_MAX);
     }
     r.state = s;
+    const x = view.execution;
+    if (s.execution_id && s.status === 'executing' && !adopted.has(s.execution_id) && !view.starting &&
+        (!x || TERMINAL.has(x.status))) adopt(s.execution_id);
+    if (x && s.execution_id === x.execution_id) renderLive(s);
     if (!drawPending) { drawPending = true; requestAnimationFrame(drawRobots); }
   }
   function drawRobots() {
@@ -551,6 +602,18 @@
       return;
     }
     stream();
+    const q = new URLSearchParams(location.search);
+    if (q.get('execution')) { adopt(q.get('execution')); return; }
+    for (const pid of q.getAll('plan')) {
+      try {
+        const p = await loadPlan(pid);
+        if (p.map_id !== view.map.map_id) { $('map').value = p.map_id; await selectMap(p.map_id); }
+        view.selected = p.plan_id;
+        renderPlans();
+      } catch (e) {
+        say(`plan ${pid}: ${e.message}`, true);
+      }
+    }
   }
   start();
 })();
