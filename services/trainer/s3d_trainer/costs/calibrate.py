@@ -165,8 +165,8 @@ def run_calibrate(data: dict[str, np.ndarray], predictors_dir: Path, method: str
     from s3d_shared.costs.predicted import PredictedCostModel
 
     model = PredictedCostModel.load(predictors_dir)
-    if model.config.get("provisional"):
-        raise SystemExit(f"{predictors_dir} holds no trained predictors: run predictors first")
+    if "training" not in model.config["outputs"]["success_p"]:
+        raise ValueError(f"{predictors_dir} holds no trained success predictor: run predictors first")
     res = calibrate(data, model, method=method, source=command)
     predictors_dir.mkdir(parents=True, exist_ok=True)
     (predictors_dir / EDGE_FILE).write_text(json.dumps(res["calibration"].to_json(), indent=1) + "\n")
