@@ -6,13 +6,16 @@ stores the result. Units: m, rad, J, s.
 
 from __future__ import annotations
 
+import threading
 import time
 import uuid
+from dataclasses import replace
 
 import numpy as np
 
 from s3d_planner.api.schemas import EdgeCostOut, PlanOut, PlanRequest, WaypointOut
-from s3d_planner.core.planner import PlanQuery, PlanResult, plan
+from s3d_planner.core.cache import MapCache
+from s3d_planner.core.planner import PlanError, PlanQuery, PlanResult, plan
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.costs.base import EdgeCostModel
 from s3d_shared.geometry import wrap_angle
@@ -59,7 +62,16 @@ def plan_response(req: PlanRequest, map_id: str, res: PlanResult, model: EdgeCos
 
 
 def make_plan(terrain: TerrainMap, map_id: str, cap: CapabilitySpec, model: EdgeCostModel, req: PlanRequest,
-              max_time_budget_s: float) -> PlanOut:
-    """Plan ``req`` on ``terrain`` (stored as ``map_id``); raises ``PlanError`` like ``core.planner.plan``."""
-    res = plan(terrain, cap, model, plan_query(req, max_time_budget_s))
+              max_time_budget_s: float, cache: MapCache | None = None, deadline: float | None = None,
+              cancel: threading.Event | None = None) -> PlanOut:
+    """Plan ``req`` on ``terrain`` (stored as ``map_id``); raises ``PlanError`` like ``core.planner.plan``.
+    ``cache``, ``deadline`` (``time.perf_counter()``: the request's arrival plus its budget, so queue wait counts)
+    and ``cancel`` go to ``core.planner.plan``."""
+    q = plan_query(req, max_time_budget_s)
+    if deadline is not None:
+        if time.perf_counter() >= deadline:
+            raise PlanError("timeout", f"the plan waited in the queue past its time budget of {q.time_budget_s:.3g} s",
+                            status=504)
+        q = replace(q, time_budget_s=min(q.time_budget_s, deadline - time.perf_counter()))
+    res = plan(terrain, cap, model, q, cache=cache, deadline=deadline, cancel=cancel)
     return plan_response(req, map_id, res, model, cap)

@@ -19,9 +19,18 @@ class PlannerSettings(BaseSettings):
     api_token: str | None = None
     #: Plans computed at once; further requests wait for a slot (each plan is single-threaded numpy/torch).
     max_concurrent_plans: int = 2
+    #: Plan requests that may wait for a slot; one more gets 503 ``overloaded`` with ``Retry-After``.
+    max_queued_plans: int = 16
     #: Default and largest time budget of one plan (s); past it the request fails with code ``timeout``.
     plan_time_budget_s: float = 30.0
     max_user_maps: int = 128
+    #: Total height cells of registered maps kept (oldest evicted first), and of maps sent inline with plans (a
+    #: pool of their own, so inline maps never evict registered ones).
+    max_user_cells: int = 50_000_000
+    max_inline_cells: int = 8_000_000
+    #: Per-map planning caches (core/cache.py): the bound of one map's, and of all maps' together (MiB).
+    map_cache_mb: int = 256
+    max_cache_mb: int = 1024
     max_plans: int = 1000
     torch_threads: int = 1
     #: Zenoh for executions (session from ``S3D_ZENOH_MODE/CONNECT/LISTEN``, see ``s3d_shared.zenoh_io``);

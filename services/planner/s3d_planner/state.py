@@ -2,12 +2,12 @@
 
 from __future__ import annotations
 
-import asyncio
 import json
 import time
 from dataclasses import dataclass
 from typing import Any
 
+from s3d_planner.admission import Admission
 from s3d_planner.executions import ExecutionManager
 from s3d_planner.settings import PlannerSettings
 from s3d_planner.store import MapStore, PlanStore
@@ -34,7 +34,7 @@ class PlannerState:
     maps: MapStore
     plans: PlanStore
     executions: ExecutionManager
-    plan_slots: asyncio.Semaphore
+    plan_slots: Admission
     started_at: float
 
     @classmethod
@@ -47,9 +47,12 @@ class PlannerState:
         predicted = PredictedCostModel.load()
         zs = ZenohSettings.from_env() if settings.zenoh_enabled else None
         return cls(settings=settings, capability=cap, models={"analytical": analytical, "predicted": predicted},
-                   maps=MapStore(cap, settings.max_user_maps), plans=PlanStore(settings.max_plans),
+                   maps=MapStore(cap, settings.max_user_maps, settings.max_user_cells, settings.max_inline_cells,
+                                 settings.max_cache_mb * 2**20, settings.map_cache_mb * 2**20),
+                   plans=PlanStore(settings.max_plans),
                    executions=ExecutionManager(zs, settings.robot_alive_timeout_s),
-                   plan_slots=asyncio.Semaphore(settings.max_concurrent_plans), started_at=time.time())
+                   plan_slots=Admission(settings.max_concurrent_plans, settings.max_queued_plans),
+                   started_at=time.time())
 
     def health(self) -> dict[str, Any]:
         """``GET /health``: up since when, how many maps, whether zenoh can reach robots now (``zenoh``: enabled,

@@ -20,10 +20,12 @@ PROBLEM = "application/problem+json"
 class Problem(Exception):
     """Raise from a route to answer with problem+json."""
 
-    def __init__(self, status: int, code: str, detail: str, title: str | None = None, **extra: Any) -> None:
+    def __init__(self, status: int, code: str, detail: str, title: str | None = None,
+                 headers: dict[str, str] | None = None, **extra: Any) -> None:
         super().__init__(detail)
         self.status, self.code, self.detail = status, code, detail
         self.title = title or code.replace("_", " ").capitalize()
+        self.headers = headers
         self.extra = extra
 
 
@@ -33,10 +35,10 @@ def shown_id(value: str, limit: int = 80) -> str:
 
 
 def problem_response(request: Request, status: int, code: str, detail: str, title: str | None = None,
-                     **extra: Any) -> JSONResponse:
+                     headers: dict[str, str] | None = None, **extra: Any) -> JSONResponse:
     body = {"type": f"https://s3d-owns.dev/problems/{code}", "title": title or code.replace("_", " ").capitalize(),
             "status": status, "detail": detail, "code": code, "instance": str(request.url.path), **extra}
-    return JSONResponse(body, status_code=status, media_type=PROBLEM)
+    return JSONResponse(body, status_code=status, media_type=PROBLEM, headers=headers)
 
 
 def install(app: FastAPI) -> None:
@@ -44,7 +46,7 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(Problem)
     async def _problem(request: Request, exc: Problem) -> JSONResponse:
-        return problem_response(request, exc.status, exc.code, exc.detail, exc.title, **exc.extra)
+        return problem_response(request, exc.status, exc.code, exc.detail, exc.title, exc.headers, **exc.extra)
 
     @app.exception_handler(PlanError)
     async def _plan_error(request: Request, exc: PlanError) -> JSONResponse:

@@ -88,6 +88,10 @@ class MapSummary(BaseModel):
     unknown_cells: int = Field(0, description="cells with no height (null in heights)")
     suggested_start: Pose2D | None = None
     suggested_goal: Goal | None = None
+    cells: int = Field(0, description="height cells (rows × cols); the store is bounded by their total")
+    inline: bool = Field(False, description="sent inline with a plan request (kept in the inline pool)")
+    cache: dict[str, Any] | None = Field(None, description="the map's planning caches (core/cache.py): bytes, "
+                                         "max_bytes, one entry per cached roadmap, hits and misses")
 
 
 class MapDetail(MapSummary):
@@ -160,6 +164,9 @@ class PlanStats(BaseModel):
     crossing_samples: int
     heading_bins: int
     unknown_cells: int = Field(0, description="cells of the map with no height (planned per the request's unknown)")
+    contexts_used: int | None = Field(None, description="patch contexts the search read (encoded or cached)")
+    cache: dict[str, Any] | None = Field(None, description="what the map's caches gave this plan: roadmap and "
+                                         "heuristic hit or miss, transitions reused, the caches' bytes")
 
 
 class PlanOut(BaseModel):

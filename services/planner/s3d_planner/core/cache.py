@@ -102,23 +102,12 @@ class _Table(TransitionTable):
     def __init__(self, rm: Roadmap, node_of: np.ndarray, base_of: np.ndarray, kept: CachedTransitions,
                  may_grow: Callable[[], bool]) -> None:
         super().__init__(rm, node_of)
-        self.base_of, self.kept, self.may_grow = np.append(base_of, -1), kept, may_grow
-        self.reused = 0
+        self.base_of, self.keep, self.may_grow = np.append(base_of, -1), kept, may_grow
+        self.bptr, self.bdst = kept.base.out_ptr.astype(np.int64), kept.base.dst.astype(np.int64)
 
-    def prefill(self, states: np.ndarray) -> None:
-        sb = self.base_of[states]
-        have = sb >= 0
-        have[have] = self.kept.ptr[sb[have]] >= 0
-        if not have.any():
-            return
-        states, sb = states[have], sb[have]
-        nodes = self.kept.base.dst[sb]
-        deg = self.kept.base.out_ptr[nodes + 1] - self.kept.base.out_ptr[nodes]
-        owner = np.repeat(np.arange(len(sb)), deg)
-        within = np.arange(int(deg.sum())) - np.repeat(np.cumsum(deg) - deg, deg)
-        vals = self.kept.cost[self.kept.ptr[sb][owner] + within]
-        self.cost[self.ptr[states][owner] + within] = vals
-        self.reused += int(np.isfinite(vals).sum())
+    def kept(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        return self.base_of, self.keep.ptr, self.keep.cost if len(self.keep.cost) else np.zeros(1), \
+            self.bptr, self.bdst
 
     def store(self, states: np.ndarray, es: np.ndarray, cost: np.ndarray) -> None:
         super().store(states, es, cost)
@@ -127,9 +116,8 @@ class _Table(TransitionTable):
         if not ok.any() or not self.may_grow():
             return
         sb, eb, cost = sb[ok], eb[ok], cost[ok]
-        self.kept.allocate(sb)
-        base = self.kept.base
-        self.kept.cost[self.kept.ptr[sb] + eb - base.out_ptr[base.dst[sb]]] = cost
+        self.keep.allocate(sb)
+        self.keep.cost[self.keep.ptr[sb] + eb - self.bptr[self.bdst[sb]]] = cost
 
 
 @dataclass

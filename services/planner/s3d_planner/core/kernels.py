@@ -104,16 +104,20 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
                heading_of: np.ndarray, node_of: np.ndarray, h: np.ndarray, goal_ok: np.ndarray,
                g: np.ndarray, expanded_g: np.ndarray, parent: np.ndarray, step: np.ndarray,
                hf: np.ndarray, hs: np.ndarray, ints: np.ndarray, best: np.ndarray,
-               tptr: np.ndarray, tcost: np.ndarray, batch_buf: np.ndarray,
+               tptr: np.ndarray, tcost: np.ndarray, base_of: np.ndarray, kptr: np.ndarray, kcost: np.ndarray,
+               bptr: np.ndarray, bdst: np.ndarray, batch_buf: np.ndarray,
                miss_s: np.ndarray, miss_e: np.ndarray, miss_d: np.ndarray, cand_g: np.ndarray,
                cand_p: np.ndarray, cand_c: np.ndarray, touch: np.ndarray, params: np.ndarray, max_batches: int) -> int:
     """Run A* batches until done, ``max_batches`` ran, or the driver must act; the status code.
 
-    ``ints``: [heap size, batch size held in ``batch_buf``, resume flag, missing count, expansions, pushes].
+    ``ints``: [heap size, batch size held in ``batch_buf``, resume flag, missing count, expansions, pushes,
+    slots used in ``tcost``, transition costs reused from the kept ones].
     ``best``: [incumbent cost, incumbent state]. ``params``: [weight, lb per metre, cos(max turn), patch back,
     patch front, patch half width, batch]. ``tptr[s]``: offset of state s's transitions (one per out edge of
-    its node, in CSR order) in ``tcost``, −1 until the driver allocates them (``NEED_SLOTS``: the states are
-    ``batch_buf[:ints[1]]``). ``cand_g``, ``cand_p``, ``cand_c``, ``touch``: (E+1,) scratch (``cand_g`` all
+    its node, in CSR order) in ``tcost``, −1 until allocated here (``NEED_SLOTS``: ``tcost`` is full, grow it).
+    ``base_of`` (E+1,): a state's edge id in a kept (cached) roadmap or −1; ``kptr``/``kcost``: the kept costs
+    per kept state (one slot per out edge of its node in the kept roadmap's CSR ``bptr``, ``bdst``), which
+    prefill a new state's first slots. ``cand_g``, ``cand_p``, ``cand_c``, ``touch``: (E+1,) scratch (``cand_g`` all
     +inf between calls); ``miss_*``: room for every transition of one batch.
     """
     weight, lb, cos_turn = params[0], params[1], params[2]
@@ -137,9 +141,27 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
                 return DONE
         nb = ints[1]
         ints[2] = 1  # until relaxed, a return resumes this batch
-        for b in range(nb):
-            if tptr[batch_buf[b]] < 0:
+        for b in range(nb):  # transition slots for states new to the table, prefilled from the kept costs
+            s = batch_buf[b]
+            if tptr[s] >= 0:
+                continue
+            node = node_of[s]
+            deg = out_ptr[node + 1] - out_ptr[node]
+            if ints[6] + deg > len(tcost):
                 return NEED_SLOTS
+            off = ints[6]
+            tptr[s] = off
+            ints[6] += deg
+            for k in range(deg):
+                tcost[off + k] = np.nan
+            sb = base_of[s]
+            if sb >= 0 and kptr[sb] >= 0:
+                bnode = bdst[sb]
+                for k in range(bptr[bnode + 1] - bptr[bnode]):
+                    v = kcost[kptr[sb] + k]
+                    tcost[off + k] = v
+                    if not np.isnan(v):
+                        ints[7] += 1
         # successors: allowed by the turn and patch rules, not pruned by the lower bound
         n_miss = 0
         n_push = 0

@@ -165,7 +165,7 @@ def _plan_on(entry: RoadmapEntry, rm_hit: bool, cache: MapCache, terrain: Terrai
         **_counts(terrain, cap, rm, res, evaluator, entry.n_cross, q.heading_bins),
         "unknown_cells": unknown_cells,
         "cache": {"roadmap": "hit" if rm_hit else "miss", "heuristic": "hit" if h_hit else "miss",
-                  "transitions_reused": table.reused, "bytes": cache.nbytes},
+                  "transitions_reused": res.stats.reused, "bytes": cache.nbytes},
     }
     return PlanResult(waypoints=waypoints, energy_j=costs["energy_j"], time_s=costs["time_s"],
                       success_p=costs["success_p"], objective_cost=res.total_cost, stats=stats)

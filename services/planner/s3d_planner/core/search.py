@@ -48,6 +48,8 @@ class SearchStats:
     expansions: int = 0
     transitions: int = 0
     cost_eval_s: float = 0.0
+    #: transition costs a cache supplied (prefilled slots that held a cost)
+    reused: int = 0
 
 
 @dataclass
@@ -101,35 +103,26 @@ __all__ = ["in_patch"]  # the rule the kernel's inlined patch test implements (t
 
 class TransitionTable:
     """Transition costs of one search: per state, one slot per out edge of its node (CSR order), NaN until
-    evaluated, +inf where the success threshold drops the transition. Subclasses prefill slots from a cache
-    (``prefill``) and keep what was evaluated (``store``)."""
+    evaluated, +inf where the success threshold drops the transition. The kernel allocates the slots and
+    prefills them from ``kept`` costs (a per-map cache's, see ``core.cache``; none here); ``store`` records what
+    was evaluated."""
 
     def __init__(self, rm: Roadmap, node_of: np.ndarray) -> None:
         self.rm, self.node_of = rm, node_of
         self.ptr = np.full(rm.n_edges + 1, -1, np.int64)
-        self.cost = np.empty(1024)
-        self.used = 0
+        self.cost = np.empty(4096)
+        self.base_of = np.full(rm.n_edges + 1, -1, np.int64)
+        self.bptr = self.bdst = self.kptr = np.zeros(1, np.int64)
+        self.kcost = np.zeros(1)
 
-    def allocate(self, states: np.ndarray) -> None:
-        """Give ``states`` (without slots) their slots, NaN or prefilled."""
-        states = states[self.ptr[states] < 0]
-        if not len(states):
-            return
-        nodes = self.node_of[states]
-        deg = self.rm.out_ptr[nodes + 1] - self.rm.out_ptr[nodes]
-        off = self.used + np.cumsum(deg) - deg
-        need = self.used + int(deg.sum())
-        if need > len(self.cost):
-            grown = np.empty(max(need, 2 * len(self.cost)))
-            grown[:self.used] = self.cost[:self.used]
-            self.cost = grown
-        self.cost[self.used:need] = np.nan
-        self.ptr[states] = off
-        self.used = need
-        self.prefill(states)
+    def kept(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(base_of, kptr, kcost, bptr, bdst) for the kernel."""
+        return self.base_of, self.kptr, self.kcost, self.bptr, self.bdst
 
-    def prefill(self, states: np.ndarray) -> None:
-        """Hook: fill known transition costs of freshly allocated ``states``."""
+    def grow(self, used: int) -> None:
+        grown = np.empty(2 * len(self.cost) + 4096)
+        grown[:used] = self.cost[:used]
+        self.cost = grown
 
     def store(self, states: np.ndarray, es: np.ndarray, cost: np.ndarray) -> None:
         """Record evaluated transitions ``states`` → ``es`` costing ``cost`` (+inf: dropped)."""
@@ -163,7 +156,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     step = np.zeros(n_states)
     hf = np.empty(max(1024, n_states // 4))
     hs = np.empty(len(hf), np.int64)
-    ints = np.zeros(6, np.int64)
+    ints = np.zeros(8, np.int64)
     ints[0] = kernels.heap_push(hf, hs, 0, weight * float(h[start]), start_state)
     best = np.array([np.inf, -1.0])
     buf = np.zeros(batch, np.int64)
@@ -185,11 +178,12 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
         if cancel is not None and cancel.is_set():
             raise SearchCancelled
         status = kernels.astar_step(*arrays, g, expanded_g, parent, step, hf, hs, ints, best, table.ptr, table.cost,
-                                    buf, miss_s, miss_e, miss_d, cand_g, cand_p, cand_c, touch, params, 32)
+                                    *table.kept(), buf, miss_s, miss_e, miss_d, cand_g, cand_p, cand_c, touch,
+                                    params, 32)
         if status == kernels.DONE:
             break
         if status == kernels.NEED_SLOTS:
-            table.allocate(buf[:ints[1]].copy())
+            table.grow(int(ints[6]))
         elif status == kernels.NEED_COSTS:
             k = int(ints[3])
             s_, e_, d_ = miss_s[:k].copy(), miss_e[:k].copy(), miss_d[:k].copy()
@@ -202,6 +196,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
             hf = np.concatenate([hf, np.empty(len(hf))])
             hs = np.concatenate([hs, np.empty(len(hs), np.int64)])
     stats.expansions = int(ints[4])
+    stats.reused = int(ints[7])
     if best[1] < 0:
         raise NoPath
     return _unwind(int(best[1]), start_state, parent, step, stats)

@@ -1,0 +1,199 @@
+"""Per-map planning caches (core/cache.py): warm plans equal cold ones, what invalidates each cache, the memory
+bound, incremental start/goal insertion, and the compiled kernels against their Python bodies."""
+
+import time
+
+import numpy as np
+import pytest
+
+from s3d_planner.core import kernels
+from s3d_planner.core.cache import MapCache, model_fingerprint
+from s3d_planner.core.planner import PlanQuery, plan
+from s3d_planner.core.roadmap import build_roadmap, candidate_pairs, insert_nodes
+from s3d_planner.core.sampling import sample_nodes
+from s3d_planner.core.search import backward_dijkstra
+from s3d_shared.costs.predicted import random_provisional
+from s3d_shared.maps import MapCanvas
+from s3d_shared.rules import MAX_EDGE_M, MIN_EDGE_M
+from s3d_shared.traversal import segment_features, traversable
+
+
+def clutter(seed: int = 0, size: float = 8.0):
+    rng = np.random.default_rng(seed)
+    c = MapCanvas(size, size)
+    for _ in range(6):
+        x, y = rng.uniform(1.5, size - 2.5, 2)
+        c.rect(x, x + rng.uniform(0.3, 1.0), y, y + rng.uniform(0.3, 1.0), rng.choice([0.1, 0.15, 0.8]))
+    return c.build(f"clutter{seed}")
+
+
+def query(**kw):
+    base = dict(start=(0.6, 0.6, 0.3), goal=(7.4, 7.4), samples=250, seed=0, objective="energy")
+    return PlanQuery(**{**base, **kw})
+
+
+def same(a, b):
+    assert a.waypoints == b.waypoints
+    assert a.objective_cost == b.objective_cost
+    assert a.energy_j == b.energy_j and a.time_s == b.time_s and a.success_p == b.success_p
+
+
+@pytest.mark.parametrize("model_name", ["analytical", "predicted"])
+def test_warm_plans_equal_cold_plans(model_name, cap, request):
+    model = request.getfixturevalue(model_name)
+    m = clutter(1)
+    cache = MapCache()
+    q = query()
+    cold = plan(m, cap, model, q, cache=cache)
+    assert cold.stats["cache"]["roadmap"] == "miss"
+    # other work on the same cache: other starts, another objective, w = 2, a threshold
+    for other in (query(start=(1.0, 0.7, 1.0)), query(objective="time"), query(heuristic_weight=2.0),
+                  query(start=(0.9, 1.2, 0.0), success_threshold=0.5)):
+        same(plan(m, cap, model, other, cache=cache), plan(m, cap, model, other))  # warm == fresh cache
+    warm = plan(m, cap, model, q, cache=cache)
+    same(warm, cold)
+    assert warm.stats["cache"]["roadmap"] == "hit" and warm.stats["cache"]["heuristic"] == "hit"
+    assert warm.stats["cache"]["transitions_reused"] > 0
+    assert warm.stats["transitions_evaluated"] < cold.stats["transitions_evaluated"]
+    if model.needs_patches:
+        assert warm.stats["patches_encoded"] < cold.stats["patches_encoded"]
+    # and with no cache at all (the planner builds a fresh one)
+    same(plan(m, cap, model, q), cold)
+
+
+def test_caches_are_keyed_by_model_settings_and_invalidated(cap, analytical):
+    m = clutter(2)
+    cache = MapCache()
+    a, b = random_provisional(0), random_provisional(1)  # same info(), different weights
+    assert model_fingerprint(a) != model_fingerprint(b) and model_fingerprint(a) == model_fingerprint(a)
+    q = query()
+    pa = plan(m, cap, a, q, cache=cache)
+    pb = plan(m, cap, b, q, cache=cache)
+    same(pb, plan(m, cap, b, q))  # b never read a's contexts or costs
+    rep = cache.report()
+    assert len(rep["roadmaps"]) == 1 and rep["roadmaps"][0]["context_sets"] == 2
+    assert rep["roadmaps"][0]["transition_sets"] == 2
+    assert pa.objective_cost != pb.objective_cost
+    plan(m, cap, analytical, q, cache=cache)  # no patches: no context set, its own transitions
+    assert cache.report()["roadmaps"][0]["context_sets"] == 2
+    assert cache.report()["roadmaps"][0]["transition_sets"] == 3
+    # samples, seed, planner kind each key their own roadmap
+    plan(m, cap, analytical, query(seed=1), cache=cache)
+    plan(m, cap, analytical, query(samples=200), cache=cache)
+    plan(m, cap, analytical, query(planner="obstacle_avoidance"), cache=cache)
+    rep = cache.report()
+    assert len(rep["roadmaps"]) == 4 and rep["misses"]["roadmap"] == 4 and rep["hits"]["roadmap"] == 2
+    assert rep["bytes"] == cache.nbytes > 0
+    cache.clear()
+    assert cache.nbytes == 0 and plan(m, cap, analytical, q, cache=cache).stats["cache"]["roadmap"] == "miss"
+
+
+def test_memory_bound_drops_the_least_recently_used_roadmaps(cap, analytical):
+    m = clutter(3)
+    cache = MapCache(max_bytes=1)  # nothing fits: only the newest entry is kept
+    for seed in range(3):
+        plan(m, cap, analytical, query(seed=seed), cache=cache)
+        assert len(cache.report()["roadmaps"]) == 1 and cache.report()["roadmaps"][0]["seed"] == seed
+    big = MapCache()
+    for seed in range(3):
+        plan(m, cap, analytical, query(seed=seed), cache=big)
+    one = big.report()["roadmaps"][0]["bytes"]
+    bounded = MapCache(max_bytes=int(2.5 * one))
+    for seed in range(3):
+        plan(m, cap, analytical, query(seed=seed), cache=bounded)
+    assert [e["seed"] for e in bounded.report()["roadmaps"]] == [1, 2]
+    assert bounded.nbytes <= 2.5 * one
+
+
+def test_inserted_start_and_goal_get_exactly_their_traversable_edges(cap):
+    m = clutter(4)
+    xy, _ = sample_nodes(m, cap, 300, 0)
+    base = build_roadmap(m, xy, cap)
+    new = np.array([[0.6, 0.6], [4.0, 4.1]])
+    rm, base_of = insert_nodes(base, m, new, cap)
+    assert rm.n_nodes == base.n_nodes + 2
+    kept = base_of >= 0
+    for k in ("src", "dst", "length", "heading"):  # the base edges, unchanged, in order
+        assert np.array_equal(getattr(rm, k)[kept], getattr(base, k)[base_of[kept]])
+    assert np.all(np.diff(rm.src) >= 0)
+    order_ok = (np.diff(rm.src) > 0) | (np.diff(rm.dst) > 0)
+    assert order_ok.all()  # sorted by (src, dst), no duplicates
+    assert np.array_equal(np.diff(rm.out_ptr), np.bincount(rm.src, minlength=rm.n_nodes))
+    # the inserted edges are every traversable segment 0.5-2.5 m between a new node and any node
+    allxy = rm.xy
+    want = set()
+    for j in range(base.n_nodes, rm.n_nodes):
+        for i in range(j):
+            d = np.hypot(*(allxy[j] - allxy[i]))
+            if MIN_EDGE_M <= d <= MAX_EDGE_M:
+                for a, b in ((i, j), (j, i)):
+                    f = segment_features(m, allxy[[a], 0], allxy[[a], 1], allxy[[b], 0], allxy[[b], 1],
+                                         cap.gap_depth_m)
+                    if traversable(f, cap)[0]:
+                        want.add((a, b))
+    got = set(zip(rm.src[~kept].tolist(), rm.dst[~kept].tolist()))
+    assert len(got ^ want) <= 0.02 * len(want)  # features sampled per batch: a boundary case may differ
+    assert len(want) > 20
+
+
+def test_candidate_pairs_are_the_pairs_in_range(cap):
+    xy = np.random.default_rng(0).uniform(0, 6, (400, 2))
+    iu, ju = candidate_pairs(xy)
+    d = np.hypot(*(xy[:, None, :] - xy[None, :, :]).transpose(2, 0, 1))
+    ref_i, ref_j = np.nonzero(np.triu((d >= MIN_EDGE_M) & (d <= MAX_EDGE_M), 1))
+    assert np.array_equal(iu, ref_i) and np.array_equal(ju, ref_j)
+    assert candidate_pairs(xy[:1])[0].size == 0
+
+
+def test_compiled_kernels_equal_their_python_bodies(cap, analytical, monkeypatch):
+    """The numba kernels and their .py_func give the same heuristic and the same plan (and the Python bodies
+    run under coverage)."""
+    m = clutter(5)
+    q = query()
+    compiled = plan(m, cap, analytical, q)
+    xy, _ = sample_nodes(m, cap, 250, 0)
+    rm = build_roadmap(m, np.concatenate([xy, [[0.6, 0.6], [7.4, 7.4]]]), cap)
+    h = backward_dijkstra(rm, rm.n_nodes - 1, 60.0)
+    for name in ("heap_push", "heap_pop", "dijkstra_in", "astar_step"):
+        monkeypatch.setattr(kernels, name, getattr(kernels, name).py_func)
+    assert np.array_equal(backward_dijkstra(rm, rm.n_nodes - 1, 60.0), h)
+    same(plan(m, cap, analytical, q), compiled)
+
+
+def test_jit_falls_back_without_a_disk_cache(monkeypatch):
+    import numba
+
+    calls = []
+
+    def njit(**kw):
+        calls.append(kw)
+        if kw.get("cache"):
+            raise RuntimeError("cannot cache function: no locator available")
+        return numba.njit(**kw)
+
+    monkeypatch.setattr(kernels, "njit", njit)
+    f = kernels.jit(lambda a: a + 1)
+    assert f(1) == 2 and calls == [{"cache": True}, {"cache": False}]
+
+
+def test_deadline_and_cancel_are_honoured_in_node_generation(cap, analytical):
+    import threading
+
+    from s3d_planner.core.planner import PlanError
+
+    m = clutter(6, 20.0)
+    q = query(goal=(19.0, 19.0), samples=3000, time_budget_s=0.05)
+    t0 = time.perf_counter()
+    with pytest.raises(PlanError) as e:
+        plan(m, cap, analytical, q)
+    took = time.perf_counter() - t0
+    assert e.value.code == "timeout" and e.value.status == 504
+    assert took < 1.0, took  # one feature chunk past the budget at most (seconds for the whole roadmap)
+    cancel = threading.Event()
+    cancel.set()
+    with pytest.raises(PlanError) as e:
+        plan(m, cap, analytical, query(goal=(19.0, 19.0), samples=3000), cancel=cancel)
+    assert e.value.code == "cancelled"
+    with pytest.raises(PlanError) as e:  # an absolute deadline already past (a request that queued too long)
+        plan(m, cap, analytical, query(goal=(19.0, 19.0)), deadline=time.perf_counter() - 1.0)
+    assert e.value.code == "timeout"
