@@ -63,7 +63,8 @@ class StoredMap:
 
 
 class MapStore:
-    def __init__(self, cap: CapabilitySpec, max_user_maps: int, max_user_cells: int = 50_000_000, max_inline_cells: int = 8_000_000,
+    def __init__(self, cap: CapabilitySpec, max_user_maps: int, max_user_cells: int = 50_000_000,
+                 max_inline_cells: int = 8_000_000,
                  max_cache_bytes: int = 4 * DEFAULT_MAX_BYTES, map_cache_bytes: int = DEFAULT_MAX_BYTES) -> None:
         self.cap = cap
         self.max_user = max_user_maps
