@@ -44,11 +44,12 @@ def stop_process(proc: subprocess.Popen, timeout_s: float = 15.0, sig: int = sig
 
 
 @contextmanager
-def sim_process(endpoint: str, policy: str) -> Iterator[subprocess.Popen]:
-    """``python -m s3d_sim serve --robots 1``, a zenoh peer connecting to ``endpoint``, running ``policy``."""
+def sim_process(endpoint: str, policy: str, robots: int = 1,
+                extra_env: dict[str, str] | None = None) -> Iterator[subprocess.Popen]:
+    """``python -m s3d_sim serve --robots N``, a zenoh peer connecting to ``endpoint``, running ``policy``."""
     env = {**os.environ, "S3D_ZENOH_MODE": "peer", "S3D_ZENOH_CONNECT": endpoint, "S3D_ZENOH_LISTEN": "",
-           "S3D_ZENOH_MULTICAST": "0", "S3D_SIM_POLICY": policy}
-    sim = subprocess.Popen([sys.executable, "-m", "s3d_sim", "serve", "--robots", "1"], env=env,
+           "S3D_ZENOH_MULTICAST": "0", "S3D_SIM_POLICY": policy, **(extra_env or {})}
+    sim = subprocess.Popen([sys.executable, "-m", "s3d_sim", "serve", "--robots", str(robots)], env=env,
                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
     try:
         yield sim

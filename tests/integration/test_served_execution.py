@@ -127,7 +127,8 @@ def _edge(i: int, ok: bool = True, status: str = "reached") -> EdgeRecord:
 
 def _accept(c: httpx.Client, fake: FakeRobot, **req) -> tuple[dict, dict, PlanMessage]:
     p = flat_plan(c, goal={"x": 4.5, "y": 1.0})
-    r = start_execution(c, p["plan_id"], {"robot_id": FAKE, **req})
+    # the scripted robot leaves some executions running: each test's plan preempts the one before
+    r = start_execution(c, p["plan_id"], {"robot_id": FAKE, "preempt": True, **req})
     assert r.status_code == 202, r.text
     msg = PlanMessage.model_validate_json(fake.plans.get(timeout=10))
     return p, r.json(), msg

@@ -2,6 +2,8 @@
 
 Prints the thesis-style table (planner, sampling / node-gen / cost-eval / search seconds, total predicted cost)
 and writes one PNG per map with the paths, plus the skilled plan as ``{map}.plan.json`` for ``sim run --plan``.
+Then the Pareto front over (energy, time, success) on ``min_energy`` (``core/pareto.py``, exact, predicted costs):
+a table of its plans and ``min_energy.pareto.png`` (paths; energy against time coloured by success).
 """
 
 from __future__ import annotations
@@ -11,14 +13,20 @@ from pathlib import Path
 
 import torch
 
+from s3d_planner.core.pareto import plan_pareto
 from s3d_planner.core.planner import PlanError, PlanQuery, plan
-from s3d_planner.plot import plot_plans
-from s3d_shared.capability import load_capability
+from s3d_planner.plot import plot_front, plot_plans
+from s3d_shared.capability import CapabilitySpec, load_capability
 from s3d_shared.costs.analytical import AnalyticalCostModel
+from s3d_shared.costs.base import EdgeCostModel
 from s3d_shared.costs.predicted import PredictedCostModel
 from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
+from s3d_shared.terrain import TerrainMap
 
 MAPS = {"min_energy": ("energy", 1000), "min_time": ("time", 1000), "long_horizon": ("time", 1400)}
+#: The Pareto demo: map, samples (fewer than the single-objective plans: the exact front search keeps every
+#: non-dominated cost vector per state), the most plans shown.
+PARETO = ("min_energy", 300, 10)
 VARIANTS = [("s3d predicted w=1", "s3d", "predicted", 1.0), ("s3d predicted w=2", "s3d", "predicted", 2.0),
             ("s3d analytical w=1", "s3d", "analytical", 1.0),
             ("obstacle_avoidance w=1", "obstacle_avoidance", "analytical", 1.0)]
@@ -63,3 +71,22 @@ def run_demo(out_dir: str | Path = "out/demo", samples: int | None = None) -> No
                      "waypoints": [{"x": x, "y": y, "heading": h} for x, y, h in r.waypoints]}, indent=1))
         png = plot_plans(maps[name], paths, out / f"{name}.png", f"{name}: minimise {objective}")
         print(f"  -> {png}")
+    run_pareto_demo(out, maps, cap, models["predicted"])
+
+
+def run_pareto_demo(out: Path, maps: dict[str, TerrainMap], cap: CapabilitySpec, model: EdgeCostModel) -> Path:
+    """Plan the ``PARETO`` front, print its plans and plot it; returns the PNG's path."""
+    name, n, k = PARETO
+    start, goal = BUILTIN_TASKS[name]
+    res = plan_pareto(maps[name], cap, model, PlanQuery(start=start, goal=goal, samples=n, seed=0), max_plans=k)
+    s = res.stats
+    print(f"\npareto front on {name} ({n} samples, predicted, exact): {res.front_size} non-dominated plans, "
+          f"{len(res.plans)} shown, {s['total_s']:.2f} s ({s['labels']} labels, {s['expansions']} expansions)")
+    print(f"{'#':>3s} {'energy_j':>9s} {'time_s':>7s} {'success':>8s} {'wps':>4s}")
+    for i, p in enumerate(res.plans):
+        t = p.totals
+        print(f"{i:3d} {t['energy_j']:9.1f} {t['time_s']:7.2f} {t['success_p']:8.3f} {len(p.waypoints):4d}")
+    png = plot_front(maps[name], [(p.waypoints, p.totals) for p in res.plans], out / f"{name}.pareto.png",
+                     f"{name}: Pareto front ({res.front_size} plans, {len(res.plans)} shown)")
+    print(f"  -> {png}")
+    return png

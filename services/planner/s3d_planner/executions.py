@@ -157,7 +157,13 @@ class ExecutionManager:
                            created_at=now, updated_at=now, predicted_totals=plan.totals,
                            deadline_s=execution_deadline_s(plan, req))
         accepted = rec.model_copy(deep=True)  # the 202 answer: events may update the live record at once
-        with self._lock:
+        with self._lock:  # the busy test and the new record under one lock: two requests cannot both win
+            busy = self._running_on(req.robot_id)
+            if busy is not None and not req.preempt:
+                raise ExecutionError(409, "robot_busy", f"robot {req.robot_id!r} is executing {busy}; send "
+                                     "preempt: true to cancel it and run this plan instead")
+            if busy is not None:  # the sim cancels it on this plan's arrival (its final event: cancelled)
+                self._records[busy].message = f"preempted by {eid}"
             self._records[eid] = rec
             self._deadlines[eid] = now + rec.deadline_s
             while len(self._records) > self.max_records:
@@ -165,6 +171,14 @@ class ExecutionManager:
                 self._deadlines.pop(old, None)
         put_json(self.session, msg, plan_key(req.robot_id))
         return accepted
+
+    def _running_on(self, robot_id: str) -> str | None:
+        """The execution ``robot_id`` runs now (the latest not terminal), or None (caller holds the lock)."""
+        for eid in reversed(self._records):
+            rec = self._records[eid]
+            if rec.robot_id == robot_id and rec.status not in TERMINAL:
+                return eid
+        return None
 
     def get(self, execution_id: str) -> ExecutionOut | None:
         with self._lock:

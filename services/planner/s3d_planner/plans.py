@@ -13,8 +13,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from s3d_planner.api.schemas import EdgeCostOut, PlanOut, PlanRequest, WaypointOut
+from s3d_planner.api.schemas import EdgeCostOut, ParetoMember, PlanOut, PlanRequest, WaypointOut
 from s3d_planner.core.cache import MapCache
+from s3d_planner.core.pareto import plan_pareto
 from s3d_planner.core.planner import PlanError, PlanQuery, PlanResult, plan
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.costs.base import EdgeCostModel
@@ -65,13 +66,43 @@ def make_plan(terrain: TerrainMap, map_id: str, cap: CapabilitySpec, model: Edge
               max_time_budget_s: float, cache: MapCache | None = None, deadline: float | None = None,
               cancel: threading.Event | None = None) -> PlanOut:
     """Plan ``req`` on ``terrain`` (stored as ``map_id``); raises ``PlanError`` like ``core.planner.plan``.
+    ``objective: "pareto"`` plans the front (``core.pareto.plan_pareto``): see ``pareto_response``.
     ``cache``, ``deadline`` (``time.perf_counter()``: the request's arrival plus its budget, so queue wait counts)
-    and ``cancel`` go to ``core.planner.plan``."""
+    and ``cancel`` go to ``core.planner.plan``; a front gets the remaining budget as its time budget."""
     q = plan_query(req, max_time_budget_s)
     if deadline is not None:
         if time.perf_counter() >= deadline:
             raise PlanError("timeout", f"the plan waited in the queue past its time budget of {q.time_budget_s:.3g} s",
                             status=504)
         q = replace(q, time_budget_s=min(q.time_budget_s, deadline - time.perf_counter()))
+    if req.objective == "pareto":
+        front = plan_pareto(terrain, cap, model, q, req.max_plans,
+                            req.pareto_epsilon)
+        return pareto_response(req, map_id, front.plans, model, cap)
     res = plan(terrain, cap, model, q, cache=cache, deadline=deadline, cancel=cancel)
     return plan_response(req, map_id, res, model, cap)
+
+
+def pareto_response(req: PlanRequest, map_id: str, plans: list[PlanResult], model: EdgeCostModel,
+                    cap: CapabilitySpec) -> PlanOut:
+    """The resource of a Pareto front (``plans`` sorted by energy): the first member's plan with ``front``, every
+    member with its own ``plan_id`` (``member_plans`` makes each a stored plan)."""
+    created = time.time()
+    outs = [plan_response(req, map_id, r, model, cap, created_at=created) for r in plans]
+    front = [ParetoMember(plan_id=o.plan_id, waypoints=o.waypoints, edges=o.edges, totals=o.totals,
+                          costs={"energy_j": o.totals["energy_j"], "time_s": o.totals["time_s"],
+                                 "neg_log_success": float(-np.log(max(o.totals["success_p"], 1e-300)))})
+             for o in outs]
+    return outs[0].model_copy(update={"front": front})
+
+
+def member_plans(out: PlanOut) -> list[PlanOut]:
+    """The plans a Pareto resource stands for, one per front member (``out`` itself first); ``[out]`` otherwise.
+    Each member is ``out`` with the member's path and costs (and no ``front``), so it can be executed."""
+    if not out.front:
+        return [out]
+    return [out] + [out.model_copy(update={
+        "plan_id": m.plan_id, "waypoints": m.waypoints, "edges": m.edges, "totals": m.totals,
+        "energy_j": [e.energy_j for e in m.edges], "time_s": [e.time_s for e in m.edges],
+        "success_p": [e.success_p for e in m.edges], "objective_cost": m.totals["energy_j"], "front": None})
+        for m in out.front[1:]]

@@ -20,7 +20,7 @@ _REQUEST = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
 #: Headings beyond this are refused (any angle is wrapped, but 1e308 rad has lost its meaning).
 MAX_ANGLE_RAD = 100.0
 
-Objective = Literal["energy", "time", "success"]
+Objective = Literal["energy", "time", "success", "pareto"]
 PlannerKind = Literal["s3d", "obstacle_avoidance"]
 CostModelKind = Literal["predicted", "analytical"]
 
@@ -58,7 +58,7 @@ class MapIn(BaseModel):
 
     model_config = _REQUEST
     name: str = Field("", max_length=100)
-    resolution: float = Field(gt=0.0, description="m per cell")
+    resolution: float = Field(ge=0.005, le=1.0, description="m per cell")
     origin: tuple[float, float] = (0.0, 0.0)
     heights: list[list[float | None]] | None = Field(None, description="rows of heights (m), row 0 = top; null = "
                                                      "unknown")
@@ -122,6 +122,11 @@ class PlanRequest(BaseModel):
     time_budget_s: float | None = Field(None, gt=0.0, le=300.0)
     unknown: Literal["avoid", "traversable"] = Field(
         "avoid", description="what unknown map cells mean: walls (never stood on or crossed) or the filled ground")
+    max_plans: int = Field(10, ge=1, le=50, description="objective pareto: the most plans of the front returned; "
+                           "a larger front keeps each objective's best, then the most spread (core/pareto.py)")
+    pareto_epsilon: float = Field(0.0, ge=0.0, le=1.0, description="objective pareto: 0 = the exact front; ε > 0 "
+                                  "prunes plans within a factor 1 + ε in energy and time and e^-ε in success of "
+                                  "one found (every exact front member is ε-dominated by a returned plan)")
 
     @model_validator(mode="after")
     def _one_map(self) -> PlanRequest:
@@ -167,9 +172,28 @@ class PlanStats(BaseModel):
     contexts_used: int | None = Field(None, description="patch contexts the search read (encoded or cached)")
     cache: dict[str, Any] | None = Field(None, description="what the map's caches gave this plan: roadmap and "
                                          "heuristic hit or miss, transitions reused, the caches' bytes")
+    labels: int | None = Field(None, description="objective pareto: labels (cost vectors at states) generated")
+    front_size: int | None = Field(None, description="objective pareto: plans on the front found (before "
+                                   "max_plans)")
+    pareto_epsilon: float | None = Field(None, description="objective pareto: the ε the front was searched with")
+
+
+class ParetoMember(BaseModel):
+    """One plan of a Pareto front: its own ``plan_id`` (stored, so it can be fetched and executed), path, predicted
+    per-edge and total costs, and ``costs``, the search's objective vector (``energy_j``, ``time_s``,
+    ``neg_log_success`` = −log Π success_p)."""
+
+    plan_id: str
+    waypoints: list[WaypointOut]
+    edges: list[EdgeCostOut]
+    totals: dict[str, float]
+    costs: dict[str, float]
 
 
 class PlanOut(BaseModel):
+    """A plan. With ``objective: "pareto"`` the plan is the front's least-energy member and ``front`` lists every
+    returned member (sorted by energy, the first being this plan), each a plan of its own."""
+
     plan_id: str
     map_id: str
     created_at: float
@@ -184,6 +208,7 @@ class PlanOut(BaseModel):
     stats: PlanStats
     cost_model: dict[str, Any]
     capability: dict[str, Any]
+    front: list[ParetoMember] | None = None
 
 
 class ExecutionRequest(BaseModel):
@@ -199,6 +224,8 @@ class ExecutionRequest(BaseModel):
     start_offset_m: float = Field(SERVICE.start_offset_m, ge=0.0, le=2.0)
     seed: int = Field(0, ge=0, le=2**32 - 1)
     record: bool = False
+    preempt: bool = Field(False, description="when the robot is executing already: cancel that execution and run "
+                          "this one (false: 409 robot_busy)")
 
 
 class ExecutionOut(BaseModel):

@@ -15,7 +15,7 @@ from s3d_planner.api.problems import Problem, shown_id
 from s3d_planner.api.schemas import PlanOut, PlanRequest
 from s3d_planner.core.planner import PlanError
 from s3d_planner.maps import terrain_from
-from s3d_planner.plans import make_plan
+from s3d_planner.plans import make_plan, member_plans
 
 router = APIRouter(prefix="/v1/plans", tags=["plans"])
 
@@ -49,7 +49,8 @@ async def create_plan(req: PlanRequest, request: Request, state: StateDep) -> Pl
         cancel.set()  # stops the watcher (and nothing else: the plan has ended)
         watcher.cancel()
     state.maps.planned_on(entry)
-    state.plans.add(out)
+    for p in member_plans(out):  # a Pareto front: every member is a plan of its own
+        state.plans.add(p)
     return out
 
 
