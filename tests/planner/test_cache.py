@@ -154,7 +154,7 @@ def test_compiled_kernels_equal_their_python_bodies(cap, analytical, monkeypatch
     xy, _ = sample_nodes(m, cap, 250, 0)
     rm = build_roadmap(m, np.concatenate([xy, [[0.6, 0.6], [7.4, 7.4]]]), cap)
     h = backward_dijkstra(rm, rm.n_nodes - 1, 60.0)
-    for name in ("heap_push", "heap_pop", "dijkstra_in", "astar_step"):
+    for name in ("heap_push", "heap_pop", "dijkstra_in", "astar_step", "patches_nn"):
         monkeypatch.setattr(kernels, name, getattr(kernels, name).py_func)
     assert np.array_equal(backward_dijkstra(rm, rm.n_nodes - 1, 60.0), h)
     same(plan(m, cap, analytical, q), compiled)
@@ -197,3 +197,45 @@ def test_deadline_and_cancel_are_honoured_in_node_generation(cap, analytical):
     with pytest.raises(PlanError) as e:  # an absolute deadline already past (a request that queued too long)
         plan(m, cap, analytical, query(goal=(19.0, 19.0)), deadline=time.perf_counter() - 1.0)
     assert e.value.code == "timeout"
+
+
+def test_compiled_patches_equal_extract_patches():
+    from s3d_planner.core.evaluate import fast_patches
+    from s3d_shared.patch import extract_patches
+
+    c = MapCanvas(6.0, 5.0).rect(2.0, 3.0, 1.0, 4.0, 0.4).rect(4.0, 4.5, 0.0, 5.0, -0.6)
+    m = c.build("mixed")
+    rng = np.random.default_rng(0)
+    x, y, h = rng.uniform(-1, 7, 500), rng.uniform(-1, 6, 500), rng.uniform(-7, 7, 500)
+    assert np.array_equal(fast_patches(m, x, y, h), extract_patches(m, x, y, h))
+    compiled = kernels.patches_nn
+    try:
+        kernels.patches_nn = compiled.py_func  # the Python body, on a few poses
+        assert np.array_equal(fast_patches(m, x[:8], y[:8], h[:8]), extract_patches(m, x[:8], y[:8], h[:8]))
+    finally:
+        kernels.patches_nn = compiled
+    holes = np.array(m.heights)
+    holes[10:30, 10:60] = np.nan
+    from s3d_shared.terrain import TerrainMap
+
+    t = TerrainMap(holes, m.resolution)
+    assert np.array_equal(fast_patches(t, x, y, h), extract_patches(t, x, y, h))
+
+
+def test_the_cached_heuristic_is_the_backward_dijkstra_of_the_whole_roadmap(cap, analytical):
+    from s3d_planner.core.cache import dijkstra_inserted
+    from s3d_planner.core.search import in_edges
+
+    m = clutter(7)
+    xy, _ = sample_nodes(m, cap, 250, 0)
+    base = build_roadmap(m, xy, cap)
+    rm, _ = insert_nodes(base, m, np.array([[0.6, 0.6], [7.4, 7.4]]), cap)
+    in_ptr, in_src, order = in_edges(base)
+
+    class Entry:
+        pass
+
+    e = Entry()
+    e.base, e.in_ptr, e.in_src, e.in_len = base, in_ptr, in_src, base.length[order]
+    for goal in (rm.n_nodes - 1, rm.n_nodes - 2, 5):
+        assert np.array_equal(dijkstra_inserted(e, rm, goal, 60.0), backward_dijkstra(rm, goal, 60.0))

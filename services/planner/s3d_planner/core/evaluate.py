@@ -19,10 +19,11 @@ from collections.abc import Callable
 
 import numpy as np
 
+from s3d_planner.core import kernels
 from s3d_planner.core.roadmap import Roadmap
 from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, edge_features
 from s3d_shared.geometry import wrap_angle
-from s3d_shared.patch import extract_patches
+from s3d_shared.patch import FORWARD_OFFSETS, LEFT_OFFSETS
 from s3d_shared.terrain import TerrainMap
 
 ENCODE_BATCH = 384
@@ -153,7 +154,7 @@ class CostEvaluator:
             self.check()
             part = keys[lo:lo + ENCODE_BATCH]
             nodes = self.key_node[part]
-            patches = extract_patches(self.terrain, self.rm.xy[nodes, 0], self.rm.xy[nodes, 1],
+            patches = fast_patches(self.terrain, self.rm.xy[nodes, 0], self.rm.xy[nodes, 1],
                                       self.key_heading[part])
             new = encode_fixed(self.model, patches, self.which)
             self._append(part, new)
@@ -212,7 +213,7 @@ class CostEvaluator:
         if self.model.needs_patches:
             keys = self.edge_key[prev]
             nodes = self.key_node[keys]
-            patches = extract_patches(self.terrain, rm.xy[nodes, 0], rm.xy[nodes, 1], self.key_heading[keys])
+            patches = fast_patches(self.terrain, rm.xy[nodes, 0], rm.xy[nodes, 1], self.key_heading[keys])
             ctx = encode_fixed(self.model, patches, OUTPUTS)
         else:
             ctx = NO_CONTEXT
@@ -230,3 +231,18 @@ class CostEvaluator:
             keep = o["success_p"] >= self.threshold
         cost = -np.log(o["success_p"]) if self.out == "success_p" else o[self.out]
         return cost, keep
+
+
+def fast_patches(terrain: TerrainMap, x: np.ndarray, y: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    """``extract_patches`` with its per-cell loop compiled (``kernels.patches_nn``): the same (N, ROWS, COLS)
+    float32 values (tested equal), several times faster."""
+    x = np.atleast_1d(np.asarray(x, dtype=np.float64))
+    y = np.atleast_1d(np.asarray(y, dtype=np.float64))
+    heading = np.broadcast_to(np.asarray(heading, dtype=np.float64), x.shape)
+    rows, cols = terrain.shape
+    res = terrain.resolution
+    return kernels.patches_nn(terrain.padded(), rows, cols, ((x - terrain.origin[0]) / res).astype(np.float32),
+                              ((y - terrain.origin[1]) / res).astype(np.float32),
+                              (np.cos(heading) / res).astype(np.float32), (np.sin(heading) / res).astype(np.float32),
+                              FORWARD_OFFSETS.astype(np.float32), LEFT_OFFSETS.astype(np.float32),
+                              terrain.height_at(x, y).astype(np.float32))

@@ -243,3 +243,27 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
             best[1] = best_new_state
         ints[2] = 0
     return CONTINUE
+
+
+@jit
+def patches_nn(padded: np.ndarray, rows: int, cols: int, cx: np.ndarray, cy: np.ndarray, cs: np.ndarray,
+               sn: np.ndarray, fwd: np.ndarray, left: np.ndarray, ground: np.ndarray) -> np.ndarray:
+    """``s3d_shared.patch.extract_patches``'s nearest-cell lookup, the same float32 operations in one pass:
+    (N, ROWS, COLS) float32. ``cx``, ``cy``: fractional column / row-from-bottom of each robot; ``cs``, ``sn``:
+    cos, sin of its heading over the resolution; ``fwd``, ``left``: the patch's cell-centre offsets; ``ground``:
+    the map height under each robot (all float32)."""
+    n, nr, nc = len(cx), len(fwd), len(left)
+    out = np.empty((n, nr, nc), np.float32)
+    top = np.float32(rows - 1)
+    for i in range(n):
+        for r in range(nr):
+            a_c = cx[i] + cs[i] * fwd[r]
+            a_r = cy[i] + sn[i] * fwd[r]
+            for c in range(nc):
+                col = np.floor(a_c - sn[i] * left[c])
+                rb = np.floor(a_r + cs[i] * left[c])
+                ci = int(min(max(col, np.float32(-1.0)), np.float32(cols))) + 1
+                ri = int(min(max(top - rb, np.float32(-1.0)), np.float32(rows))) + 1
+                h = padded[ri, ci]
+                out[i, r, c] = np.float32(0.0) if np.isnan(h) else h - ground[i]
+    return out

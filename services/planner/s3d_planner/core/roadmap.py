@@ -75,7 +75,7 @@ def candidate_pairs(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     d2 += np.square(y[iu] - y[ju])
     ok = (d2 >= MIN_EDGE_M**2) & (d2 <= MAX_EDGE_M**2)
     iu, ju = iu[ok], ju[ok]
-    order = np.lexsort((ju, iu))
+    order = np.argsort(iu * len(xy) + ju)  # pairs are unique: any sort gives the (i, j) order
     return iu[order], ju[order]
 
 
@@ -129,7 +129,7 @@ def _directed(iu: np.ndarray, ju: np.ndarray, f: SegmentFeatures, cap: Capabilit
 
 
 def _assemble(xy: np.ndarray, src: np.ndarray, dst: np.ndarray, obst: np.ndarray) -> Roadmap:
-    order = np.lexsort((dst, src))
+    order = np.argsort(src.astype(np.int64) * len(xy) + dst)  # (src, dst) is unique: the lexicographic order
     src, dst, obst = src[order], dst[order], obst[order]
     delta = xy[dst] - xy[src]
     out_ptr = np.zeros(len(xy) + 1, np.int64)
