@@ -2,6 +2,8 @@
 
     .venv/bin/python bench/planner.py [--quick] [--seeds 5] [--out bench/results/planner.md] [--png out/bench]
                                       [--no-ompl] [--note "machine note"]
+    .venv/bin/python bench/planner.py --scaling [planner_scaling.py's options]   (issue 14: cold/warm × map
+                                      size against the pre-cache planner, with the scaling PNG)
 
 Maps and objectives: ``min_energy`` (10×10 m, 1000 samples, energy), ``min_time`` (10×10 m, 1000 samples, time),
 ``long_horizon`` (15×20 m, 1400 samples, time), start and goal from ``s3d_shared.maps.BUILTIN_TASKS``.
@@ -357,6 +359,12 @@ def write_png(path: Path, terrain: TerrainMap, name: str, runs: dict[str, np.nda
 
 # ---- main -------------------------------------------------------------------------------------------------------
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else argv
+    if "--scaling" in argv:  # the scaling rows live in their own module (they run planners in subprocesses)
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        import planner_scaling
+
+        return planner_scaling.main([v for v in argv if v != "--scaling"])
     ap = argparse.ArgumentParser(description="S3D planner benchmark (prints markdown tables)")
     ap.add_argument("--quick", action="store_true", help="2 seeds (same maps, sample counts and configurations)")
     ap.add_argument("--seeds", type=int, default=None, help="seeds 0..N-1 (default 5, --quick 2)")
