@@ -156,7 +156,7 @@ class RoadmapEntry:
               may_grow: Callable[[], bool]) -> _Table:
         if key not in self.transitions:
             self.transitions[key] = CachedTransitions(self.base)
-        node_of = np.append(rm.dst, start).astype(np.int64)
+        node_of = np.append(np.asarray(rm.dst, np.int64), start)
         return _Table(rm, node_of, base_of, self.transitions[key], may_grow)
 
     def heuristic(self, rm: Roadmap, goal: int, lb_per_m: float, key: tuple) -> tuple[np.ndarray, bool]:

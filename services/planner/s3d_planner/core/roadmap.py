@@ -169,20 +169,29 @@ def insert_nodes(rm: Roadmap, terrain: TerrainMap, new_xy: np.ndarray, cap: Capa
     iu, ju = iu[order], ju[order]
     f = segment_features(terrain, xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1], cap.gap_depth_m)
     src, dst, obst = _directed(iu, ju, f, cap, baseline)
-    order = np.lexsort((dst, src))
+    order = np.argsort(src * (m + k) + dst)
     src, dst, obst = src[order], dst[order], obst[order]
+    delta = xy[dst] - xy[src]
+    attrs = {"src": src, "dst": dst, "obstacles": obst, "length": np.hypot(delta[:, 0], delta[:, 1]),
+             "heading": np.arctan2(delta[:, 1], delta[:, 0]), "dx": delta[:, 0].copy(), "dy": delta[:, 1].copy()}
     old = src < m  # edges from old nodes go at the end of their source's run (their dst is >= m)
-    pos = rm.out_ptr[src[old] + 1]
-    n_old = rm.n_edges
-    cat_src = np.concatenate([np.insert(rm.src, pos, src[old]), src[~old]])
-    cat_dst = np.concatenate([np.insert(rm.dst, pos, dst[old]), dst[~old]])
-    cat_obst = np.concatenate([np.insert(rm.obstacles, pos, obst[old], axis=0), obst[~old]])
-    base_of = np.concatenate([np.insert(np.arange(n_old, dtype=np.int64), pos, -1),
-                              np.full(int((~old).sum()), -1, np.int64)])
-    delta = xy[cat_dst] - xy[cat_src]
-    counts = np.bincount(cat_src, minlength=m + k)
-    out_ptr = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-    new = Roadmap(xy=xy, src=cat_src, dst=cat_dst, length=np.hypot(delta[:, 0], delta[:, 1]),
-                  heading=np.arctan2(delta[:, 1], delta[:, 0]), dx=delta[:, 0].copy(), dy=delta[:, 1].copy(),
-                  obstacles=cat_obst, out_ptr=out_ptr)
+    pos = rm.out_ptr[src[old] + 1]  # sorted: np.insert's "before index pos" positions
+    n_old, n_ins, n_tail = rm.n_edges, int(old.sum()), int((~old).sum())
+    old_at = np.arange(n_old) + np.searchsorted(pos, np.arange(n_old), side="right")
+    ins_at = pos + np.arange(n_ins)
+    fields = {}
+    for name, new_vals in attrs.items():
+        base_vals = getattr(rm, name)
+        out = np.empty((n_old + n_ins + n_tail,) + base_vals.shape[1:], base_vals.dtype)
+        out[old_at] = base_vals
+        out[ins_at] = new_vals[old]
+        out[n_old + n_ins:] = new_vals[~old]
+        fields[name] = out
+    base_of = np.full(n_old + n_ins + n_tail, -1, np.int64)
+    base_of[old_at] = np.arange(n_old)
+    per_node = np.bincount(src, minlength=m + k)
+    out_ptr = np.zeros(m + k + 1, np.int64)
+    out_ptr[:m + 1] = rm.out_ptr + np.concatenate([[0], np.cumsum(per_node[:m])])
+    out_ptr[m + 1:] = out_ptr[m] + np.cumsum(per_node[m:])
+    new = Roadmap(xy=xy, out_ptr=out_ptr, **fields)
     return new, base_of

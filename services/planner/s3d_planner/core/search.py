@@ -146,8 +146,8 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     """
     n_states = rm.n_edges + 1
     start_state = rm.n_edges
-    heading_of = np.append(rm.heading, start_heading).astype(np.float64)
-    node_of = np.append(rm.dst, start).astype(np.int64)
+    heading_of = np.append(np.asarray(rm.heading, np.float64), start_heading)
+    node_of = np.append(np.asarray(rm.dst, np.int64), start)
     table = table or TransitionTable(rm, node_of)
     g = np.full(n_states, np.inf)
     g[start_state] = 0.0
@@ -166,9 +166,9 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     cand_g, cand_p, cand_c, touch = np.full(n_states, np.inf), np.zeros(n_states, np.int64), np.zeros(n_states), \
         np.zeros(n_states, np.int64)
     params = patch_params(weight, lb_per_m, batch)
-    arrays = (rm.out_ptr.astype(np.int64), rm.dst.astype(np.int64), rm.dx.astype(np.float64),
-              rm.dy.astype(np.float64), rm.length.astype(np.float64), heading_of, node_of, h.astype(np.float64),
-              goal_states(rm, goal, goal_heading))
+    arrays = (np.asarray(rm.out_ptr, np.int64), np.asarray(rm.dst, np.int64), np.asarray(rm.dx, np.float64),
+              np.asarray(rm.dy, np.float64), np.asarray(rm.length, np.float64), heading_of, node_of,
+              np.asarray(h, np.float64), goal_states(rm, goal, goal_heading))
     if hasattr(evaluate, "set_open"):
         evaluate.set_open(lambda: (hs[:ints[0]], hf[:ints[0]]))
     stats = SearchStats()
