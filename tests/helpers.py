@@ -8,6 +8,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -103,3 +104,45 @@ def planner_server(env: dict[str, str] | None = None, timeout_s: float = 60.0) -
         yield url
     finally:
         stop_process(proc, timeout_s=10)
+
+
+class PlannerProcess:
+    """``python -m s3d_planner serve`` on a free port, its output in a file (a chatty run cannot fill a pipe and
+    block it): ``start()`` waits for ``/health``; ``kill()`` SIGKILLs it (a crash), ``stop()`` SIGTERMs it."""
+
+    def __init__(self, env: dict[str, str] | None = None) -> None:
+        self.env = env or {}
+        self.port = free_port()
+        self.url = f"http://127.0.0.1:{self.port}"
+        self.log = tempfile.TemporaryFile(mode="w+")
+        self.proc: subprocess.Popen | None = None
+
+    def start(self, timeout_s: float = 60.0) -> PlannerProcess:
+        env = {**os.environ, "S3D_PLANNER_HOST": "127.0.0.1", "S3D_PLANNER_PORT": str(self.port), **self.env}
+        self.proc = subprocess.Popen([sys.executable, "-m", "s3d_planner", "serve"], env=env, stdout=self.log,
+                                     stderr=subprocess.STDOUT, text=True)
+
+        def healthy() -> bool:
+            assert self.proc is not None and self.proc.poll() is None, f"planner exited early:\n{self.output()}"
+            try:
+                return httpx.get(f"{self.url}/health", timeout=1.0).status_code == 200
+            except httpx.HTTPError:
+                return False
+
+        if not wait_for(healthy, timeout_s, 0.2):
+            self.stop()
+            raise RuntimeError(f"planner did not become healthy:\n{self.output()}")
+        return self
+
+    def output(self) -> str:
+        self.log.flush()
+        self.log.seek(0)
+        return self.log.read()
+
+    def kill(self) -> None:
+        if self.proc is not None:
+            stop_process(self.proc, timeout_s=5, sig=signal.SIGKILL)
+
+    def stop(self) -> None:
+        if self.proc is not None:
+            stop_process(self.proc, timeout_s=10)

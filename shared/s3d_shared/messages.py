@@ -14,6 +14,8 @@ Protocol of one execution (``execution_id`` chosen by the sender of the plan):
    ``finished`` event with ``trial: null`` follows the trials. A plan that cannot be parsed or executed yields one
    ``error`` event with ``final: true`` and a ``message`` (``execution_id`` as sent if it could be read, else "").
 A new plan for a busy robot preempts the running one (its final event is ``cancelled``).
+With ``event_key`` in the plan, every event of that execution carries ``zenoh_io.event_tag(event_key, payload)``
+as its zenoh attachment; the planner ignores events of its executions without the right tag (forged ones).
 
 Python: ``PlanMessage.model_validate_json(payload)``, ``msg.model_dump_json(by_alias=True)`` (or ``to_json()``).
 """
@@ -91,6 +93,10 @@ class PlanMessage(_Msg):
     require_heading: bool | None = None
     edge_timeout_base_s: float | None = Field(None, gt=0.0, le=600.0)
     edge_timeout_per_m_s: float | None = Field(None, ge=0.0, le=600.0)
+    #: a per-execution secret chosen by the sender: the sim signs every event of this execution with it
+    #: (``zenoh_io.event_tag``: HMAC-SHA256 of the event payload, in the sample's attachment), so the sender
+    #: accepts only events from the sim it sent the plan to. None = unsigned events.
+    event_key: str | None = Field(None, min_length=16, max_length=128, pattern=r"^[0-9a-f]+$")
 
 
 class RobotState(_Msg):

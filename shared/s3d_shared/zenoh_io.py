@@ -7,8 +7,10 @@ wildcards over every robot.
 Session: ``ZenohSettings`` (mode, connect, listen, multicast scouting — OFF by default) read from the environment
 by ``ZenohSettings.from_env()``: ``S3D_ZENOH_MODE`` (peer | client | router, default peer),
 ``S3D_ZENOH_CONNECT`` and ``S3D_ZENOH_LISTEN`` (comma-separated endpoints such as ``tcp/127.0.0.1:7447``),
-``S3D_ZENOH_MULTICAST`` (1 to enable multicast scouting). ``open_session(settings)`` opens a session. A peer
-given no listen endpoints listens on 127.0.0.1 only (``LOOPBACK_PEER_LISTEN``), never on every interface.
+``S3D_ZENOH_MULTICAST`` (1 to enable multicast scouting); access: ``S3D_ZENOH_CONFIG`` (a zenoh config file:
+authentication, ACL, TLS), ``S3D_ZENOH_USER`` / ``S3D_ZENOH_PASSWORD``. ``open_session(settings)`` opens a
+session. A peer given no listen endpoints listens on 127.0.0.1 only (``LOOPBACK_PEER_LISTEN``), never on every
+interface.
 Embedded default: one process listens (``S3D_ZENOH_LISTEN=tcp/127.0.0.1:7447``) and the others connect to it, or
 all connect to a router of our own; in compose the services run in client mode against the ``eclipse/zenoh`` router.
 
@@ -18,6 +20,8 @@ Payloads: ``put_json(publisher_or_session, model, key=None)`` publishes a pydant
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import os
 import time
 from dataclasses import dataclass, field
@@ -69,14 +73,26 @@ def _split(v: str | None) -> list[str]:
     return [s.strip() for s in (v or "").split(",") if s.strip()]
 
 
+def _env(name: str) -> str | None:
+    return os.environ.get(name) or None
+
+
 @dataclass
 class ZenohSettings:
-    """How to join zenoh. ``mode``: peer | client | router; endpoints like ``tcp/127.0.0.1:7447``."""
+    """How to join zenoh. ``mode``: peer | client | router; endpoints like ``tcp/127.0.0.1:7447``.
+
+    Access (opt-in, read from the process environment): ``config_file`` (``S3D_ZENOH_CONFIG``) is a zenoh JSON5
+    config the session starts from — authentication, access control, TLS — with mode, endpoints and scouting
+    set over it from these settings; ``user`` / ``password`` (``S3D_ZENOH_USER``, ``S3D_ZENOH_PASSWORD``) log the
+    session in to a router that requires user/password authentication (``docker/zenoh/router.json5``)."""
 
     mode: str = "peer"
     connect: list[str] = field(default_factory=list)
     listen: list[str] = field(default_factory=list)
     multicast_scouting: bool = False
+    config_file: str | None = field(default_factory=lambda: _env("S3D_ZENOH_CONFIG"))
+    user: str | None = field(default_factory=lambda: _env("S3D_ZENOH_USER"))
+    password: str | None = field(default_factory=lambda: _env("S3D_ZENOH_PASSWORD"), repr=False)
 
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None) -> ZenohSettings:
@@ -95,8 +111,11 @@ class ZenohSettings:
 
         if self.mode not in ("peer", "client", "router"):
             raise ValueError(f"zenoh mode must be peer, client or router, got {self.mode!r}")
-        c = zenoh.Config()
+        c = zenoh.Config.from_file(self.config_file) if self.config_file else zenoh.Config()
         c.insert_json5("mode", json.dumps(self.mode))
+        if self.user:
+            c.insert_json5("transport/auth/usrpwd/user", json.dumps(self.user))
+            c.insert_json5("transport/auth/usrpwd/password", json.dumps(self.password or ""))
         if self.connect:
             c.insert_json5("connect/endpoints", json.dumps(self.connect))
         if self.listen:
@@ -122,14 +141,22 @@ def open_session(settings: ZenohSettings | None = None, wait_s: float = 0.0) -> 
             time.sleep(0.5)
 
 
-def put_json(target: Any, msg: BaseModel, key: str | None = None) -> None:
+def event_tag(event_key: str, payload: bytes) -> bytes:
+    """The signature of an event ``payload`` under a plan's ``event_key``: HMAC-SHA256, hex, as bytes (what the
+    sim puts in the sample's attachment and the planner checks)."""
+    return hmac.new(event_key.encode(), payload, hashlib.sha256).hexdigest().encode()
+
+
+def put_json(target: Any, msg: BaseModel, key: str | None = None, sign_with: str | None = None) -> None:
     """Publish ``msg`` as JSON (wire field names) with ``Encoding.APPLICATION_JSON`` on a ``zenoh.Publisher``,
-    or on ``key`` through a ``zenoh.Session``."""
+    or on ``key`` through a ``zenoh.Session``. ``sign_with``: an ``event_key``; the payload's ``event_tag`` goes
+    in the attachment."""
     payload = msg.model_dump_json(by_alias=True).encode()
+    extra = {"attachment": event_tag(sign_with, payload)} if sign_with else {}
     if key is None:
-        target.put(payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+        target.put(payload, encoding=zenoh.Encoding.APPLICATION_JSON, **extra)
     else:
-        target.put(key, payload, encoding=zenoh.Encoding.APPLICATION_JSON)
+        target.put(key, payload, encoding=zenoh.Encoding.APPLICATION_JSON, **extra)
 
 
 def decode(sample: zenoh.Sample, model: type[M]) -> M:

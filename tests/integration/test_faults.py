@@ -136,6 +136,8 @@ def test_killed_router_is_restarted_and_a_new_execution_succeeds(stack):
     assert _wait(lambda: len(pids("router")) > n, 30), "".join(lines)
 
     def works() -> bool:
+        if not _robot_up(url):
+            return False  # the sim's token comes back through the new router a little after the router itself
         eid = _execute(url, goal_x=2.2)
         return _wait(lambda: _get(url, eid)["status"] in ("succeeded", "failed", "error"), 40) and \
             _get(url, eid)["status"] == "succeeded"

@@ -98,11 +98,13 @@ class FakeRobot:
                                                    lambda s: self.plans.put(s.payload.to_bytes()))
         self.token = self.session.liveliness().declare_token(alive_key(robot_id))
         self.seq = 0
+        self.keys: dict[str, str | None] = {}  # execution id -> the event_key its plan message carried
 
-    def event(self, execution_id: str, kind: str, **kw) -> None:
+    def event(self, execution_id: str, kind: str, sign: bool = True, **kw) -> None:
+        """Publish an event, signed like the sim signs it with the plan's ``event_key`` (``sign=False``: forged)."""
         ev = RobotEvent(robot_id=self.robot_id, execution_id=execution_id, kind=kind, seq=self.seq, **kw)
         self.seq += 1
-        put_json(self.session, ev, events_key(self.robot_id))
+        put_json(self.session, ev, events_key(self.robot_id), sign_with=self.keys.get(execution_id) if sign else None)
 
     def raw(self, payload: bytes) -> None:
         self.session.put(events_key(self.robot_id), payload)
@@ -131,6 +133,7 @@ def _accept(c: httpx.Client, fake: FakeRobot, **req) -> tuple[dict, dict, PlanMe
     r = start_execution(c, p["plan_id"], {"robot_id": FAKE, "preempt": True, **req})
     assert r.status_code == 202, r.text
     msg = PlanMessage.model_validate_json(fake.plans.get(timeout=10))
+    fake.keys[msg.execution_id] = msg.event_key
     return p, r.json(), msg
 
 
@@ -145,6 +148,8 @@ def test_the_robot_receives_the_plan_it_was_sent(stack, fake):
     assert [(w.x, w.y, w.heading) for w in msg.waypoints] == [(w["x"], w["y"], w["heading"]) for w in p["waypoints"]]
     assert (msg.policy, msg.trials, msg.start_offset_m, msg.seed) == ("stand", 3, 0.2, 7)
     assert msg.map["heights"] == flat_map["heights"] and msg.map["resolution"] == flat_map["resolution"]
+    assert msg.event_key is not None and len(msg.event_key) == 32  # a fresh secret per execution, never served
+    assert msg.event_key not in json.dumps(ex)
 
 
 def test_progress_is_streamed_and_bad_events_are_ignored(stack, fake):
@@ -159,6 +164,10 @@ def test_progress_is_streamed_and_bad_events_are_ignored(stack, fake):
         fake.raw(json.dumps({"schema": "s3d.event/1", "robot_id": FAKE, "execution_id": eid,
                              "kind": "exploded"}).encode())  # unknown kind
         fake.event("exec-unknown", "finished", final=True, success=True)  # someone else's execution
+        fake.event(eid, "fell", final=True, success=False, sign=False)  # forged: no signature
+        fake.keys[eid], key = "0" * 32, fake.keys[eid]
+        fake.event(eid, "fell", final=True, success=False)  # forged: signed with the wrong key
+        fake.keys[eid] = key
         time.sleep(0.5)
         got = c.get(f"/v1/executions/{eid}").json()
         assert got["status"] == "pending" and got["events"] == 0 and got["edges"] == []

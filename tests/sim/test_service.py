@@ -21,6 +21,7 @@ from s3d_shared.zenoh_io import (
     ALL_STATES,
     ZenohSettings,
     decode,
+    event_tag,
     open_session,
     plan_key,
     put_json,
@@ -197,3 +198,33 @@ def test_process_waits_for_a_late_endpoint(endpoint):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
+
+
+def test_events_are_signed_with_the_plans_event_key(client, service):
+    """Every event of a plan that carries an ``event_key`` has ``event_tag(key, payload)`` as its attachment (its
+    final event, and the error event of a plan refused after parsing); a plan without one gets unsigned events."""
+    seen: list[tuple[RobotEvent, bytes, bytes | None]] = []
+    lock = threading.Lock()
+
+    def on(s: zenoh.Sample) -> None:
+        with lock:
+            seen.append((decode(s, RobotEvent), s.payload.to_bytes(),
+                         s.attachment.to_bytes() if s.attachment is not None else None))
+
+    sub = client.declare_subscriber(ALL_EVENTS, on)
+    try:
+        assert wait_for(lambda: len(list(client.liveliness().get(ALL_ALIVE, timeout=1.0))) == 2, 30)
+        key = "ab" * 16
+        put_json(client, plan("signed", event_key=key), plan_key("go1-0"))
+        put_json(client, plan("signed-bad", robot="go1-1", event_key=key, policy="nope"), plan_key("go1-1"))
+        put_json(client, plan("plain", robot="go1-1"), plan_key("go1-1"))
+        done = lambda eid: any(e.execution_id == eid and e.final for e, _, _ in list(seen))  # noqa: E731
+        assert wait_for(lambda: all(done(x) for x in ("signed", "signed-bad", "plain")), 60)
+    finally:
+        sub.undeclare()
+    with lock:
+        mine = [(e, p, a) for e, p, a in seen if e.execution_id in ("signed", "signed-bad")]
+        plain = [a for e, _, a in seen if e.execution_id == "plain"]
+    assert len(mine) >= 3 and any(e.kind == "error" for e, _, _ in mine)
+    assert all(a == event_tag(key, p) for _, p, a in mine)
+    assert plain and all(a is None for a in plain)

@@ -7,21 +7,28 @@ under a lock. Every execution ends:
 - as ``error`` / ``robot_lost`` when the robot's liveliness token goes (sim killed, worker dead, network gone);
 - as ``error`` / ``timeout`` past its deadline: the plan's edge timeouts under the service rules, scaled by
   ``DEADLINE_FACTOR``, plus ``DEADLINE_MARGIN_S`` (the final event was lost, or the sim hangs).
-Events after an execution's terminal state are ignored (a late or forged event cannot rewrite a result).
+Events after an execution's terminal state are ignored (a late or forged event cannot rewrite a result), and so
+are events without the execution's signature: each plan message carries a fresh secret ``event_key`` and the sim
+signs every event of that execution with it (``zenoh_io.event_tag`` in the sample's attachment), so only the sim
+that received the plan can move its record. What was ignored is counted (``event_counts``, in ``/health``).
+With a ``Persistence`` every record change is written through and the records it holds are restored at start-up.
 """
 
 from __future__ import annotations
 
+import hmac
 import logging
+import secrets
 import threading
 import time
 import uuid
-from collections import OrderedDict
+from collections import Counter, OrderedDict
 from typing import Any
 
 import zenoh
 
 from s3d_planner.api.schemas import ExecutionOut, ExecutionRequest, PlanOut
+from s3d_planner.persist import Persistence
 from s3d_shared.messages import PlanMessage, RobotEvent, Waypoint
 from s3d_shared.rules import SERVICE
 from s3d_shared.terrain import TerrainMap
@@ -30,6 +37,7 @@ from s3d_shared.zenoh_io import (
     ZenohSettings,
     alive_key,
     decode,
+    event_tag,
     events_key,
     open_session,
     plan_key,
@@ -62,7 +70,7 @@ class ExecutionError(Exception):
 
 class ExecutionManager:
     def __init__(self, settings: ZenohSettings | None, alive_timeout_s: float, max_records: int = 1000,
-                 open_wait_s: float = 30.0) -> None:
+                 open_wait_s: float = 30.0, persist: Persistence | None = None) -> None:
         self.alive_timeout_s = alive_timeout_s
         self._mode = settings.mode if settings is not None else ""
         # a router starting beside us (compose, make serve) may not listen yet: retry for a while
@@ -71,6 +79,12 @@ class ExecutionManager:
         self._lock = threading.Lock()
         self._records: OrderedDict[str, ExecutionOut] = OrderedDict()
         self._deadlines: dict[str, float] = {}  # execution id -> time.time() deadline, while not terminal
+        self._keys: dict[str, str] = {}  # execution id -> its event_key, while not terminal
+        self._seqs: dict[str, int] = {}  # execution id -> seq of its last accepted event (replays are older)
+        self._counts: Counter[str] = Counter()
+        self.persist = persist
+        for rec in persist.load_models("executions", ExecutionOut, max_records) if persist is not None else ():
+            self._records[rec.execution_id] = rec  # terminal: persist.interrupt_running ran before
         self._subs: dict[str, Any] = {}
         self.max_records = max_records
         self._stop = threading.Event()
@@ -108,6 +122,9 @@ class ExecutionManager:
         """Mark a non-terminal record ``error`` with ``outcome`` (caller holds the lock)."""
         rec.status, rec.outcome, rec.message, rec.updated_at = "error", outcome, message, time.time()
         self._deadlines.pop(rec.execution_id, None)
+        self._keys.pop(rec.execution_id, None)
+        self._seqs.pop(rec.execution_id, None)
+        self._save(rec)
         log.warning("execution %s on %s ended: %s (%s)", rec.execution_id, rec.robot_id, outcome, message)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
@@ -133,6 +150,18 @@ class ExecutionManager:
                         self._end(rec, "timeout", "no final event from the robot before the execution's deadline")
                     self._deadlines.pop(eid, None)
 
+    def _save(self, rec: ExecutionOut) -> None:
+        """Write ``rec`` through to the persistence (caller holds the lock)."""
+        if self.persist is not None:
+            self.persist.put_execution(rec.execution_id, rec.status, rec.model_dump_json(), rec.created_at)
+
+    def event_counts(self) -> dict[str, int]:
+        """Events seen on the robots' event keys: ``accepted``, and those ignored as ``malformed``, ``unknown``
+        (no such execution here, or another robot's), ``unsigned`` (no or a wrong signature: forged), ``replayed``
+        (a signed event whose ``seq`` is not after the last accepted one) and ``late`` (after the terminal state)."""
+        with self._lock:
+            return {k: self._counts[k] for k in ("accepted", "malformed", "unknown", "unsigned", "replayed", "late")}
+
     def robot_alive(self, robot_id: str) -> bool:
         assert self.session is not None
         replies = self.session.liveliness().get(alive_key(robot_id), timeout=self.alive_timeout_s)
@@ -149,10 +178,12 @@ class ExecutionManager:
         now = time.time()
         eid = f"exec-{uuid.uuid4().hex[:12]}"
         # the message first: if it cannot be built, no record is left pending forever
+        key = secrets.token_hex(16)
         msg = PlanMessage(execution_id=eid, plan_id=plan.plan_id, robot_id=req.robot_id,
                           map_id=plan.map_id, map=terrain.to_json(),
                           waypoints=[Waypoint(**w.model_dump()) for w in plan.waypoints], policy=req.policy,
-                          trials=req.trials, start_offset_m=req.start_offset_m, seed=req.seed, record=req.record)
+                          trials=req.trials, start_offset_m=req.start_offset_m, seed=req.seed, record=req.record,
+                          event_key=key)
         rec = ExecutionOut(execution_id=eid, plan_id=plan.plan_id, robot_id=req.robot_id, status="pending",
                            created_at=now, updated_at=now, predicted_totals=plan.totals,
                            deadline_s=execution_deadline_s(plan, req))
@@ -166,9 +197,15 @@ class ExecutionManager:
                 self._records[busy].message = f"preempted by {eid}"
             self._records[eid] = rec
             self._deadlines[eid] = now + rec.deadline_s
+            self._keys[eid] = key
+            self._save(rec)
             while len(self._records) > self.max_records:
                 old, _ = self._records.popitem(last=False)
                 self._deadlines.pop(old, None)
+                self._keys.pop(old, None)
+                self._seqs.pop(old, None)
+                if self.persist is not None:
+                    self.persist.delete("executions", old)
         put_json(self.session, msg, plan_key(req.robot_id))
         return accepted
 
@@ -195,16 +232,31 @@ class ExecutionManager:
     def _on_event(self, sample: zenoh.Sample) -> None:
         try:
             ev = decode(sample, RobotEvent)
+            tag = sample.attachment.to_bytes() if sample.attachment is not None else b""
         except Exception as exc:  # a malformed event must not kill the callback thread
             log.warning("ignoring malformed event on %s: %s", sample.key_expr, exc)
+            with self._lock:
+                self._counts["malformed"] += 1
             return
         with self._lock:
             rec = self._records.get(ev.execution_id)
             if rec is None or rec.robot_id != ev.robot_id:
+                self._counts["unknown"] += 1
                 return
             if rec.status in TERMINAL:  # a late or forged event cannot rewrite a result
                 log.info("ignoring %s event for ended execution %s", ev.kind, ev.execution_id)
+                self._counts["late"] += 1
                 return
+            key = self._keys.get(ev.execution_id)
+            if key is None or not hmac.compare_digest(tag, event_tag(key, sample.payload.to_bytes())):
+                log.warning("ignoring unsigned or forged %s event for execution %s", ev.kind, ev.execution_id)
+                self._counts["unsigned"] += 1
+                return
+            if ev.seq <= self._seqs.get(ev.execution_id, -1):  # a signed event seen before, put again
+                self._counts["replayed"] += 1
+                return
+            self._seqs[ev.execution_id] = ev.seq
+            self._counts["accepted"] += 1
             rec.events += 1
             rec.updated_at = time.time()
             if rec.status == "pending":
@@ -220,8 +272,11 @@ class ExecutionManager:
                     rec.status = "succeeded" if ev.success else "failed"
                 rec.outcome = ev.kind if ev.kind != "finished" or ev.success else (ev.reason or ev.kind)
                 self._deadlines.pop(rec.execution_id, None)
+                self._keys.pop(rec.execution_id, None)
+                self._seqs.pop(rec.execution_id, None)
                 if ev.edges:
                     rec.edges = list(ev.edges)
                 rec.totals = ev.totals.model_dump() if ev.totals is not None else None
                 rec.summary = ev.summary
                 rec.message = rec.message or ev.reason
+            self._save(rec)

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pydantic_settings import BaseSettings, SettingsConfigDict
 
+from s3d_shared.capability import REPO_ROOT
+
 
 class PlannerSettings(BaseSettings):
     model_config = SettingsConfigDict(env_prefix="S3D_", extra="ignore")
@@ -32,6 +34,15 @@ class PlannerSettings(BaseSettings):
     map_cache_mb: int = 256
     max_cache_mb: int = 1024
     max_plans: int = 1000
+    #: Execution records kept (oldest evicted).
+    max_executions: int = 1000
+    #: Where user maps, plans and executions persist (``<data_dir>/planner.sqlite3``, ``persist.py``); ``off`` (or
+    #: ``:memory:``) keeps them in memory only. compose mounts a volume here.
+    data_dir: str = str(REPO_ROOT / "runs" / "planner")
+    #: Retention applied at start-up: rows older than this many days are dropped (0 = no age limit) ...
+    data_max_age_days: float = 30.0
+    #: ... then the oldest rows until the stored payloads fit in this many bytes.
+    data_max_bytes: int = 2 * 1024**3
     torch_threads: int = 1
     #: Zenoh for executions (session from ``S3D_ZENOH_MODE/CONNECT/LISTEN``, see ``s3d_shared.zenoh_io``);
     #: disabled → ``POST .../executions`` answers 503 ``execution_unavailable``.

@@ -9,6 +9,7 @@ from typing import Any
 
 from s3d_planner.admission import Admission
 from s3d_planner.executions import ExecutionManager
+from s3d_planner.persist import Persistence
 from s3d_planner.settings import PlannerSettings
 from s3d_planner.store import MapStore, PlanStore
 from s3d_shared.capability import CapabilitySpec, load_capability, models_dir
@@ -36,6 +37,7 @@ class PlannerState:
     executions: ExecutionManager
     plan_slots: Admission
     started_at: float
+    persist: Persistence | None = None
 
     @classmethod
     def create(cls, settings: PlannerSettings) -> PlannerState:
@@ -46,13 +48,20 @@ class PlannerState:
         analytical = AnalyticalCostModel.load(cap=cap)
         predicted = PredictedCostModel.load()
         zs = ZenohSettings.from_env() if settings.zenoh_enabled else None
+        persist = Persistence.open(settings.data_dir, settings.data_max_bytes,
+                                   settings.data_max_age_days * 86400.0 if settings.data_max_age_days > 0 else None)
+        persist.prune()
+        persist.interrupt_running()  # their events went to the process that stopped: they can never end now
         return cls(settings=settings, capability=cap, models={"analytical": analytical, "predicted": predicted},
-                   maps=MapStore(cap, settings.max_user_maps, settings.max_user_cells, settings.max_inline_cells,
-                                 settings.max_cache_mb * 2**20, settings.map_cache_mb * 2**20),
-                   plans=PlanStore(settings.max_plans),
-                   executions=ExecutionManager(zs, settings.robot_alive_timeout_s),
+                   maps=MapStore(cap, settings.max_user_maps, persist, settings.max_user_cells,
+                                 settings.max_inline_cells, settings.max_cache_mb * 2**20,
+                                 settings.map_cache_mb * 2**20),
+                   plans=PlanStore(settings.max_plans, persist),
+                   executions=ExecutionManager(zs, settings.robot_alive_timeout_s, settings.max_executions,
+                                               persist=persist),
                    plan_slots=Admission(settings.max_concurrent_plans, settings.max_queued_plans),
-                   started_at=time.time())
+                   started_at=time.time(),
+                   persist=persist)
 
     def health(self) -> dict[str, Any]:
         """``GET /health``: up since when, how many maps, whether zenoh can reach robots now (``zenoh``: enabled,
@@ -61,6 +70,8 @@ class PlannerState:
         z = self.executions.zenoh_status()
         return {"status": "degraded" if z["enabled"] and not z["connected"] else "ok",
                 "uptime_s": time.time() - self.started_at, "maps": len(self.maps.all()), "zenoh": z,
+                "events": self.executions.event_counts(),
+                "persistence": {"durable": self.persist is not None and self.persist.durable},
                 "capability_provisional": self.capability.provisional}
 
     def models_info(self) -> dict[str, Any]:

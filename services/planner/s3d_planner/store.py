@@ -1,4 +1,5 @@
-"""In-memory stores of maps and plans (bounded; oldest user entries are evicted first). Thread-safe.
+"""In-memory stores of maps and plans (bounded; oldest user entries are evicted first). Thread-safe. With a
+``Persistence`` they restore what it holds at start-up and mirror every add and eviction into it.
 
 User maps are bounded by their total cells (``max_user_cells``) as well as their count; maps sent inline with a
 plan request live in a pool of their own (``max_inline_cells``), so they never evict registered maps. Each
@@ -16,6 +17,7 @@ from dataclasses import dataclass, field
 from s3d_planner.api.schemas import Goal, MapDetail, MapSummary, PlanOut, Pose2D
 from s3d_planner.core.cache import DEFAULT_MAX_BYTES, MapCache
 from s3d_planner.core.sampling import free_mask, occupancy
+from s3d_planner.persist import Persistence
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
 from s3d_shared.terrain import MapError, TerrainMap
@@ -63,18 +65,43 @@ class StoredMap:
 
 
 class MapStore:
-    def __init__(self, cap: CapabilitySpec, max_user_maps: int, max_user_cells: int = 50_000_000,
-                 max_inline_cells: int = 8_000_000,
+    def __init__(self, cap: CapabilitySpec, max_user_maps: int, persist: Persistence | None = None,
+                 max_user_cells: int = 50_000_000, max_inline_cells: int = 8_000_000,
                  max_cache_bytes: int = 4 * DEFAULT_MAX_BYTES, map_cache_bytes: int = DEFAULT_MAX_BYTES) -> None:
         self.cap = cap
         self.max_user = max_user_maps
         self.max_cells = {False: max_user_cells, True: max_inline_cells}
         self.max_cache_bytes, self.map_cache_bytes = max_cache_bytes, map_cache_bytes
+        self.persist = persist  # write-through mirror (persist.py); the maps it holds are restored here
         self._lock = threading.Lock()
         self._builtin = {k: StoredMap(k, warm(v, cap), True) for k, v in builtin_maps(cap).items()}
         self._user: OrderedDict[str, StoredMap] = OrderedDict()
         self._inline: OrderedDict[str, StoredMap] = OrderedDict()
         self._used: dict[str, float] = {}  # map id → when it was last planned on (cache trimming)
+        if persist is not None:
+            self._restore(persist)
+
+    def _restore(self, persist: Persistence) -> None:
+        """Put back the maps ``persist`` holds, each in its pool, then trim the pools to their bounds (what is
+        evicted leaves the file too)."""
+        for map_id, _, terrain, inline in persist.load_maps():
+            pool = self._inline if inline else self._user
+            pool[map_id] = StoredMap(map_id, warm(terrain, self.cap), False, MapCache(self.map_cache_bytes), inline)
+        for inline, pool in ((False, self._user), (True, self._inline)):
+            for map_id in self._trim(pool, inline):
+                persist.delete("maps", map_id)
+
+    def _trim(self, pool: OrderedDict[str, StoredMap], inline: bool) -> list[str]:
+        """Evict the oldest maps of ``pool`` until it fits its bounds (caller holds the lock or owns the store);
+        returns their ids."""
+        evicted = []
+        cells = sum(m.cells for m in pool.values())
+        while len(pool) > 1 and (cells > self.max_cells[inline] or (not inline and len(pool) > self.max_user)):
+            old = pool.popitem(last=False)[1]
+            cells -= old.cells
+            self._used.pop(old.map_id, None)
+            evicted.append(old.map_id)
+        return evicted
 
     def add(self, terrain: TerrainMap, inline: bool = False) -> StoredMap:
         """Store a map (``inline``: in the inline pool); the oldest maps of the same pool are evicted until the
@@ -89,11 +116,11 @@ class MapStore:
         pool = self._inline if inline else self._user
         with self._lock:
             pool[entry.map_id] = entry
-            cells = sum(m.cells for m in pool.values())
-            while len(pool) > 1 and (cells > self.max_cells[inline] or (not inline and len(pool) > self.max_user)):
-                old = pool.popitem(last=False)[1]
-                cells -= old.cells
-                self._used.pop(old.map_id, None)
+            evicted = self._trim(pool, inline)
+        if self.persist is not None:
+            self.persist.put_map(entry.map_id, terrain, inline=inline)
+            for map_id in evicted:
+                self.persist.delete("maps", map_id)
         return entry
 
     def get(self, map_id: str) -> StoredMap | None:
@@ -126,16 +153,22 @@ class MapStore:
 
 
 class PlanStore:
-    def __init__(self, max_plans: int) -> None:
+    def __init__(self, max_plans: int, persist: Persistence | None = None) -> None:
         self.max = max_plans
+        self.persist = persist  # write-through mirror (persist.py); the plans it holds are restored here
         self._lock = threading.Lock()
         self._plans: OrderedDict[str, PlanOut] = OrderedDict()
+        for plan in persist.load_models("plans", PlanOut, max_plans) if persist is not None else ():
+            self._plans[plan.plan_id] = plan
 
     def add(self, plan: PlanOut) -> None:
         with self._lock:
             self._plans[plan.plan_id] = plan
-            while len(self._plans) > self.max:
-                self._plans.popitem(last=False)
+            evicted = [self._plans.popitem(last=False)[0] for _ in range(len(self._plans) - self.max)]
+        if self.persist is not None:
+            self.persist.put_plan(plan.plan_id, plan.model_dump_json(), plan.created_at)
+            for plan_id in evicted:
+                self.persist.delete("plans", plan_id)
 
     def get(self, plan_id: str) -> PlanOut | None:
         with self._lock:

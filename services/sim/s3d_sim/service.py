@@ -90,6 +90,8 @@ class RobotWorker(threading.Thread):
         self.busy = threading.Event()
         self.state_seq = 0
         self.event_seq = 0
+        #: (execution id, event key) of the plan being handled: its events are signed (``zenoh_io.event_tag``)
+        self._signing: tuple[str, str] | None = None
         self._scenes: OrderedDict[tuple, Scene] = OrderedDict()
         hz, quat, joints = settled_stand()
         self._last_q = np.concatenate([[0.0, 0.0, hz], quat, joints])
@@ -116,7 +118,8 @@ class RobotWorker(threading.Thread):
     def publish_event(self, ev: RobotEvent) -> None:
         ev.seq = self.event_seq
         self.event_seq += 1
-        put_json(self.pub_events, ev)
+        sign = self._signing[1] if self._signing is not None and self._signing[0] == ev.execution_id else None
+        put_json(self.pub_events, ev, sign_with=sign)
 
     def publish_state(self, st: RobotState) -> None:
         put_json(self.pub_state, st)
@@ -173,6 +176,7 @@ class RobotWorker(threading.Thread):
                     self._error(self._peek_id(args[0]), None, f"internal error: {type(exc).__name__}")
 
     def _handle_payload(self, payload: bytes | int) -> None:
+        self._signing = None
         if isinstance(payload, int):
             self._error("", None, f"invalid plan message: payload of {payload} bytes is over the limit of "
                                   f"{self.settings.sim_max_payload_bytes} bytes")
@@ -216,6 +220,8 @@ class RobotWorker(threading.Thread):
             errs = "; ".join(f"{'.'.join(str(p) for p in e['loc'])}: {e['msg']}" for e in exc.errors()[:5])
             self._error(self._peek_id(payload), None, f"invalid plan message: {errs}")
             return
+        if msg.event_key is not None:
+            self._signing = (msg.execution_id, msg.event_key)
         if msg.robot_id != self.robot_id:
             self._error(msg.execution_id, msg.plan_id, f"plan is for robot {msg.robot_id!r}, not {self.robot_id!r}")
             return
