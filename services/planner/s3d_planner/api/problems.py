@@ -9,7 +9,9 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import JSONResponse
 from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.routing import Match
 
+from s3d_planner.api import openapi
 from s3d_planner.core.planner import PlanError
 from s3d_shared.terrain import MapError
 
@@ -42,7 +44,9 @@ def problem_response(request: Request, status: int, code: str, detail: str, titl
 
 
 def install(app: FastAPI) -> None:
-    """Register the handlers: every error the API can produce is a problem document, never a bare 500."""
+    """Register the handlers: every error the API can produce is a problem document, never a bare 500; and
+    ``/openapi.json`` documents them (``api/openapi.py``)."""
+    openapi.install(app)
 
     @app.exception_handler(Problem)
     async def _problem(request: Request, exc: Problem) -> JSONResponse:
@@ -66,10 +70,26 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(StarletteHTTPException)
     async def _http(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        if exc.status_code == 400:  # FastAPI's "There was an error parsing the body": bad JSON is invalid input
+            return problem_response(request, 422, "validation_error", "the request body is not valid JSON")
         code = {404: "not_found", 405: "method_not_allowed", 413: "body_too_large"}.get(exc.status_code, "http_error")
-        return problem_response(request, exc.status_code, code, str(exc.detail))
+        resp = problem_response(request, exc.status_code, code, str(exc.detail))
+        resp.headers.update(exc.headers or {})
+        if exc.status_code == 405:  # Starlette names the first matching route's methods; the path has them all
+            resp.headers["allow"] = ", ".join(_allowed_methods(request))
+        return resp
 
     @app.exception_handler(Exception)
     async def _unexpected(request: Request, exc: Exception) -> JSONResponse:
         log.exception("unexpected error on %s", request.url.path)  # the details stay in the log, not the answer
         return problem_response(request, 500, "internal_error", "the planner hit an unexpected error; it is logged")
+
+
+def _allowed_methods(request: Request) -> list[str]:
+    """Every method some route serves on this request's path (for a 405's ``Allow``)."""
+    methods: set[str] = set()
+    for route in request.app.routes:
+        match, _ = route.matches({**request.scope, "method": "GET"}) if hasattr(route, "matches") else (None, None)
+        if match is not None and match != Match.NONE:
+            methods |= set(getattr(route, "methods", None) or ())
+    return sorted(methods)

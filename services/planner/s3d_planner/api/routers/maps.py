@@ -14,9 +14,15 @@ from s3d_shared.terrain import TerrainMap
 router = APIRouter(prefix="/v1/maps", tags=["maps"])
 
 
-@router.post("", status_code=201, response_model=MapCreated)
+#: The body the route reads itself (JSON or raw PNG), documented for /openapi.json.
+MAP_BODY = {"requestBody": {"required": True, "content": {
+    "application/json": {"schema": {"$ref": "#/components/schemas/MapIn"}},
+    "image/png": {"schema": {"type": "string", "format": "binary"}}}}}
+
+
+@router.post("", status_code=201, response_model=MapCreated, openapi_extra=MAP_BODY)
 async def create_map(request: Request, state: StateDep,
-                     resolution: float | None = Query(None, gt=0), z_min: float | None = None,
+                     resolution: float | None = Query(None, ge=0.005, le=1.0), z_min: float | None = None,
                      z_max: float | None = None, origin_x: float = 0.0, origin_y: float = 0.0,
                      name: str = Query("", max_length=100)) -> MapCreated:
     """JSON body (``MapIn``), or a raw PNG (``Content-Type: image/png``) with ``resolution``, ``z_min``, ``z_max``
