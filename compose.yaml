@@ -2,12 +2,17 @@
 # a batch job under the `trainer` profile.
 #
 #   export S3D_API_TOKEN=$(openssl rand -hex 16)
+#   export S3D_ZENOH_PLANNER_PASSWORD=$(openssl rand -hex 16) S3D_ZENOH_SIM_PASSWORD=$(openssl rand -hex 16)
+#   printf 'planner:%s\nsim:%s\n' "$S3D_ZENOH_PLANNER_PASSWORD" "$S3D_ZENOH_SIM_PASSWORD" > docker/zenoh/users.txt
 #   docker compose up --build                      # zenoh + planner + sim
 #   curl http://127.0.0.1:8080/health              # open; every other route needs the token:
 #   curl -H "Authorization: Bearer $S3D_API_TOKEN" http://127.0.0.1:8080/v1/maps
 #   docker compose --profile trainer run --rm trainer python -m s3d_trainer eval-policy --quick
 #
 # The services run as zenoh clients of the router (multicast scouting off: Docker networks drop UDP multicast).
+# The router requires a login (user/password from the `zenoh_users` secret, docker/zenoh/users.txt, git-ignored)
+# and applies docker/zenoh/router.json5's access control: only the planner puts plans, only the sim puts events,
+# states and liveliness tokens. The planner keeps maps, plans and executions in the `planner-data` volume.
 # Models: the named volume `models` is mounted at /app/models in every service (S3D_MODELS_DIR). Docker seeds
 # it from the image's copy of the repo's models/ when it is first created; the trainer writes into it and the
 # planner and sim read it. After pulling new committed models, recreate it: `docker compose down -v`.
@@ -20,7 +25,11 @@ services:
     image: eclipse/zenoh:1.10.2
     # Reachable only on the compose network: no port is published to the host, and the REST plugin (which lets
     # any HTTP client put on any key) is not started. Robots and planners outside join through a planner/sim here.
-    command: ["--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    command: ["-c", "/etc/zenoh/router.json5", "--listen", "tcp/0.0.0.0:7447", "--no-multicast-scouting"]
+    volumes:
+      - ./docker/zenoh/router.json5:/etc/zenoh/router.json5:ro
+    secrets:
+      - zenoh_users
     init: true
     restart: unless-stopped
 
@@ -36,13 +45,17 @@ services:
       # every route but /health needs "Authorization: Bearer $S3D_API_TOKEN" (compose refuses to start without it)
       S3D_API_TOKEN: ${S3D_API_TOKEN:?set S3D_API_TOKEN, e.g. S3D_API_TOKEN=$(openssl rand -hex 16) docker compose up}
       S3D_MODELS_DIR: /app/models
+      S3D_DATA_DIR: /app/runs/planner
       S3D_ZENOH_MODE: client
       S3D_ZENOH_CONNECT: tcp/zenoh:7447
       S3D_ZENOH_MULTICAST: "0"
+      S3D_ZENOH_USER: planner
+      S3D_ZENOH_PASSWORD: ${S3D_ZENOH_PLANNER_PASSWORD:?set S3D_ZENOH_PLANNER_PASSWORD (and docker/zenoh/users.txt, see the top of compose.yaml)}
     ports:
       - "8080:8080"
     volumes:
       - models:/app/models
+      - planner-data:/app/runs
     depends_on:
       zenoh:
         condition: service_started
@@ -68,6 +81,8 @@ services:
       S3D_ZENOH_MODE: client
       S3D_ZENOH_CONNECT: tcp/zenoh:7447
       S3D_ZENOH_MULTICAST: "0"
+      S3D_ZENOH_USER: sim
+      S3D_ZENOH_PASSWORD: ${S3D_ZENOH_SIM_PASSWORD:?set S3D_ZENOH_SIM_PASSWORD (and docker/zenoh/users.txt, see the top of compose.yaml)}
     volumes:
       - models:/app/models
     depends_on:
@@ -99,3 +114,8 @@ services:
 volumes:
   models: {}
   runs: {}
+  planner-data: {}
+
+secrets:
+  zenoh_users:
+    file: ./docker/zenoh/users.txt

@@ -475,3 +475,24 @@ def test_sim_healthcheck_without_zenoh(monkeypatch):
     monkeypatch.setenv("S3D_ZENOH_MODE", "client")
     monkeypatch.setenv("S3D_ZENOH_CONNECT", f"tcp/127.0.0.1:{free_port()}")  # nothing listens there
     assert _load_healthcheck().main(["--timeout", "1"]) == 2
+
+
+def test_zenoh_access_control_and_planner_data(compose):
+    """The router starts from the shipped ACL config with the users secret; planner and sim log in as themselves
+    (passwords required, never defaulted); the planner's data directory is a volume."""
+    import zenoh
+
+    z = compose["services"]["zenoh"]
+    cfg = z["command"][z["command"].index("-c") + 1]
+    assert f"./docker/zenoh/router.json5:{cfg}:ro" in z["volumes"] and "zenoh_users" in z["secrets"]
+    assert compose["secrets"]["zenoh_users"]["file"] == "./docker/zenoh/users.txt"
+    router_cfg = (ROOT / "docker" / "zenoh" / "router.json5")
+    zenoh.Config.from_file(str(router_cfg))  # a valid zenoh config
+    assert '"/run/secrets/zenoh_users"' in router_cfg.read_text()
+    for name, user in (("planner", "planner"), ("sim", "sim")):
+        env = env_of(compose["services"][name])
+        assert env["S3D_ZENOH_USER"] == user and env["S3D_ZENOH_PASSWORD"].startswith("${S3D_ZENOH_"), name
+        assert ":?" in env["S3D_ZENOH_PASSWORD"], f"{name}: compose must require the password"
+    p = compose["services"]["planner"]
+    data = env_of(p)["S3D_DATA_DIR"]
+    assert any(v.startswith("planner-data:") and data.startswith(v.split(":")[1]) for v in p["volumes"])
