@@ -31,5 +31,5 @@ def create_app(settings: PlannerSettings | None = None) -> FastAPI:
     for r in (health.router, maps.router, plans.router, executions.router, robots.router, view.router):
         app.include_router(r)
     app.add_middleware(RequestGuard, limit=settings.max_body_bytes, max_json_depth=settings.max_json_depth,
-                       token=settings.api_token)
+                       token=settings.api_token, body_timeout_s=settings.body_timeout_s)
     return app

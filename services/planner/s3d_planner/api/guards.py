@@ -4,7 +4,9 @@ In this order, each failure a problem+json answer with a stable code:
 1. ``S3D_API_TOKEN`` set → every route but ``/health`` and the live view's static page (``/``, ``/view/…``)
    needs ``Authorization: Bearer <token>`` (401 ``unauthorized``, with ``WWW-Authenticate: Bearer``); compared in
    constant time.
-2. The body is at most ``max_body_bytes``, declared or streamed (413 ``body_too_large``).
+2. The body is at most ``max_body_bytes``, declared or streamed (413 ``body_too_large``), and arrives within
+   ``body_timeout_s`` of the request (408 ``request_timeout``: a client trickling a body cannot hold a connection
+   and its buffer for ever).
 3. A non-empty body has a content type its route takes: JSON (``application/json`` or ``+json``) everywhere, and
    ``image/png`` on ``POST /v1/maps`` (415 ``unsupported_media_type``).
 4. A JSON body nests at most ``max_json_depth`` levels (``s3d_shared.jsonguard``, checked on the raw bytes: a
@@ -13,8 +15,10 @@ In this order, each failure a problem+json answer with a stable code:
 
 from __future__ import annotations
 
+import asyncio
 import hmac
 import json
+import time
 
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
@@ -28,9 +32,11 @@ OPEN_PREFIXES = ("/view/",)  # the live view's static files (no data; the page s
 class RequestGuard:
     """See the module docstring. ``token``: None or "" = no authentication (the loopback default)."""
 
-    def __init__(self, app: ASGIApp, limit: int, max_json_depth: int = 64, token: str | None = None) -> None:
+    def __init__(self, app: ASGIApp, limit: int, max_json_depth: int = 64, token: str | None = None,
+                 body_timeout_s: float = 30.0) -> None:
         self.app, self.limit, self.max_depth = app, limit, max_json_depth
         self.token = (token or "").encode() or None
+        self.body_timeout_s = body_timeout_s
 
     async def __call__(self, scope: Scope, receive: Receive, send: Send) -> None:
         if scope["type"] != "http":
@@ -47,8 +53,13 @@ class RequestGuard:
         chunks: list[bytes] = []
         size = 0
         more = True
+        deadline = time.monotonic() + self.body_timeout_s
         while more:
-            msg = await receive()
+            try:
+                msg = await asyncio.wait_for(receive(), max(0.0, deadline - time.monotonic()))
+            except TimeoutError:
+                return await _problem(scope, send, 408, "request_timeout", "the request body did not arrive within "
+                                      f"{self.body_timeout_s:g} s", extra_headers=[(b"connection", b"close")])
             if msg["type"] != "http.request":
                 break
             chunks.append(msg.get("body", b""))

@@ -1,13 +1,13 @@
 """A truthful ``/openapi.json``: every operation lists the problem+json answers it can give, with one schema.
 
 FastAPI documents only the success answer and its own ``422`` (as ``application/json`` ``HTTPValidationError``,
-which this API never sends). ``openapi_with_problems`` post-processes the generated document:
+which this API never sends). ``add_problems`` post-processes the generated document:
 - the ``Problem`` schema (RFC 9457 plus ``code`` and, for validation failures, ``errors``) is added to the
   components, and every 4xx/5xx answer of every operation is ``application/problem+json`` with it;
 - every operation gets the answers of the request guard and the handlers (``api/guards.py``, ``problems.py``):
-  500 ``internal_error``; 401 ``unauthorized`` (with ``S3D_API_TOKEN`` set) except on ``/health``; 413
-  ``body_too_large``, 415 ``unsupported_media_type`` and 422 ``validation_error`` where a body is taken, 422 where
-  there are parameters;
+  500 ``internal_error``; 401 ``unauthorized`` (with ``S3D_API_TOKEN`` set) except on ``/health``; 408
+  ``request_timeout``, 413 ``body_too_large``, 415 ``unsupported_media_type`` and 422 ``validation_error`` where a
+  body is taken, 422 where there are parameters;
 - the route-specific codes below (``ROUTE_PROBLEMS``), and any a route declares itself with ``responses=``;
 - the bearer token (``S3D_API_TOKEN``) as the ``bearer`` security scheme of every operation but ``/health``.
 """
@@ -39,7 +39,8 @@ PROBLEM_SCHEMA: dict[str, Any] = {
                                             "msg": {"type": "string"}, "type": {"type": "string"}}}},
     },
 }
-STATUS_TEXT = {401: "Unauthorized", 404: "Not found", 409: "Conflict", 410: "Gone", 413: "Content too large",
+STATUS_TEXT = {401: "Unauthorized", 404: "Not found", 408: "Request timeout", 409: "Conflict", 410: "Gone",
+               413: "Content too large",
                415: "Unsupported media type", 422: "Unprocessable content", 429: "Too many requests",
                500: "Internal error", 503: "Service unavailable", 504: "Gateway timeout"}
 _PLAN_422 = ["validation_error", "invalid_map", "start_outside_map", "goal_outside_map", "start_occupied",
@@ -65,7 +66,8 @@ def _codes(method: str, path: str, op: dict[str, Any]) -> dict[int, list[str]]:
     if path not in OPEN_PATHS:
         codes[401] = ["unauthorized"]
     if method in BODY_METHODS or "requestBody" in op:
-        codes.update({413: ["body_too_large"], 415: ["unsupported_media_type"], 422: ["validation_error"]})
+        codes.update({408: ["request_timeout"], 413: ["body_too_large"], 415: ["unsupported_media_type"],
+                      422: ["validation_error"]})
     if op.get("parameters"):
         codes[422] = ["validation_error"]
     for status, extra in ROUTE_PROBLEMS.get((method, path), {}).items():
