@@ -1,5 +1,6 @@
-"""A client that trickles a body cannot hold a connection for ever: past ``S3D_BODY_TIMEOUT_S`` the planner answers
-408 ``request_timeout`` (problem+json) and closes; other clients are served meanwhile (a real uvicorn)."""
+"""A client that trickles a request cannot hold a connection for ever (a real uvicorn): past
+``S3D_BODY_TIMEOUT_S`` a body, past ``S3D_HEADER_TIMEOUT_S`` a request head (or nothing at all) gets 408
+``request_timeout`` (problem+json) and the connection closes; other clients are served meanwhile."""
 
 from __future__ import annotations
 
@@ -12,14 +13,16 @@ import httpx
 from tests.helpers import PlannerProcess
 
 
-def test_a_trickled_body_gets_408_and_others_are_served():
-    p = PlannerProcess({"S3D_ZENOH_ENABLED": "0", "S3D_DATA_DIR": "off", "S3D_BODY_TIMEOUT_S": "1.5"}).start()
+def test_trickled_requests_get_408_and_others_are_served():
+    p = PlannerProcess({"S3D_ZENOH_ENABLED": "0", "S3D_DATA_DIR": "off", "S3D_BODY_TIMEOUT_S": "1.5",
+                        "S3D_HEADER_TIMEOUT_S": "2"}).start()
     try:
         socks = []
-        for _ in range(5):
+        for sent in [b"POST /v1/plans HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
+                     b"Content-Length: 1000\r\n\r\n{\"map_id\":"] * 3 + [  # 990 body bytes never come
+                     b"GET /health HTTP/1.1\r\nHost: x\r\n", b""]:  # a head never completed; nothing at all
             s = socket.create_connection(("127.0.0.1", p.port), timeout=10)
-            s.sendall(b"POST /v1/plans HTTP/1.1\r\nHost: x\r\nContent-Type: application/json\r\n"
-                      b"Content-Length: 1000\r\n\r\n{\"map_id\":")  # 990 bytes never come
+            s.sendall(sent)
             socks.append(s)
         t0 = time.monotonic()
         assert httpx.get(f"{p.url}/v1/maps", timeout=5).status_code == 200  # served while they wait

@@ -25,12 +25,13 @@ def main(argv: list[str] | None = None) -> None:
         import uvicorn
 
         from s3d_planner.api.app import create_app
+        from s3d_planner.httpserver import head_deadline
         from s3d_planner.settings import PlannerSettings
 
         s = PlannerSettings()
         # a live-view event stream never ends by itself: on SIGTERM give open responses 5 s, then cancel them
         uvicorn.run(create_app(s), host=s.planner_host, port=s.planner_port, log_level="info",
-                    timeout_graceful_shutdown=5)
+                    timeout_graceful_shutdown=5, http=head_deadline(s.header_timeout_s))
     else:
         from s3d_planner.demo import run_demo
 

@@ -16,6 +16,9 @@ class PlannerSettings(BaseSettings):
     max_body_bytes: int = 16 * 1024 * 1024
     #: A request body must arrive within this many seconds of the request (else 408 ``request_timeout``).
     body_timeout_s: float = 30.0
+    #: A connection's first request head (line and headers) must arrive within this many seconds (else 408 and
+    #: the connection closes; ``httpserver.py``).
+    header_timeout_s: float = 10.0
     #: Deepest JSON nesting accepted in a body (a map is 3 deep inside a plan request); deeper gets 422.
     max_json_depth: int = 64
     #: Bearer token every route but /health requires (``Authorization: Bearer ...``); unset = no authentication,
