@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import threading
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import pytest
@@ -150,3 +151,20 @@ def test_a_busy_robot_refuses_a_second_execution_unless_preempted(stack):
     assert old["status"] == "failed" and old["outcome"] == "cancelled", old
     assert old["message"].startswith("preempted by exec-")
     assert new["status"] == "succeeded" and new["robot_id"] == "go1-1", new
+
+
+def test_two_requests_at_once_on_one_robot_one_wins(stack):
+    url, _, sim = stack
+    with httpx.Client(base_url=url, timeout=60.0) as c:
+        p = plan(c, 7.0, 1.6)
+        first = execute(c, p["plan_id"], "go1-3", sim, preempt=True)
+        assert first.status_code == 202, first.text
+
+        def two_at_once() -> list[int]:
+            with ThreadPoolExecutor(2) as pool:
+                return sorted(pool.map(lambda _: c.post(f"/v1/plans/{p['plan_id']}/executions",
+                                                        json={"robot_id": "go1-3"}).status_code, range(2)))
+
+        assert two_at_once() == [409, 409]  # busy: both lose
+        wait_all(c, [first.json()["execution_id"]], 60.0)
+        assert two_at_once() == [202, 409]  # free: exactly one wins

@@ -9,6 +9,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from s3d_planner.core.pareto import (
+    LabelLimit,
     Staircase,
     pareto_filter,
     pareto_search,
@@ -152,6 +153,18 @@ def test_search_timeout():
     with pytest.raises(SearchTimeout):
         pareto_search(rm, start, 0.0, goal_states(rm, goal), np.zeros((rm.n_nodes, 3)), SyntheticCosts(rm, 0, 9),
                       deadline=0.0)
+    with pytest.raises(LabelLimit):
+        pareto_search(rm, start, 0.0, goal_states(rm, goal), np.zeros((rm.n_nodes, 3)), SyntheticCosts(rm, 0, 9),
+                      max_labels=0)
+
+
+def test_label_limit_is_front_too_large(cap, analytical, monkeypatch):
+    import s3d_planner.core.pareto as pareto
+
+    monkeypatch.setattr(pareto, "MAX_LABELS", 0)
+    with pytest.raises(PlanError) as e:
+        plan_pareto(_map(), cap, analytical, PlanQuery(start=(0.5, 2.5, 0.0), goal=(4.5, 2.5), samples=120))
+    assert e.value.code == "front_too_large" and e.value.status == 422
 
 
 def test_staircase():

@@ -45,12 +45,23 @@ from s3d_shared.patch import extract_patches
 from s3d_shared.rules import MAX_TURN_RAD, in_patch
 from s3d_shared.terrain import TerrainMap
 
+#: Most labels one search may create (≈ 100 B each in Python lists): past it, ``LabelLimit`` (the service's
+#: ``front_too_large``): a front that large needs fewer samples or ``epsilon > 0``.
+MAX_LABELS = 3_000_000
+
+#: States whose successors one cost-model call evaluates (the one expanded plus open ones near the top).
+EVAL_BATCH = 32
+
 #: The objectives, in the search's lexicographic order: energy (J), time (s), −log success.
 OBJECTIVES = ("energy_j", "time_s", "neg_log_success")
 
 #: ``evaluate(src_states, edge_ids, delta) -> (costs (n, 3), keep (n,))``: the three objective costs of each
 #: candidate transition (energy J, time s, −log success, all ≥ 0) and whether it is allowed at all.
 Evaluator3 = Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]]
+
+
+class LabelLimit(Exception):
+    """The search created more than its ``max_labels`` labels."""
 
 
 @dataclass
@@ -111,13 +122,14 @@ class Staircase:
 
 def pareto_search(rm: Roadmap, start: int, start_heading: float, goal_ok: np.ndarray, h: np.ndarray,
                   evaluate: Evaluator3, epsilon: float = 0.0, deadline: float | None = None,
-                  on_push: Callable[[np.ndarray, np.ndarray], None] | None = None) -> ParetoSearchResult:
+                  on_push: Callable[[np.ndarray, np.ndarray], None] | None = None,
+                  max_labels: int = MAX_LABELS) -> ParetoSearchResult:
     """The Pareto front from the virtual start state to the goal states ``goal_ok`` ((E + 1,) bool).
 
     ``h``: (M, 3) consistent lower bounds of the cost-to-go per node and objective (inf: goal unreachable).
     Returns the solutions sorted by energy (an empty list if no goal state can be reached). Raises
-    ``SearchTimeout`` past ``deadline`` (``time.perf_counter`` s). ``on_push(states, f1)`` is told about pushed
-    labels (the cost evaluator prefetches their patch contexts).
+    ``SearchTimeout`` past ``deadline`` (``time.perf_counter`` s) and ``LabelLimit`` past ``max_labels`` labels.
+    ``on_push(states, f1)`` is told about pushed labels (the cost evaluator prefetches their patch contexts).
     """
     n_states = rm.n_edges + 1
     start_state = rm.n_edges
@@ -156,11 +168,18 @@ def pareto_search(rm: Roadmap, start: int, start_heading: float, goal_ok: np.nda
             continue
         cl.add(g2, g3)
         stats.expansions += 1
-        if deadline is not None and stats.expansions % 64 == 1 and time.perf_counter() > deadline:
-            raise SearchTimeout
+        if stats.expansions % 64 == 1:
+            if deadline is not None and time.perf_counter() > deadline:
+                raise SearchTimeout
+            if len(lab_s) > max_labels:
+                raise LabelLimit
         sx = succ[s]
-        if sx is None:
-            sx = succ[s] = _evaluate_state(rm, s, node_of[s], float(heading_of[s]), evaluate, stats)
+        if sx is None:  # evaluate this state and up to EVAL_BATCH - 1 others near the top of the open list
+            batch = [s] + list(dict.fromkeys(lab_s[e[3]] for e in heap[:4 * EVAL_BATCH]
+                                             if succ[lab_s[e[3]]] is None and not goal[lab_s[e[3]]]
+                                             and lab_s[e[3]] != s))[:EVAL_BATCH - 1]
+            _evaluate_states(rm, batch, node_of, heading_of, evaluate, succ, stats)
+            sx = succ[s]
         pushed_s, pushed_f = [], []
         for t, (c1, c2, c3) in zip(*sx):
             n1, n2, n3 = g1 + c1, g2 + c2, g3 + c3
@@ -194,19 +213,32 @@ def pareto_search(rm: Roadmap, start: int, start_heading: float, goal_ok: np.nda
     return ParetoSearchResult(paths=paths, costs=costs, steps=steps, stats=stats)
 
 
-def _evaluate_state(rm: Roadmap, s: int, node: int, heading: float, evaluate: Evaluator3,
-                    stats: ParetoStats) -> tuple[list[int], list[tuple[float, float, float]]]:
-    """The allowed successors of state ``s`` with their cost vectors, as Python lists for the label loop."""
-    stats.states_expanded += 1
-    es, delta = _successors(rm, node, heading)
-    if len(es) == 0:
-        return [], []
+def _evaluate_states(rm: Roadmap, states: list[int], node_of: list[int], heading_of: np.ndarray,
+                     evaluate: Evaluator3, succ: list, stats: ParetoStats) -> None:
+    """Fill ``succ[s]`` for each of ``states``: its allowed successors and their cost vectors, as Python lists for
+    the label loop, from one ``evaluate`` call over all their transitions."""
+    parts = [(s, *_successors(rm, node_of[s], float(heading_of[s]))) for s in states]
+    stats.states_expanded += len(states)
+    n = [len(es) for _, es, _ in parts]
+    for s, es, _ in parts:
+        if len(es) == 0:
+            succ[s] = ([], [])
+    if sum(n) == 0:
+        return
+    src = np.repeat(np.array([s for s, _, _ in parts], np.int64), n)
+    es = np.concatenate([e for _, e, _ in parts])
+    delta = np.concatenate([d for _, _, d in parts])
     t0 = time.perf_counter()
-    cost, keep = evaluate(np.full(len(es), s, np.int64), es, delta)
+    cost, keep = evaluate(src, es, delta)
     stats.cost_eval_s += time.perf_counter() - t0
     stats.transitions += len(es)
     cost = np.asarray(cost, float)
-    return es[keep].tolist(), [tuple(r) for r in cost[keep].tolist()]
+    lo = 0
+    for (s, _, _), k in zip(parts, n):
+        if k:
+            kk = keep[lo:lo + k]
+            succ[s] = (es[lo:lo + k][kk].tolist(), [tuple(r) for r in cost[lo:lo + k][kk].tolist()])
+        lo += k
 
 
 def pareto_filter(costs: np.ndarray) -> np.ndarray:
@@ -357,10 +389,13 @@ def plan_pareto(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, 
     t0 = time.perf_counter()
     try:
         res = pareto_search(rm, start, sh, goal_states(rm, goal, q.goal_heading), h, costs, epsilon, deadline,
-                            on_push=costs.on_push)
+                            on_push=costs.on_push, max_labels=MAX_LABELS)
     except SearchTimeout:
         raise PlanError("timeout", f"the Pareto search exceeded its time budget of {q.time_budget_s:.1f} s",
                         status=504) from None
+    except LabelLimit:
+        raise PlanError("front_too_large", f"the Pareto search passed {MAX_LABELS} labels: use fewer samples or "
+                        "pareto_epsilon > 0") from None
     t_search = time.perf_counter() - t0
     if not res.paths:
         raise PlanError("no_valid_path", "no sequence of allowed transitions reaches the goal "
