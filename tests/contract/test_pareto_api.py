@@ -70,3 +70,6 @@ def test_openapi_documents_pareto(client):
     assert "pareto" in str(req["objective"]) and req["max_plans"]["maximum"] == 50
     assert "pareto_epsilon" in req and "ParetoMember" in schemas
     assert "front" in schemas["PlanOut"]["properties"]
+    assert "preempt" in schemas["ExecutionRequest"]["properties"]
+    assert "`front_too_large`" in doc["paths"]["/v1/plans"]["post"]["responses"]["422"]["description"]
+    assert "`robot_busy`" in doc["paths"]["/v1/plans/{plan_id}/executions"]["post"]["responses"]["409"]["description"]

@@ -44,14 +44,14 @@ STATUS_TEXT = {401: "Unauthorized", 404: "Not found", 408: "Request timeout", 40
                415: "Unsupported media type", 422: "Unprocessable content", 429: "Too many requests",
                500: "Internal error", 503: "Service unavailable", 504: "Gateway timeout"}
 _PLAN_422 = ["validation_error", "invalid_map", "start_outside_map", "goal_outside_map", "start_occupied",
-             "goal_occupied", "start_is_goal", "no_valid_path", "roadmap_too_large"]
+             "goal_occupied", "start_is_goal", "no_valid_path", "roadmap_too_large", "front_too_large"]
 #: (method, path) → {status: codes} beyond the generic answers.
 ROUTE_PROBLEMS: dict[tuple[str, str], dict[int, list[str]]] = {
     ("post", "/v1/maps"): {413: ["map_too_large"], 422: ["invalid_map"]},
     ("get", "/v1/maps/{map_id}"): {404: ["map_not_found"]},
     ("post", "/v1/plans"): {404: ["map_not_found"], 413: ["map_too_large"], 422: _PLAN_422, 504: ["timeout"]},
     ("get", "/v1/plans/{plan_id}"): {404: ["plan_not_found"]},
-    ("post", "/v1/plans/{plan_id}/executions"): {404: ["plan_not_found"], 409: ["robot_unavailable"],
+    ("post", "/v1/plans/{plan_id}/executions"): {404: ["plan_not_found"], 409: ["robot_unavailable", "robot_busy"],
                                                  410: ["map_gone"], 503: ["execution_unavailable"]},
     ("get", "/v1/executions/{execution_id}"): {404: ["execution_not_found"]},
     ("get", "/v1/robots"): {503: ["execution_unavailable"]},
