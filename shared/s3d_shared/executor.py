@@ -11,7 +11,13 @@ thesis's "first aligned itself at the starting waypoint") the robot must first r
 that approach is not charged to any edge. A waypoint is reached when the trunk is within ``reach_radius_m`` and, with
 ``require_heading``, its yaw within ``heading_tol_rad`` of the waypoint's heading (thesis stage IV). A trial fails on
 a fall (``s3d_shared.go1.state.fallen``) or when an edge (or the approach) exceeds its timeout
-``edge_timeout_base_s + edge_timeout_per_m_s · length``.
+``edge_timeout_base_s + edge_timeout_per_m_s · length``; with ``deviation_m`` set, also (status ``deviation``)
+when the trunk strays farther than that from the open edge's segment.
+
+Closed loop: ``execute_plan(..., data=d)`` continues from a MuJoCo data ``d`` in which the robots already stand
+(``start_data`` makes the first one; ``d`` is the state the previous call left): no placement, no settling, each
+trial starting where its robot is, so a robot that timed out or strayed can go on along a new plan from where it
+stands. The meter restarts at 0 for the new plan.
 
 Measured per edge and trial: ``energy_j`` = Σ|τ·ω|·Δt, ``energy_signed_j`` = Σ τ·ω·Δt (J, 12 joints, every physics
 step), ``time_s`` (s, control steps × 0.02), ``success``. Totals and summary statistics follow the thesis: means and
@@ -51,6 +57,8 @@ class ExecConfig(ExecutionRules):
     trials: int = 1
     seed: int = 0
     terrain_mode: str = "auto"
+    #: a trial ends ``deviation`` when its trunk is farther than this (m) from the open edge's segment (None: off)
+    deviation_m: float | None = None
 
     @classmethod
     def of(cls, rules: ExecutionRules = SERVICE, **kw: Any) -> ExecConfig:
@@ -61,7 +69,8 @@ class ExecConfig(ExecutionRules):
 
 @dataclass
 class TrialResult:
-    """One trial. ``status``: finished | fell | timeout | cancelled; ``failed_edge`` −1 = the approach, None = none."""
+    """One trial. ``status``: finished | fell | timeout | deviation | cancelled; ``failed_edge`` −1 = the approach,
+    None = none."""
 
     trial: int
     start: tuple[float, float, float]
@@ -208,7 +217,7 @@ class _Trials:
     def __init__(self, wp: np.ndarray, starts: np.ndarray, config: ExecConfig, meter: EnergyMeter,
                  on_event: Callable[[ExecEvent], None] | None) -> None:
         k = config.trials
-        self.config, self.meter, self.on_event = config, meter, on_event
+        self.config, self.meter, self.on_event, self.wp = config, meter, on_event, wp
         self.first = 0 if config.approach else 1
         targets = wp[self.first:]
         self.task = WaypointTask(
@@ -292,8 +301,21 @@ class _Trials:
         self._emit(ExecEvent(kind, i, t, waypoint=self.plan_index(i), edge=ev_edge, reason=reason,
                              totals=_totals(self.edges[i])))
 
-    def judge(self, reached: np.ndarray, fell: np.ndarray, why: list[str], t: float) -> None:
-        """Apply one control step's outcome to every active trial: reached beats fell, fell beats timeout."""
+    def off_edge_m(self, i: int, xy: np.ndarray) -> float:
+        """Distance (m) of trial ``i``'s trunk at ``xy`` (2,) from its open edge's segment (0 in the approach)."""
+        if self.in_approach[i]:
+            return 0.0
+        e = self.plan_index(i) - 1
+        a, b = self.wp[e, :2], self.wp[e + 1, :2]
+        ab = b - a
+        u = float(np.clip(np.dot(xy - a, ab) / max(float(np.dot(ab, ab)), 1e-12), 0.0, 1.0))
+        return float(np.hypot(*(xy - (a + u * ab))))
+
+    def judge(self, reached: np.ndarray, fell: np.ndarray, why: list[str], t: float,
+              xy: np.ndarray | None = None) -> None:
+        """Apply one control step's outcome to every active trial: reached beats fell, fell beats timeout, timeout
+        beats deviation (checked with ``deviation_m`` set and the trunk positions ``xy`` (K, 2) given)."""
+        dev = self.config.deviation_m
         for i in np.flatnonzero(self.active).tolist():
             if reached[i]:
                 self.reached(i, t)
@@ -301,6 +323,8 @@ class _Trials:
                 self.fail(i, "fell", t, why[i])
             elif self.segment_timed_out(i, t):
                 self.fail(i, "timeout", t)
+            elif dev is not None and xy is not None and self.off_edge_m(i, xy[i]) > dev:
+                self.fail(i, "deviation", t)
 
 
 def _settled_start(scene: Scene, wp: np.ndarray, config: ExecConfig):
@@ -314,6 +338,18 @@ def _settled_start(scene: Scene, wp: np.ndarray, config: ExecConfig):
         meter.step(d, 1)
     meter.reset()
     return d, starts, meter
+
+
+def start_data(scene: Scene, waypoints: Sequence[Any] | np.ndarray, config: ExecConfig) -> Any:
+    """MuJoCo data with ``scene``'s robots placed at their start poses for ``waypoints`` and settled: what
+    ``execute_plan(..., data=...)`` starts from (and then leaves in the state a continuation goes on from)."""
+    return _settled_start(scene, waypoints_array(waypoints), config)[0]
+
+
+def robot_poses(scene: Scene, data: Any) -> np.ndarray:
+    """(K, 3) x, y (m), yaw (rad) of ``scene``'s robots in ``data``."""
+    q = data.qpos[scene.qpos_idx]
+    return np.column_stack([q[:, 0], q[:, 1], quat_yaw(q[:, 3:7])])
 
 
 def _policy_action(policy: Any, obs: np.ndarray, active: np.ndarray) -> np.ndarray:
@@ -335,11 +371,14 @@ def execute_plan(
     on_step: Callable[[StepInfo], None] | None = None,
     on_event: Callable[[ExecEvent], None] | None = None,
     should_stop: Callable[[], bool] | None = None,
+    data: Any | None = None,
 ) -> ExecutionResult:
     """Execute ``waypoints`` ((M, 3) x, y, heading; M ≥ 2) with ``policy`` for ``config.trials`` trials.
 
     ``terrain`` is a map (a scene with ``trials`` robots is built) or a prebuilt ``Scene`` with exactly ``trials``
-    robots (reuse it across calls on the same map; it is reset here). ``policy`` follows
+    robots (reuse it across calls on the same map; it is reset here, unless ``data`` is given: then the robots go on
+    from where they stand in ``data``, a ``start_data`` of this scene or the state a previous call left, which this
+    call advances in place; see the module docstring). ``policy`` follows
     ``s3d_shared.policy.Policy``: ``act(obs (K, 181)) -> (K, 12)``, ``reset(mask)``; optional ``meta`` with
     ``action_scale`` / ``action_clip``. Returns an ``ExecutionResult``.
     """
@@ -350,7 +389,10 @@ def execute_plan(
     scene = terrain if isinstance(terrain, Scene) else build_scene(terrain, k, mode=config.terrain_mode)
     if scene.n_robots != k:
         raise ValueError(f"scene has {scene.n_robots} robots, config asks for {k} trials")
-    d, starts, meter = _settled_start(scene, wp, config)
+    if data is None:
+        d, starts, meter = _settled_start(scene, wp, config)
+    else:
+        d, starts, meter = data, robot_poses(scene, data), EnergyMeter(scene)
     trials = _Trials(wp, starts, config, meter, on_event)
     scale = float((getattr(policy, "meta", {}) or {}).get("action_scale", C.ACTION_SCALE))
     policy.reset(np.ones(k, dtype=bool))
@@ -371,7 +413,7 @@ def execute_plan(
         q = d.qpos[scene.qpos_idx]
         reached = trials.advance(q[:, :2], quat_yaw(q[:, 3:7]))
         fell, why = fallen(scene, d, config.fall)
-        trials.judge(reached, fell, why, t)
+        trials.judge(reached, fell, why, t, q[:, :2])
         if on_step is not None:
             on_step(StepInfo(t, q.copy(), d.qvel[scene.qvel_idx].copy(), d.actuator_force[scene.ctrl_idx].copy(),
                              trials.task.index + trials.first, meter.energy_j.copy(), meter.energy_signed_j.copy(),
