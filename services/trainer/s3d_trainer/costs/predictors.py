@@ -44,17 +44,23 @@ SUCCESS_THRESHOLD = 0.5
 MIN_REGRESSION_SAMPLES = 20
 
 
+#: with many layouts (one course map each, say) a kind holds out this fraction for validation and for test
+HOLDOUT_FRACTION = 0.125
+
+
 def split_by_layout(world: np.ndarray, layout: np.ndarray, n_val: int = 1, n_test: int = 1) -> np.ndarray:
     """(N,) split labels 'train' / 'val' / 'test': per world kind, its highest layout ids go to test, the next to
-    validation, the rest to training (with fewer than 3 layouts, validation then test are left empty)."""
+    validation, the rest to training (with fewer than 3 layouts, validation then test are left empty). A kind with
+    many layouts holds out ``HOLDOUT_FRACTION`` of them for each (the obstacle worlds' 8 layouts: 1 and 1)."""
     out = np.full(len(layout), "train", dtype="<U5")
     for w in np.unique(world):
         m = world == w
         ids = sorted(np.unique(layout[m]).tolist())
         if len(ids) < 2:
             continue
-        nt = n_test if len(ids) >= 2 else 0
-        nv = n_val if len(ids) >= 3 else 0
+        many = int(round(HOLDOUT_FRACTION * len(ids)))
+        nt = max(n_test, many) if len(ids) >= 2 else 0
+        nv = max(n_val, many) if len(ids) >= 3 else 0
         test_ids = ids[len(ids) - nt:]
         val_ids = ids[len(ids) - nt - nv:len(ids) - nt]
         out[m & np.isin(layout, test_ids)] = "test"
