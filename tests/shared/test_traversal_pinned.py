@@ -4,6 +4,8 @@ neighbourhoods have their stated shapes (3 x 3 cells; a disc), the footprint cov
 6 with the 0.1 m clearance), deviation is measured from the start's own ground, and a pit under the centre line
 alone is still a gap."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -122,3 +124,34 @@ def test_a_pit_under_the_centre_line_only_is_a_gap():
     m = MapCanvas(4.0, 2.0).rect(1.8, 2.2, 0.9, 1.1, -1.0).build("slot")
     f = segment_features(m, np.array([1.0]), np.array([1.0]), np.array([3.0]), np.array([1.0]), 0.15)
     assert f.gap_m[0] == pytest.approx(0.4, abs=0.06)
+
+
+# ---- real-ground limits are inclusive too (binary fractions again): exactly at its limit is within it
+def _at_limit_spec() -> CapabilitySpec:
+    return CapabilitySpec(max_climb_up_m=0.25, max_climb_down_m=0.375, max_gap_m=0.5, max_hurdle_m=0.3,
+                          max_slope_up_deg=20.0, max_slope_down_deg=12.0, max_stair_riser_up_m=0.125,
+                          max_stair_riser_down_m=0.1875, min_stair_tread_m=0.25, max_roughness_m=0.0625)
+
+
+# (GroundFeatures field, value exactly at the spec above's limit, value just past it)
+AT_LIMIT = [
+    ("riser_up_m", 0.25, 0.2501),
+    ("riser_down_m", 0.375, 0.3751),
+    ("stair_up_m", 0.125, 0.1251),
+    ("stair_down_m", 0.1875, 0.1876),
+    ("min_tread_m", 0.25, 0.2499),
+    ("slope_up_deg", 20.0, 20.01),
+    ("slope_down_deg", 12.0, 12.01),
+    ("slope_across_deg", 12.0, 12.01),  # across: the lower of the two slope limits
+    ("slope_max_deg", 20.0, 20.01),  # any direction: the higher one
+    ("roughness_m", 0.0625, 0.0626),
+]
+
+
+@pytest.mark.parametrize("field,at,past", AT_LIMIT, ids=[a[0] for a in AT_LIMIT])
+def test_real_ground_limits_are_inclusive(field, at, past):
+    z = np.zeros(2, np.float32)
+    g = GroundFeatures.zeros(2)
+    g = replace(g, **{field: np.array([at, past], np.float32)})
+    f = SegmentFeatures(z, z, z, z, z, z, None, g)
+    assert traversable(f, _at_limit_spec()).tolist() == [True, False]
