@@ -13,6 +13,7 @@
   // viridis, 9 stops
   const VIRIDIS = [[68, 1, 84], [71, 44, 122], [59, 81, 139], [44, 113, 142], [33, 144, 141], [39, 173, 129],
     [92, 200, 99], [170, 220, 50], [253, 231, 37]];
+  const MAP_BRIGHTNESS = 0.8;  // the height image a little darker than the plans drawn over it
 
   const $ = (id) => document.getElementById(id);
   const view = {
@@ -78,7 +79,7 @@
     const u = Math.min(1, Math.max(0, t)) * (VIRIDIS.length - 1);
     const i = Math.min(VIRIDIS.length - 2, Math.floor(u));
     const f = u - i;
-    return VIRIDIS[i].map((a, k) => a + f * (VIRIDIS[i + 1][k] - a));
+    return VIRIDIS[i].map((a, k) => MAP_BRIGHTNESS * (a + f * (VIRIDIS[i + 1][k] - a)));
   }
   function drawLegend(zmin, zmax) {
     const bar = $('legend-bar');
@@ -509,7 +510,7 @@
     const x = view.execution;
     if (s.execution_id && s.status === 'executing' && !adopted.has(s.execution_id) && !view.starting &&
         (!x || TERMINAL.has(x.status))) adopt(s.execution_id);
-    if (x && s.execution_id === x.execution_id) renderLive(s);
+    if (x && s.execution_id === x.execution_id && !TERMINAL.has(x.status)) renderLive(s);
     if (!drawPending) { drawPending = true; requestAnimationFrame(drawRobots); }
   }
   function drawRobots() {
