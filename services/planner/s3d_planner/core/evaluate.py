@@ -2,7 +2,7 @@
 
 Costs are computed only for the successors of states A* expands. The learned model is factored
 (``PredictedCostModel.encode`` / ``transition_costs``): the CNN runs once per patch context, a (node, quantised
-heading) pair, in batches of up to ``ENCODE_BATCH`` contexts (the missing ones plus the not-yet-encoded contexts of
+heading) pair, in batches of ``ENCODE_BATCH`` contexts (the missing ones plus the not-yet-encoded contexts of
 the open states with the lowest f, the ones A* will expand next), and the small per-transition MLP runs in numpy.
 ``heading_bins = 0`` uses each state's exact heading (the exact reference; never cached across plans).
 
@@ -26,8 +26,11 @@ from s3d_shared.geometry import wrap_angle
 from s3d_shared.patch import FORWARD_OFFSETS, LEFT_OFFSETS
 from s3d_shared.terrain import TerrainMap
 
-ENCODE_BATCH = 384
 CHUNK = 64
+#: Contexts encoded per CNN batch: the missing ones topped up with the open states' lowest-f ones, one padded
+#: chunk (larger batches encoded 40-85 % contexts the search never read: 2328 for 322 used, 10 m; 14602 for 8721,
+#: 50 m; at 64, 551 and 9326).
+ENCODE_BATCH = CHUNK
 OBJECTIVE_OUTPUT = {"energy": "energy_j", "time": "time_s", "success": "success_p"}
 #: The context a model that ``needs_patches`` is False gets: one empty row, shared by every transition.
 NO_CONTEXT = np.zeros((1, 0), np.float32)
@@ -195,7 +198,7 @@ class CostEvaluator:
                 self._append(base[hit], self.store.ctx[rows[hit]])
             missing = missing[self.row[missing] < 0]
         if len(missing):
-            extra = self._prefetch(ENCODE_BATCH - len(missing))
+            extra = self._prefetch(-len(missing) % ENCODE_BATCH)  # fill the last padded chunk
             self._encode(np.unique(np.concatenate([missing, extra])).astype(np.int64))
         return self.ctx[self.row[keys]]
 
