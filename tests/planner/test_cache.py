@@ -239,3 +239,23 @@ def test_the_cached_heuristic_is_the_backward_dijkstra_of_the_whole_roadmap(cap,
     e.base, e.in_ptr, e.in_src, e.in_len = base, in_ptr, in_src, base.length[order]
     for goal in (rm.n_nodes - 1, rm.n_nodes - 2, 5):
         assert np.array_equal(dijkstra_inserted(e, rm, goal, 60.0), backward_dijkstra(rm, goal, 60.0))
+
+
+def test_chunked_features_equal_one_call(cap, monkeypatch):
+    """pair_features in several calls (deadline checks between them) gives exactly one call's features."""
+    from s3d_planner.core import roadmap
+
+    m = clutter(8, 6.0)
+    xy, _ = sample_nodes(m, cap, 700, 0)
+    iu, ju = candidate_pairs(xy)
+    assert len(iu) > 2 * roadmap.FEATURE_CHUNK
+    whole = segment_features(m, xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1], cap.gap_depth_m)
+    monkeypatch.setattr(roadmap, "CALL_CHUNK", roadmap.FEATURE_CHUNK)
+    checks = []
+    parts = roadmap.pair_features(m, xy, iu, ju, cap.gap_depth_m, check=lambda: checks.append(1))
+    assert len(checks) >= 3
+    assert np.array_equal(parts.as_array(), whole.as_array())
+    assert np.array_equal(parts.deviation_m, whole.deviation_m) and np.array_equal(parts.clear_rise_m,
+                                                                                   whole.clear_rise_m)
+    assert np.array_equal(parts.ground.slope_max_deg, whole.ground.slope_max_deg)
+    assert np.array_equal(parts.ground.riser_up_m, whole.ground.riser_up_m)

@@ -26,8 +26,11 @@ from s3d_shared.traversal import SegmentFeatures, segment_features, traversable
 MAX_CANDIDATE_PAIRS = 1_500_000
 
 
-#: Segments per ``segment_features`` call (its own chunk size, so chunking here changes no feature).
+#: ``segment_features``'s own chunk size: it measures segments in length-sorted chunks of this many.
 FEATURE_CHUNK = 16384
+#: Segments per ``segment_features`` call here (a multiple of its chunk, over length-sorted segments, so the calls
+#: see exactly the chunks one call would: the same features), with a deadline check between calls.
+CALL_CHUNK = 4 * FEATURE_CHUNK
 
 
 class RoadmapTooLarge(Exception):
@@ -81,16 +84,16 @@ def candidate_pairs(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def pair_features(terrain: TerrainMap, xy: np.ndarray, iu: np.ndarray, ju: np.ndarray, gap_depth_m: float,
                   check: Callable[[], None] | None = None) -> SegmentFeatures:
-    """``segment_features`` of the segments iu → ju, in ``FEATURE_CHUNK``s (``check()`` between them)."""
+    """``segment_features`` of the segments iu → ju, in ``CALL_CHUNK``s (``check()`` between them)."""
     x0, y0, x1, y1 = xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1]
-    if len(iu) <= FEATURE_CHUNK:
+    if len(iu) <= CALL_CHUNK:
         return segment_features(terrain, x0, y0, x1, y1, gap_depth_m)
     order = np.argsort(np.hypot(x1 - x0, y1 - y0), kind="stable")
     parts = []
-    for lo in range(0, len(order), FEATURE_CHUNK):
+    for lo in range(0, len(order), CALL_CHUNK):
         if check is not None:
             check()
-        sel = order[lo:lo + FEATURE_CHUNK]
+        sel = order[lo:lo + CALL_CHUNK]
         parts.append(segment_features(terrain, x0[sel], y0[sel], x1[sel], y1[sel], gap_depth_m))
     inv = np.empty_like(order)
     inv[order] = np.arange(len(order))
