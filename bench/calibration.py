@@ -192,9 +192,12 @@ def plan_predictions(recs: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     out = {"prod_raw": np.array([float(np.prod(r["edge_p_raw"])) for r in ex]),
            "prod_cal": np.array([float(np.prod(r["edge_p_cal"])) for r in ex]),
            "min_cal": np.array([float(np.min(r["edge_p_cal"])) for r in ex]),
-           "learned": np.full(len(ex), np.nan), "rate": rate, "w": w, "fold": fold}
+           "learned": np.full(len(ex), np.nan), "base_rate": np.full(len(ex), np.nan), "rate": rate, "w": w,
+           "fold": fold}
     for f in (0, 1):
         fit = fold != f
+        if fit.any():  # the other fold's success rate for every plan: calibrated, with no resolution at all
+            out["base_rate"][fold == f] = float(np.sum(w[fit] * rate[fit]) / np.sum(w[fit]))
         if fit.sum() >= 4 and (fold == f).any():
             pc = PlanCalibration.fit([np.array(ex[i]["edge_p_cal"]) for i in np.flatnonzero(fit)], rate[fit], w[fit])
             for i in np.flatnonzero(fold == f):
@@ -236,7 +239,16 @@ def edge_level(recs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
 
 PRED_LABELS = {"prod_raw": "Π p, raw edges", "prod_cal": "Π p, calibrated edges", "min_cal": "min p, calibrated",
-               "learned": "learned aggregation (cross-fitted)"}
+               "learned": "learned aggregation (cross-fitted)", "base_rate": "base rate of the other fold (reference)"}
+
+
+def _auc(y: np.ndarray, score: np.ndarray) -> float | None:
+    """ROC-AUC by pair counting (ties count half); None with one class."""
+    pos, neg = score[y], score[~y]
+    if len(pos) == 0 or len(neg) == 0:
+        return None
+    return float(((pos[:, None] > neg[None, :]).sum() + 0.5 * (pos[:, None] == neg[None, :]).sum())
+                 / (len(pos) * len(neg)))
 
 
 def analyse(recs: list[dict[str, Any]]) -> dict[str, Any]:
@@ -248,12 +260,14 @@ def analyse(recs: list[dict[str, Any]]) -> dict[str, Any]:
                            "successes": int(sum(r["success"] for r in ex))}
     if not ex:
         return res
+    res["k"] = "/".join(str(k) for k in sorted({r["k"] for r in ex}))
     pp = plan_predictions(recs)
     res["plan_level"] = {}
     for key in PRED_LABELS:
         m = np.isfinite(pp[key])
         if m.any():
             res["plan_level"][key] = calibration_metrics(pp[key][m], pp["rate"][m], pp["w"][m])
+            res["plan_level"][key]["roc_auc"] = _auc(pp["rate"][m] >= 0.5, pp[key][m])
     res["edge_level_on_plans"] = edge_level(recs)
     res["cost_bias"] = cost_bias(recs)
     res["_pp"] = pp
@@ -267,7 +281,7 @@ def plot(recs: list[dict[str, Any]], res: dict[str, Any], out_dir: Path) -> None
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.6, 5.2))
-    for key, col in zip(PRED_LABELS, ("tab:red", "tab:orange", "tab:green", "tab:blue"), strict=True):
+    for key, col in zip(PRED_LABELS, ("tab:red", "tab:orange", "tab:green", "tab:blue", "0.5"), strict=True):
         if key not in res["plan_level"]:
             continue
         m = res["plan_level"][key]
@@ -313,16 +327,19 @@ def markdown(res: dict[str, Any], command: str, a: argparse.Namespace, wall_s: f
     def f(v: Any, spec: str = ".3f") -> str:
         return "-" if v is None or (isinstance(v, float) and not np.isfinite(v)) else format(v, spec)
 
+    run = (f"planners {', '.join(a.planners)}; course seeds {a.course_seeds}, sizes {a.sizes} m, levels {a.levels}, "
+           f"{a.pairs} pairs per course{', plus the built-in maps' if a.builtin else ''}; {wall_s:.0f} s"
+           if a.from_json is None else f"re-analysed from {a.from_json}, made by `{_run_command(a.from_json)}`")
     lines = [f"# Plan-level calibration ({dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC)", "", f"`{command}`", "",
              f"{res['plans_made']} plans asked, {res['plans_refused']} refused, **{res['plans_executed']} executed "
-             f"× K = {a.k}** ({res['executions']} runs, {res['successes']} reached the goal); planners "
-             f"{', '.join(a.planners)}; course seeds {a.course_seeds}, sizes {a.sizes} m, levels {a.levels}, "
-             f"{a.pairs} pairs per course{', plus the built-in maps' if a.builtin else ''}; {wall_s:.0f} s.", "",
+             f"× K = {res.get('k', a.k)}** ({res['executions']} runs, {res['successes']} reached the goal); "
+             f"{run}.", "",
              "## Plan success", "",
-             "| predictor | plans | ECE | Brier | mean predicted | measured rate |", "|---|---|---|---|---|---|"]
+             "| predictor | plans | ECE | Brier | ROC-AUC (plan rate >= 0.5) | mean predicted | measured rate |",
+             "|---|---|---|---|---|---|---|"]
     for key, m in res.get("plan_level", {}).items():
-        lines.append(f"| {PRED_LABELS[key]} | {m['n']} | {f(m['ece'])} | {f(m['brier'])} | {f(m['p_mean'])} | "
-                     f"{f(m['rate'])} |")
+        lines.append(f"| {PRED_LABELS[key]} | {m['n']} | {f(m['ece'])} | {f(m['brier'])} | {f(m.get('roc_auc'))} | "
+                     f"{f(m['p_mean'])} | {f(m['rate'])} |")
     lines += ["", "ECE over 10 equal-width bins of predicted plan success, weighted by executions; Brier per "
               "execution. The learned aggregation is cross-fitted: plans of half the courses (by a hash of the "
               "course name) fit it, the other half are predicted, and back.", "",
@@ -356,6 +373,11 @@ def write_plan_model(recs: list[dict[str, Any]], res: dict[str, Any], command: s
     return path
 
 
+def _run_command(json_path: Path) -> str:
+    side = json_path.with_suffix(".run.json")
+    return json.loads(side.read_text())["command"] if side.is_file() else "(unknown)"
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description="Plan-level calibration: plan, execute K times, compare.")
     ap.add_argument("--sizes", type=float, nargs="+", default=[10.0])
@@ -377,9 +399,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--max-minutes", type=float, default=None, help="stop early (a rerun resumes from the cache)")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
+    cmd = " ".join(["python bench/calibration.py", *(argv if argv is not None else sys.argv[1:])])
+    if a.from_json is None:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.with_suffix(".run.json").write_text(json.dumps({"command": cmd}) + "\n")
     recs = json.loads(a.from_json.read_text()) if a.from_json else run_all(a)
     res = analyse(recs)
-    cmd = " ".join(["python bench/calibration.py", *(argv if argv is not None else sys.argv[1:])])
     a.out_dir.mkdir(parents=True, exist_ok=True)
     if "plan_level" in res:
         plot(recs, res, a.out_dir)
