@@ -373,6 +373,18 @@ def write_plan_model(recs: list[dict[str, Any]], res: dict[str, Any], command: s
     return path
 
 
+def recalibrate(recs: list[dict[str, Any]]) -> None:
+    """Replace each record's calibrated edge p by the loaded calibration applied to its raw edge p."""
+    from s3d_shared.capability import models_dir
+    from s3d_shared.costs.calibration import load_edge_calibration
+
+    cal = load_edge_calibration(models_dir() / "predictors")
+    for r in recs:
+        if r.get("planned"):
+            raw = np.asarray(r["edge_p_raw"], np.float64)
+            r["edge_p_cal"] = (cal.apply(raw) if cal is not None else raw).tolist()
+
+
 def _run_command(json_path: Path) -> str:
     side = json_path.with_suffix(".run.json")
     return json.loads(side.read_text())["command"] if side.is_file() else "(unknown)"
@@ -396,6 +408,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json", type=Path, default=Path("out/calibration/plans.json"), help="executed-plan cache")
     ap.add_argument("--from-json", type=Path, default=None, help="only re-analyse these records (no sim)")
     ap.add_argument("--fresh", action="store_true", help="ignore the cache")
+    ap.add_argument("--recalibrate", action="store_true", help="with --from-json: recompute the calibrated edge p "
+                    "from the records' raw p with the calibration loaded now (plans made with another one stay)")
     ap.add_argument("--max-minutes", type=float, default=None, help="stop early (a rerun resumes from the cache)")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
@@ -404,6 +418,8 @@ def main(argv: list[str] | None = None) -> int:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.with_suffix(".run.json").write_text(json.dumps({"command": cmd}) + "\n")
     recs = json.loads(a.from_json.read_text()) if a.from_json else run_all(a)
+    if a.recalibrate:
+        recalibrate(recs)
     res = analyse(recs)
     a.out_dir.mkdir(parents=True, exist_ok=True)
     if "plan_level" in res:
