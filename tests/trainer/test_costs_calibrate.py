@@ -48,7 +48,8 @@ def test_calibrate_cli_writes_the_calibration_report_and_plot(predictors, tmp_pa
     assert PredictedCostModel.load(predictors).info()["calibration"]["method"] == "isotonic"
     man = json.loads((tmp_path / "manifest.json").read_text())  # S3D_MODELS_DIR's manifest, never the repo's
     assert man["success_calibration"]["method"] == "isotonic"
-    assert set(man["success_calibration"]["metrics"]) == {"block", "gap", "hurdle", "overall"}
+    kinds = {p.name for p in DATA.iterdir() if p.is_dir() and any(p.glob("shard_*.npz"))}
+    assert set(man["success_calibration"]["metrics"]) == kinds | {"overall"}
 
 
 def test_calibration_is_fitted_on_validation_layouts_only(predictors):
