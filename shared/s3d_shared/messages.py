@@ -14,6 +14,12 @@ Protocol of one execution (``execution_id`` chosen by the sender of the plan):
    ``finished`` event with ``trial: null`` follows the trials. A plan that cannot be parsed or executed yields one
    ``error`` event with ``final: true`` and a ``message`` (``execution_id`` as sent if it could be read, else "").
 A new plan for a busy robot preempts the running one (its final event is ``cancelled``).
+Closed loop (one trial only): with ``replan_on`` in the plan, a trial that ends with one of those kinds
+(``timeout``, ``deviation``) is *held*: its terminal event has ``final: false``, ``held: true`` and the robot's
+``pose`` [x, y, yaw]; the robot stays where it stands (the sim keeps its state) and waits up to the sim's
+``S3D_SIM_REPLAN_WAIT_S`` for a plan message with the same ``execution_id`` and ``continues: true``, which it then
+executes from there (waypoint indices restart at 0; events go on under the same execution). Anything else, or no
+message in time, ends the execution with the held event as the final one.
 With ``event_key`` in the plan, every event of that execution carries ``zenoh_io.event_tag(event_key, payload)``
 as its zenoh attachment; the planner ignores events of its executions without the right tag (forged ones).
 
@@ -33,8 +39,8 @@ PLAN_SCHEMA = "s3d.plan/1"
 STATE_SCHEMA = "s3d.state/1"
 EVENT_SCHEMA = "s3d.event/1"
 
-EventKind = Literal["started", "waypoint_reached", "fell", "timeout", "finished", "cancelled", "error"]
-TERMINAL_KINDS = ("fell", "timeout", "finished", "cancelled", "error")
+EventKind = Literal["started", "waypoint_reached", "fell", "timeout", "deviation", "finished", "cancelled", "error"]
+TERMINAL_KINDS = ("fell", "timeout", "deviation", "finished", "cancelled", "error")
 
 
 #: Plan messages (the sim's untrusted input) are strict: no "0.1" → 0.1 or false → 0 coercion, and only finite
@@ -97,6 +103,12 @@ class PlanMessage(_Msg):
     #: (``zenoh_io.event_tag``: HMAC-SHA256 of the event payload, in the sample's attachment), so the sender
     #: accepts only events from the sim it sent the plan to. None = unsigned events.
     event_key: str | None = Field(None, min_length=16, max_length=128, pattern=r"^[0-9a-f]+$")
+    #: closed loop (trials = 1): hold the robot when its trial ends with one of these kinds (module docstring)
+    replan_on: list[Literal["timeout", "deviation"]] = Field(default_factory=list, max_length=2)
+    #: a trial strays (``deviation``) farther than this (m) from its edge's segment; None = not checked
+    deviation_m: float | None = Field(None, gt=0.0, le=10.0)
+    #: this message continues the held execution of the same ``execution_id`` from where the robot stands
+    continues: bool = False
 
 
 class RobotState(_Msg):
@@ -171,3 +183,6 @@ class RobotEvent(_Msg):
     reason: str = ""
     message: str = ""
     summary: dict[str, Any] | None = None
+    #: closed loop: the robot is held (waits for a continuation plan, see the module docstring) at ``pose``
+    held: bool = False
+    pose: list[float] | None = Field(None, description="[x, y, yaw] (m, m, rad) of trial 0's robot when held")

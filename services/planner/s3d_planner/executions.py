@@ -27,8 +27,9 @@ from typing import Any
 
 import zenoh
 
-from s3d_planner.api.schemas import ExecutionOut, ExecutionRequest, PlanOut
+from s3d_planner.api.schemas import ExecutionOut, ExecutionRequest, PlanOut, ReplanRecord
 from s3d_planner.persist import Persistence
+from s3d_planner.replan import Loop, Replanner, replan_fields
 from s3d_shared.messages import PlanMessage, RobotEvent, Waypoint
 from s3d_shared.rules import SERVICE
 from s3d_shared.terrain import TerrainMap
@@ -82,6 +83,9 @@ class ExecutionManager:
         self._keys: dict[str, str] = {}  # execution id -> its event_key, while not terminal
         self._seqs: dict[str, int] = {}  # execution id -> seq of its last accepted event (replays are older)
         self._counts: Counter[str] = Counter()
+        self._loops: dict[str, Loop] = {}  # execution id -> its closed loop (replan requested), while not terminal
+        #: plans a held robot's continuation (``replan.make_replanner``; None: held robots are not replanned)
+        self.replanner: Replanner | None = None
         self.persist = persist
         for rec in persist.load_models("executions", ExecutionOut, max_records) if persist is not None else ():
             self._records[rec.execution_id] = rec  # terminal: persist.interrupt_running ran before
@@ -183,10 +187,10 @@ class ExecutionManager:
                           map_id=plan.map_id, map=terrain.to_json(),
                           waypoints=[Waypoint(**w.model_dump()) for w in plan.waypoints], policy=req.policy,
                           trials=req.trials, start_offset_m=req.start_offset_m, seed=req.seed, record=req.record,
-                          event_key=key)
+                          event_key=key, **replan_fields(req.replan))
         rec = ExecutionOut(execution_id=eid, plan_id=plan.plan_id, robot_id=req.robot_id, status="pending",
                            created_at=now, updated_at=now, predicted_totals=plan.totals,
-                           deadline_s=execution_deadline_s(plan, req))
+                           deadline_s=execution_deadline_s(plan, req), plans=[plan.plan_id])
         accepted = rec.model_copy(deep=True)  # the 202 answer: events may update the live record at once
         with self._lock:  # the busy test and the new record under one lock: two requests cannot both win
             busy = self._running_on(req.robot_id)
@@ -198,12 +202,15 @@ class ExecutionManager:
             self._records[eid] = rec
             self._deadlines[eid] = now + rec.deadline_s
             self._keys[eid] = key
+            if msg.replan_on and req.replan is not None:
+                self._loops[eid] = Loop(req.replan, req.replan.max_replans, req, msg, plan)
             self._save(rec)
             while len(self._records) > self.max_records:
                 old, _ = self._records.popitem(last=False)
                 self._deadlines.pop(old, None)
                 self._keys.pop(old, None)
                 self._seqs.pop(old, None)
+                self._loops.pop(old, None)
                 if self.persist is not None:
                     self.persist.delete("executions", old)
         put_json(self.session, msg, plan_key(req.robot_id))
@@ -261,6 +268,10 @@ class ExecutionManager:
             rec.updated_at = time.time()
             if rec.status == "pending":
                 rec.status = "running"
+            if ev.held and not ev.final:
+                self._on_held(rec, ev)
+                self._save(rec)
+                return
             if ev.kind == "waypoint_reached" and ev.edge is not None and (ev.trial or 0) == 0:
                 rec.waypoints_reached = max(rec.waypoints_reached, (ev.waypoint or 0))
                 rec.edges.append(ev.edge)
@@ -279,4 +290,59 @@ class ExecutionManager:
                 rec.totals = ev.totals.model_dump() if ev.totals is not None else None
                 rec.summary = ev.summary
                 rec.message = rec.message or ev.reason
+                loop = self._loops.pop(rec.execution_id, None)
+                if loop is not None and loop.edges:  # a closed loop: edges and totals over every segment
+                    loop.add_segment(rec.edges, rec.totals)
+                    rec.edges, rec.totals = list(loop.edges), dict(loop.totals)
             self._save(rec)
+
+    # ---- closed loop (s3d_planner.replan) ----
+    def _on_held(self, rec: ExecutionOut, ev: RobotEvent) -> None:
+        """The sim holds ``rec``'s robot after ``ev`` (timeout or deviation at ``ev.pose``): keep the segment's
+        edges and totals and replan in a thread of its own (caller holds the lock)."""
+        loop = self._loops.get(rec.execution_id)
+        if loop is None or loop.left <= 0 or self.replanner is None or ev.pose is None or len(ev.pose) != 3:
+            return  # not ours to continue: the sim ends the execution when its wait runs out
+        loop.add_segment(list(ev.edges), ev.totals.model_dump() if ev.totals is not None else None)
+        rec.edges = list(loop.edges)
+        loop.left -= 1
+        threading.Thread(target=self._replan, args=(rec.execution_id, loop, ev), name="replan", daemon=True).start()
+
+    def _replan(self, eid: str, loop: Loop, ev: RobotEvent) -> None:
+        """Plan the continuation of a held execution and send it; a plan that fails ends the execution."""
+        assert self.replanner is not None and ev.pose is not None
+        failed = loop.plan
+        nxt = ev.waypoint if ev.waypoint is not None and 0 < ev.waypoint < len(failed.waypoints) else None
+        avoid = (failed.waypoints[nxt].x, failed.waypoints[nxt].y) if nxt is not None else None
+        pose = (float(ev.pose[0]), float(ev.pose[1]), float(ev.pose[2]))
+        t0 = time.perf_counter()
+        try:
+            new, note = self.replanner(failed, pose, avoid)
+            error = ""
+        except Exception as exc:  # PlanError (no path from the pose, ...) or a bug: the execution ends, told why
+            new, note = None, ""
+            error = f"{getattr(exc, 'code', type(exc).__name__)}: {getattr(exc, 'detail', str(exc))}"
+        entry = ReplanRecord(cause=ev.kind, edge=ev.edge.edge if ev.edge is not None else None,
+                             failed_plan_id=failed.plan_id, pose=list(pose), plan_id=new.plan_id if new else None,
+                             planning_s=time.perf_counter() - t0, error=error or note)
+        with self._lock:
+            rec = self._records.get(eid)
+            if rec is None or rec.status in TERMINAL:
+                return
+            rec.replans.append(entry)
+            rec.updated_at = time.time()
+            if new is None:
+                rec.status, rec.outcome, rec.message = "failed", ev.kind, f"replanning failed: {error}"
+                rec.totals = dict(loop.totals)
+                for d in (self._deadlines, self._keys, self._seqs, self._loops):
+                    d.pop(eid, None)
+                self._save(rec)
+                return
+            rec.plans.append(new.plan_id)
+            loop.plan = new
+            msg = loop.continuation(new)
+            self._deadlines[eid] = max(self._deadlines.get(eid, 0.0), time.time()) + \
+                execution_deadline_s(new, loop.request)
+            self._save(rec)
+        assert self.session is not None
+        put_json(self.session, msg, plan_key(rec.robot_id))

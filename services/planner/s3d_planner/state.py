@@ -10,6 +10,7 @@ from typing import Any
 from s3d_planner.admission import Admission
 from s3d_planner.executions import ExecutionManager
 from s3d_planner.persist import Persistence
+from s3d_planner.replan import make_replanner
 from s3d_planner.settings import PlannerSettings
 from s3d_planner.store import MapStore, PlanStore
 from s3d_shared.capability import CapabilitySpec, load_capability, models_dir
@@ -52,7 +53,7 @@ class PlannerState:
                                    settings.data_max_age_days * 86400.0 if settings.data_max_age_days > 0 else None)
         persist.prune()
         persist.interrupt_running()  # their events went to the process that stopped: they can never end now
-        return cls(settings=settings, capability=cap, models={"analytical": analytical, "predicted": predicted},
+        state = cls(settings=settings, capability=cap, models={"analytical": analytical, "predicted": predicted},
                    maps=MapStore(cap, settings.max_user_maps, persist, settings.max_user_cells,
                                  settings.max_inline_cells, settings.max_cache_mb * 2**20,
                                  settings.map_cache_mb * 2**20),
@@ -62,6 +63,8 @@ class PlannerState:
                    plan_slots=Admission(settings.max_concurrent_plans, settings.max_queued_plans),
                    started_at=time.time(),
                    persist=persist)
+        state.executions.replanner = make_replanner(state)  # closed-loop executions replan on this state
+        return state
 
     def health(self) -> dict[str, Any]:
         """``GET /health``: up since when, how many maps, whether zenoh can reach robots now (``zenoh``: enabled,

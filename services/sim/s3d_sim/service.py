@@ -12,6 +12,7 @@ are cancelled (final ``cancelled`` event), tokens undeclared, the session closed
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
 import logging
@@ -32,6 +33,8 @@ from s3d_shared.executor import (
     ExecutionResult,
     StepInfo,
     execute_plan,
+    robot_poses,
+    start_data,
 )
 from s3d_shared.go1.state import roll_pitch
 from s3d_shared.jsonguard import JsonGuardError, check_json
@@ -88,6 +91,8 @@ class RobotWorker(threading.Thread):
         self.plans: queue.Queue[bytes | int] = queue.Queue()  # a payload, or the size of one refused as too large
         self.preempt = threading.Event()
         self.busy = threading.Event()
+        #: a payload that arrived while a robot was held and is not its continuation: served next
+        self._requeue: bytes | int | None = None
         self.state_seq = 0
         self.event_seq = 0
         #: (execution id, event key) of the plan being handled: its events are signed (``zenoh_io.event_tag``)
@@ -151,7 +156,9 @@ class RobotWorker(threading.Thread):
         next_idle = time.monotonic()
         while not self.shutdown.is_set():
             try:
-                payload = self.plans.get(timeout=max(0.0, min(period, next_idle - time.monotonic())))
+                payload, self._requeue = self._requeue, None
+                if payload is None:
+                    payload = self.plans.get(timeout=max(0.0, min(period, next_idle - time.monotonic())))
             except queue.Empty:
                 if time.monotonic() >= next_idle:
                     self._guarded(self._idle_state)
@@ -243,7 +250,11 @@ class RobotWorker(threading.Thread):
         over = {k: v for k, v in {"require_heading": msg.require_heading,
                                   "edge_timeout_base_s": msg.edge_timeout_base_s,
                                   "edge_timeout_per_m_s": msg.edge_timeout_per_m_s}.items() if v is not None}
-        cfg = ExecConfig.of(SERVICE, trials=msg.trials, start_offset_m=msg.start_offset_m, seed=msg.seed, **over)
+        if msg.continues:
+            self._error(msg.execution_id, msg.plan_id, "no held execution to continue (it ended or never started)")
+            return
+        cfg = ExecConfig.of(SERVICE, trials=msg.trials, start_offset_m=msg.start_offset_m, seed=msg.seed,
+                            deviation_m=msg.deviation_m, **over)
         scene = self._scene(tmap, msg.trials)
         self._execute(msg, scene, wps, policy, cfg)
 
@@ -253,6 +264,8 @@ class RobotWorker(threading.Thread):
         wall0 = time.monotonic()
         held: list[RobotEvent] = []
         steps = 0
+        plan_id = msg.plan_id  # the plan being executed (a continuation brings its own)
+        replan_on = list(msg.replan_on) if cfg.trials == 1 else []
 
         pace0: tuple[float, float] | None = None
 
@@ -272,25 +285,37 @@ class RobotWorker(threading.Thread):
                                                s.energy_j[0], s.energy_signed_j[0]))
 
         def on_event(e: ExecEvent) -> None:
-            ev = RobotEvent(robot_id=self.robot_id, execution_id=msg.execution_id, plan_id=msg.plan_id, kind=e.kind,
+            ev = RobotEvent(robot_id=self.robot_id, execution_id=msg.execution_id, plan_id=plan_id, kind=e.kind,
                             trial=e.trial, time_s=e.time_s, waypoint=e.waypoint,
                             edge=e.edge, reason=e.reason,
                             totals=Totals(**e.totals) if e.totals else None)
-            if e.kind in ("finished", "fell", "timeout", "cancelled"):
+            if e.kind in ("finished", "fell", "timeout", "deviation", "cancelled"):
                 ev.success = e.kind == "finished"
                 if cfg.trials == 1:
                     held.append(ev)  # becomes the final event once the summary is known
                     return
             self.publish_event(ev)
 
-        rrd = self._recorder(msg, scene, wps)
-        elog = self._edge_logger(msg, scene, wps, cfg)
-        res: ExecutionResult = execute_plan(
-            scene, wps, policy, cfg, on_step=combine(on_step, rrd.on_step if rrd else None,
-                                                     elog.on_step if elog else None),
-            on_event=combine(rrd.on_event if rrd else None, elog.on_event if elog else None, on_event),
-            should_stop=lambda: self.shutdown.is_set() or self.preempt.is_set(),
-        )
+        # closed loop: the robots start from a state kept across continuations (no recording, no edge log)
+        data = start_data(scene, wps, cfg) if replan_on else None
+        rrd = None if replan_on else self._recorder(msg, scene, wps)
+        elog = None if replan_on else self._edge_logger(msg, scene, wps, cfg)
+        while True:
+            held.clear()
+            pace0 = None
+            res: ExecutionResult = execute_plan(
+                scene, wps, policy, cfg, on_step=combine(on_step, rrd.on_step if rrd else None,
+                                                         elog.on_step if elog else None),
+                on_event=combine(rrd.on_event if rrd else None, elog.on_event if elog else None, on_event),
+                should_stop=lambda: self.shutdown.is_set() or self.preempt.is_set(), data=data,
+            )
+            if data is None or not held or res.trials[0].status not in replan_on or res.cancelled:
+                break
+            nxt = self._hold(msg.execution_id, held[0], res, scene, data)
+            if nxt is None:
+                break
+            plan_id, wps, replan_on = nxt.plan_id, [(w.x, w.y, w.heading) for w in nxt.waypoints], list(nxt.replan_on)
+            cfg = dataclasses.replace(cfg, deviation_m=nxt.deviation_m)
         if elog is not None:
             try:  # the data flywheel must never cost an execution its final event
                 elog.finish(res)
@@ -302,6 +327,44 @@ class RobotWorker(threading.Thread):
         self.publish_event(final)
         log.info("%s: execution %s %s (%d/%d trials ok, %.1f s sim)", self.robot_id, msg.execution_id,
                  final.kind, res.n_success, res.n_trials, res.sim_time_s)
+
+    def _hold(self, execution_id: str, ev: RobotEvent, res: ExecutionResult, scene: Scene,
+              data: Any) -> PlanMessage | None:
+        """Publish trial 0's held terminal event ``ev`` (with the robot's pose) and wait, the robot's state kept, up
+        to ``sim_replan_wait_s`` for the continuation of ``execution_id``. Returns it, or None (no continuation in
+        time, shutdown, or another plan, which is served next)."""
+        t0 = res.trials[0]
+        ev.final, ev.held, ev.success = False, True, False
+        ev.pose = [float(v) for v in robot_poses(scene, data)[0]]
+        ev.edges = list(t0.edges)
+        ev.totals = Totals(energy_j=t0.energy_j, energy_signed_j=t0.energy_signed_j, time_s=t0.time_s)
+        self.publish_event(ev)
+        ev.held = False  # if it becomes the final event
+        deadline = time.monotonic() + self.settings.sim_replan_wait_s
+        while not self.shutdown.is_set() and time.monotonic() < deadline:
+            try:
+                payload = self.plans.get(timeout=min(0.2, max(0.0, deadline - time.monotonic())))
+            except queue.Empty:
+                continue
+            self.preempt.clear()
+            nxt = self._continuation(payload, execution_id)
+            if nxt is None:
+                self._requeue = payload
+                return None
+            return nxt
+        return None
+
+    def _continuation(self, payload: bytes | int, execution_id: str) -> PlanMessage | None:
+        """``payload`` as the continuation of ``execution_id`` (same id, ``continues``, this robot), or None."""
+        if isinstance(payload, int):
+            return None
+        try:
+            check_json(payload, self.settings.sim_max_payload_bytes, self.settings.sim_max_json_depth)
+            msg = PlanMessage.model_validate_json(payload)
+        except (JsonGuardError, ValidationError):
+            return None
+        ok = msg.continues and msg.execution_id == execution_id and msg.robot_id == self.robot_id
+        return msg if ok else None
 
     def _recorder(self, msg: PlanMessage, scene: Scene, wps: list) -> Any:
         """A Rerun recorder for a ``record: true`` message (``<record dir>/<execution_id>.rrd``), else None."""

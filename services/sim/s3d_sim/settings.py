@@ -34,6 +34,8 @@ class SimSettings(BaseSettings):
     #: plan messages over this size or nesting are refused (error event) before any JSON parser sees them
     sim_max_payload_bytes: int = Field(32 * 1024 * 1024, ge=1024)
     sim_max_json_depth: int = Field(32, ge=4, le=1000)
+    #: closed loop: how long a held robot waits for the planner's continuation plan (wall s)
+    sim_replan_wait_s: float = Field(30.0, gt=0.0, le=600.0)
     #: where executions with ``record: true`` write ``<execution_id>.rrd`` (relative paths: to the repo root)
     sim_record_dir: str = "runs/recordings"
     #: when set, every execution's edges are written there as cost data (``s3d_shared.edgelog``; relative: repo root)

@@ -211,6 +211,32 @@ class PlanOut(BaseModel):
     front: list[ParetoMember] | None = None
 
 
+class ReplanOptions(BaseModel):
+    """Closed-loop execution: when trial 0's edge times out or its trunk strays more than ``deviation_m`` from the
+    edge, the robot is held where it stands and the planner replans from that pose (same map, objective and
+    options; the transition that failed avoided), up to ``max_replans`` times. Needs ``trials: 1``."""
+
+    model_config = _REQUEST
+    max_replans: int = Field(3, ge=0, le=20)
+    on: list[Literal["timeout", "deviation"]] = Field(default_factory=lambda: ["timeout", "deviation"],
+                                                      min_length=1, max_length=2)
+    deviation_m: float = Field(1.0, gt=0.0, le=10.0, description="m from the edge's segment (with on: deviation)")
+
+
+class ReplanRecord(BaseModel):
+    """One replan of a closed-loop execution: what failed (``cause``: timeout | deviation, on edge ``edge`` of plan
+    ``failed_plan_id``, robot at ``pose`` [x, y, yaw]) and the plan that continued (``plan_id``; None with
+    ``error`` when replanning failed), ``planning_s`` wall seconds."""
+
+    cause: str
+    edge: int | None = None
+    failed_plan_id: str
+    pose: list[float]
+    plan_id: str | None = None
+    planning_s: float = 0.0
+    error: str = ""
+
+
 class ExecutionRequest(BaseModel):
     """``POST /v1/plans/{id}/executions``: the robot, the policy NAME (``default``, ``stand``, ``trot`` or a folder
     under the sim's ``models/``; None = the sim's default), K trials (trial 0 on the start, the others within
@@ -226,6 +252,13 @@ class ExecutionRequest(BaseModel):
     record: bool = False
     preempt: bool = Field(False, description="when the robot is executing already: cancel that execution and run "
                           "this one (false: 409 robot_busy)")
+    replan: ReplanOptions | None = Field(None, description="closed loop (default off: open loop, as the thesis)")
+
+    @model_validator(mode="after")
+    def _replan_one_trial(self) -> ExecutionRequest:
+        if self.replan is not None and self.replan.max_replans > 0 and self.trials != 1:
+            raise ValueError("replan needs trials: 1 (the robot is held and replanned where it stands)")
+        return self
 
 
 class ExecutionOut(BaseModel):
@@ -249,3 +282,7 @@ class ExecutionOut(BaseModel):
     events: int = 0
     #: seconds after creation by which the execution ends; past it, with no final event, it ends error/timeout
     deadline_s: float = 0.0
+    #: closed loop: every plan the execution used (the first is ``plan_id``) and the replans with their causes;
+    #: ``edges`` and ``totals`` then run over the whole execution (each edge's index is within its own plan)
+    plans: list[str] = Field(default_factory=list)
+    replans: list[ReplanRecord] = Field(default_factory=list)
