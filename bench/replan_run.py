@@ -9,7 +9,8 @@ start, the others up to 0.5 m off it, facing the start heading, each first appro
 its own one-robot execution, so it can be held and continued: when its edge ends with a kind in ``--on``
 (``timeout``; ``deviation`` with ``--deviation-m``), the planner core replans from the robot's pose (same map,
 objective, samples and seed; a plan whose first waypoint repeats the one not reached, within 0.3 m, is planned
-again with the next seed, up to 3 seeds: ``s3d_planner.replan``'s rule) and the executor goes on from the robot's
+again with the next seed, up to 3 seeds; a pose the robot cannot stand on is replanned from the nearest free cell
+within 0.75 m: ``s3d_planner.replan``'s rules) and the executor goes on from the robot's
 MuJoCo state without a reset (``execute_plan(data=...)``), up to ``--max-replans`` times. A fall ends the trial.
 
 Reported per map: the open-loop success of the usual K-robot batch (``bench/execute_plans.py``'s protocol: K
@@ -39,6 +40,7 @@ import torch  # noqa: E402
 
 from s3d_planner.core.cache import MapCache  # noqa: E402
 from s3d_planner.core.planner import PlanError, PlanQuery, plan  # noqa: E402
+from s3d_planner.replan import nearest_free  # noqa: E402
 from s3d_shared.capability import load_capability  # noqa: E402
 from s3d_shared.costs.predicted import PredictedCostModel  # noqa: E402
 from s3d_shared.executor import ExecConfig, execute_plan, robot_poses, start_data, start_poses  # noqa: E402
@@ -51,11 +53,18 @@ AVOID_M, TRIES = 0.3, 3
 
 
 def replan_from(terrain, cap, model, cache, q: PlanQuery, pose, avoid):
-    """The plan from ``pose`` that does not go first to ``avoid`` (x, y) within AVOID_M (up to TRIES seeds)."""
-    r = None
+    """The plan from ``pose`` that does not go first to ``avoid`` (x, y) within AVOID_M (up to TRIES seeds); from
+    the nearest free cell within ``replan.SNAP_M`` when the robot cannot stand at ``pose`` (``start_occupied``)."""
+    r, start = None, tuple(float(v) for v in pose)
     for k in range(TRIES):
-        r = plan(terrain, cap, model, dataclasses.replace(q, start=tuple(float(v) for v in pose), seed=q.seed + k),
-                 cache=cache)
+        try:
+            r = plan(terrain, cap, model, dataclasses.replace(q, start=start, seed=q.seed + k), cache=cache)
+        except PlanError as exc:
+            snap = nearest_free(terrain, cap, start[0], start[1]) if exc.code == "start_occupied" else None
+            if snap is None or start[:2] != tuple(float(v) for v in pose[:2]):
+                raise
+            start = (snap[0], snap[1], start[2])
+            r = plan(terrain, cap, model, dataclasses.replace(q, start=start, seed=q.seed + k), cache=cache)
         w = r.waypoints[1]
         if avoid is None or math.hypot(w[0] - avoid[0], w[1] - avoid[1]) >= AVOID_M:
             break

@@ -9,7 +9,9 @@ allowed continuation carries no ``replan_on``, so the sim ends the execution at 
 Replanning uses the failed plan's own request (same map, objective, cost model and options) with the start at the
 robot's pose. The failed transition is avoided: a new plan whose first edge goes to within ``AVOID_M`` of the
 waypoint the robot did not reach is planned again with the next seed (a different roadmap), up to ``TRIES`` seeds;
-if every try repeats it, the last is used (``ReplanRecord.error`` says so).
+if every try repeats it, the last is used (``ReplanRecord.error`` says so). A pose where the robot cannot stand
+(``start_occupied``: it strayed onto an obstacle's edge) is replanned from the nearest free cell within ``SNAP_M``
+(the robot first walks there: the continuation's waypoint 0).
 """
 
 from __future__ import annotations
@@ -19,15 +21,22 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from s3d_planner.api.schemas import ExecutionRequest, PlanOut, PlanRequest, ReplanOptions
-from s3d_planner.core.planner import PlanError
+from s3d_planner.core.planner import PlanError, planning_terrain
+from s3d_planner.core.sampling import free_mask
 from s3d_planner.plans import make_plan, member_plans
+from s3d_shared.capability import CapabilitySpec
 from s3d_shared.messages import EdgeRecord, PlanMessage, Waypoint
+from s3d_shared.terrain import TerrainMap
 
 #: A new plan's first waypoint this close (m) to the waypoint that was not reached repeats the failed transition.
 AVOID_M = 0.3
 #: Seeds tried per replan (the request's seed, then +1, +2, ...).
 TRIES = 3
+#: A pose the robot cannot stand on is replanned from the nearest free cell at most this far (m).
+SNAP_M = 0.75
 
 #: ``replanner(failed plan, pose (x, y, yaw), avoid (x, y) or None) -> (new plan, note)``; raises ``PlanError``.
 Replanner = Callable[[PlanOut, tuple[float, float, float], tuple[float, float] | None], tuple[PlanOut, str]]
@@ -77,6 +86,23 @@ def repeats(plan: PlanOut, avoid: tuple[float, float] | None) -> bool:
     return math.hypot(w.x - avoid[0], w.y - avoid[1]) < AVOID_M
 
 
+def nearest_free(terrain: TerrainMap, cap: CapabilitySpec, x: float, y: float,
+                 radius_m: float = SNAP_M) -> tuple[float, float] | None:
+    """The centre (x, y) of the free cell (``sampling.free_mask``: standable, clear of obstacle edges) nearest to
+    (x, y) within ``radius_m``, or None."""
+    mask = free_mask(terrain, cap)
+    n = int(math.ceil(radius_m / terrain.resolution))
+    r0, c0 = (int(v) for v in terrain.world_to_cell(x, y))
+    rs, cs = max(0, r0 - n), max(0, c0 - n)
+    rr, cc = np.nonzero(mask[rs:r0 + n + 1, cs:c0 + n + 1])
+    if len(rr) == 0:
+        return None
+    px, py = terrain.cell_centre(rr + rs, cc + cs)
+    d = np.hypot(px - x, py - y)
+    i = int(np.argmin(d))
+    return (float(px[i]), float(py[i])) if d[i] <= radius_m else None
+
+
 def make_replanner(state: Any) -> Replanner:
     """The service's ``Replanner`` over a ``PlannerState`` (its maps, plans, capability, models and budget). New
     plans are stored like any plan (so ``GET /v1/plans/{id}`` serves them); they do not queue for a plan slot."""
@@ -87,17 +113,28 @@ def make_replanner(state: Any) -> Replanner:
         if entry is None:
             raise PlanError("map_gone", f"the plan's map {plan.map_id!r} was evicted from the store", 410)
         req = PlanRequest.model_validate(plan.request | {"start": {"x": pose[0], "y": pose[1], "heading": pose[2]}})
-        out = None
+        out, moved = None, ""
         for k in range(TRIES):
             r = req.model_copy(update={"seed": (req.seed + k) % 2**31})
-            out = make_plan(entry.terrain, entry.map_id, state.capability, state.models[r.cost_model], r,
-                            state.settings.plan_time_budget_s, cache=getattr(entry, "cache", None))
+            try:
+                out = make_plan(entry.terrain, entry.map_id, state.capability, state.models[r.cost_model], r,
+                                state.settings.plan_time_budget_s, cache=getattr(entry, "cache", None))
+            except PlanError as exc:
+                snap = (nearest_free(planning_terrain(entry.terrain, req.unknown), state.capability, pose[0], pose[1])
+                        if exc.code == "start_occupied" and not moved else None)
+                if snap is None:
+                    raise
+                moved = f"start moved {math.hypot(snap[0] - pose[0], snap[1] - pose[1]):.2f} m to a free cell"
+                req = req.model_copy(update={"start": req.start.model_copy(update={"x": snap[0], "y": snap[1]})})
+                out = make_plan(entry.terrain, entry.map_id, state.capability, state.models[req.cost_model],
+                                req.model_copy(update={"seed": (req.seed + k) % 2**31}),
+                                state.settings.plan_time_budget_s, cache=getattr(entry, "cache", None))
             if not repeats(out, avoid):
                 break
         assert out is not None
         for p in member_plans(out):
             state.plans.add(p)
         note = f"every one of {TRIES} seeds repeats the failed transition" if repeats(out, avoid) else ""
-        return out, note
+        return out, "; ".join(x for x in (moved, note) if x)
 
     return replan
