@@ -128,6 +128,7 @@ class ExecutionManager:
         self._deadlines.pop(rec.execution_id, None)
         self._keys.pop(rec.execution_id, None)
         self._seqs.pop(rec.execution_id, None)
+        self._loops.pop(rec.execution_id, None)
         self._save(rec)
         log.warning("execution %s on %s ended: %s (%s)", rec.execution_id, rec.robot_id, outcome, message)
 
