@@ -259,3 +259,24 @@ def test_chunked_features_equal_one_call(cap, monkeypatch):
                                                                                    whole.clear_rise_m)
     assert np.array_equal(parts.ground.slope_max_deg, whole.ground.slope_max_deg)
     assert np.array_equal(parts.ground.riser_up_m, whole.ground.riser_up_m)
+
+
+def test_warm_up_plans_with_every_model(cap, analytical, predicted, caplog):
+    from s3d_planner import warmup
+
+    warmup.start(cap, {"analytical": analytical, "predicted": predicted}).join(60)
+    assert "warm-up plan failed" not in caplog.text
+
+
+class Broken:
+    needs_patches = False
+
+    def __getattr__(self, name):
+        raise RuntimeError("broken model")
+
+
+def test_warm_up_logs_a_failing_model(cap, caplog):
+    from s3d_planner import warmup
+
+    warmup.warm_up(cap, {"broken": Broken()})
+    assert "warm-up plan failed" in caplog.text

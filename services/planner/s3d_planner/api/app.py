@@ -7,6 +7,7 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI
 
+from s3d_planner import warmup
 from s3d_planner.api import problems
 from s3d_planner.api.guards import RequestGuard
 from s3d_planner.api.routers import executions, health, maps, plans, robots, view
@@ -20,6 +21,7 @@ def create_app(settings: PlannerSettings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         app.state.planner = PlannerState.create(settings)
+        warmup.start(app.state.planner.capability, app.state.planner.models)  # numba kernels, before request 1
         try:
             yield
         finally:
