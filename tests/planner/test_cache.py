@@ -260,6 +260,15 @@ def test_chunked_features_equal_one_call(cap, monkeypatch):
     assert np.array_equal(parts.ground.slope_max_deg, whole.ground.slope_max_deg)
     assert np.array_equal(parts.ground.riser_up_m, whole.ground.riser_up_m)
 
+    def near():  # a deadline under 1 s away: single segment_features chunks, the same features
+        checks.append(2)
+
+    near.deadline = time.perf_counter() + 0.5
+    monkeypatch.setattr(roadmap, "CALL_CHUNK", 4 * roadmap.FEATURE_CHUNK)
+    again = roadmap.pair_features(m, xy, iu, ju, cap.gap_depth_m, check=near)
+    assert checks.count(2) == -(-len(iu) // roadmap.FEATURE_CHUNK)
+    assert np.array_equal(again.as_array(), whole.as_array())
+
 
 def test_warm_up_plans_with_every_model(cap, analytical, predicted, caplog):
     from s3d_planner import warmup

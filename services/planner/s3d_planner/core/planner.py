@@ -182,6 +182,7 @@ def deadline_check(deadline: float, cancel: threading.Event | None, budget_s: fl
             raise PlanError("timeout", f"{phase} exceeded the time budget of {budget_s:.3g} s (queue wait "
                             "included)", status=504)
 
+    check.deadline = deadline  # type: ignore[attr-defined]  (roadmap.pair_features sizes its calls by it)
     return check
 
 

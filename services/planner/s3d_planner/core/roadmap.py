@@ -11,6 +11,7 @@ rebuilding it.
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -84,16 +85,23 @@ def candidate_pairs(xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def pair_features(terrain: TerrainMap, xy: np.ndarray, iu: np.ndarray, ju: np.ndarray, gap_depth_m: float,
                   check: Callable[[], None] | None = None) -> SegmentFeatures:
-    """``segment_features`` of the segments iu → ju, in ``CALL_CHUNK``s (``check()`` between them)."""
+    """``segment_features`` of the segments iu → ju, in ``CALL_CHUNK``s (``check()`` between them; single
+    ``FEATURE_CHUNK``s once ``check.deadline``, a ``time.perf_counter()`` time, is less than 1 s away)."""
     x0, y0, x1, y1 = xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1]
     if len(iu) <= CALL_CHUNK:
         return segment_features(terrain, x0, y0, x1, y1, gap_depth_m)
     order = np.argsort(np.hypot(x1 - x0, y1 - y0), kind="stable")
+    deadline = getattr(check, "deadline", None)
     parts = []
-    for lo in range(0, len(order), CALL_CHUNK):
+    lo = 0
+    while lo < len(order):
         if check is not None:
             check()
-        sel = order[lo:lo + CALL_CHUNK]
+        # one segment_features chunk at a time once the deadline is near (under 1 s), so it is overshot by less
+        near = deadline is not None and deadline - time.perf_counter() < 1.0
+        step = FEATURE_CHUNK if near else CALL_CHUNK
+        sel = order[lo:lo + step]
+        lo += step
         parts.append(segment_features(terrain, x0[sel], y0[sel], x1[sel], y1[sel], gap_depth_m))
     inv = np.empty_like(order)
     inv[order] = np.arange(len(order))
