@@ -71,7 +71,7 @@ def test_collect_courses_writes_a_dataset_that_unions_with_the_obstacle_worlds(c
         pytest.skip("no committed cost datasets")
     u = load_datasets([committed, tmp_path])
     assert {"block", "gap", "hurdle", "courses"} <= set(u["world"].tolist())
-    assert u["trial_status"].shape[1] == 10 and len(u["layout"]) == len(load_dataset(committed)["layout"]) + 6
+    assert u["trial_status"].shape[1] == 10 and len(u["layout"]) == len(load_dataset(committed, None)["layout"]) + 6
 
 
 def test_collect_cli_courses_needs_a_folder(tmp_path):
