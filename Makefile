@@ -73,11 +73,11 @@ calibration: venv
 
 ## make flywheel: plan-like cost data on course maps (generator seed 2, never the benchmark's 0 and 1), predictors on
 ## the union with the sim's logged executions in runs/edges (S3D_SIM_LOG_EDGES=runs/edges), then make calibration
-## (long: collection ~20 min, the predictors train 6 min)
+## (long: collection ~30 min, the predictors train 6 min); a new policy needs COLLECT_ARGS=--overwrite
 flywheel: venv
 	$(BIN)/python bench/courses/generate.py --out out/courses_collect --sizes 10 20 --seed 2 --pairs 1 --no-png
 	$(BIN)/python -m s3d_trainer collect --world courses --courses-dir out/courses_collect --layouts 60 \
-		--tasks-per-arena 12
+		--tasks-per-arena 12 $(COLLECT_ARGS)
 	$(BIN)/python -m s3d_trainer predictors --datasets models/datasets/costs $$(test -d runs/edges && echo runs/edges) \
 		--minutes 6
 	$(MAKE) calibration

@@ -257,7 +257,12 @@ class Progress:
 
 def _meta_compat(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
     keys = ("policy_sha256", "cfg", "capability")
-    return [k for k in keys if old.get(k) != new.get(k)]
+
+    def norm(m: dict[str, Any], k: str) -> Any:  # where the course files lie is no part of what was collected
+        v = m.get(k)
+        return {a: b for a, b in v.items() if a != "courses_dir"} if k == "cfg" and isinstance(v, dict) else v
+
+    return [k for k in keys if norm(old, k) != norm(new, k)]
 
 
 def collect(cfg: CollectConfig, out_dir: str | Path, policy_path: str | Path | None, workers: int = 1,
