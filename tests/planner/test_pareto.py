@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 from s3d_planner.core.pareto import (
@@ -57,8 +57,9 @@ class SyntheticCosts:
 
 
 def brute_front(rm, start, start_heading, goal, costs: SyntheticCosts, goal_heading=None):
-    """Every simple path of states from the virtual start to an edge into the goal, by depth-first search with the
-    transition rule written out; returns the Pareto filter of their cost vectors (n, 3)."""
+    """Every simple path of states from the virtual start to a goal state (an edge into the goal, facing
+    ``goal_heading`` within 15° when given; a plan may pass the goal node at another heading and come back), by
+    depth-first search with the transition rule written out; returns the Pareto filter of their cost vectors."""
     start_state = rm.n_edges
     found = []
 
@@ -76,11 +77,11 @@ def brute_front(rm, start, start_heading, goal, costs: SyntheticCosts, goal_head
             if abs(delta) > MAX_TURN_RAD + 1e-12 or not in_patch(fwd, left):
                 continue
             gn = g + costs.vector(s, e)
-            if rm.dst[e] == goal:
-                if goal_heading is None or abs(wrap_angle(rm.heading[e] - goal_heading)) <= np.deg2rad(15.0):
-                    found.append(gn)
+            if rm.dst[e] == goal and (goal_heading is None
+                                      or abs(wrap_angle(rm.heading[e] - goal_heading)) <= np.deg2rad(15.0)):
+                found.append(gn)  # a goal state ends the plan
                 continue
-            dfs(e, used | {e}, gn)
+            dfs(e, used | {e}, gn)  # on through the goal node too when not facing the goal heading
 
     dfs(start_state, frozenset(), np.zeros(3))
     arr = np.asarray(found, float).reshape(-1, 3)
@@ -101,6 +102,8 @@ points = st.lists(st.tuples(st.floats(0.8, 3.2), st.floats(1.0, 3.0)), min_size=
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(pts=points, seed=st.integers(0, 10_000), levels=st.sampled_from([2, 5, 1000]),
        heading=st.floats(-3.1, 3.1), goal_heading=st.one_of(st.none(), st.floats(-3.1, 3.1)))
+# found by hypothesis: the only plan passes the goal node facing away from the goal heading and comes back
+@example(pts=[(1.0, 2.5), (3.0, 1.0), (3.0, 2.5), (1.5, 1.5)], seed=0, levels=2, heading=2.0, goal_heading=0.0)
 def test_exact_front_equals_brute_force(pts, seed, levels, heading, goal_heading):
     rm, start, goal = small_graph(pts)
     costs = SyntheticCosts(rm, seed, levels)
