@@ -181,7 +181,8 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
     Hurdle and deviation read the footprint extrema along the centre line, so nothing under the robot's width
     escapes them. Gap lengths are runs below the lower end's ground, counted every cell along the centre line and
     the footprint's two edge lines, for the segments whose footprint reaches that low at all.
-    Speed: segments go in chunks sorted by length (each chunk samples only as far as its longest segment).
+    Speed: segments go in chunks of equal sample count (each segment samples as densely as its own length asks, so
+    its features do not depend on the batch it came in).
     """
     x0, y0, x1, y1 = (np.asarray(a, dtype=np.float64) for a in (x0, y0, x1, y1))
     n = x0.shape[0]
@@ -196,8 +197,10 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
     order = np.argsort(length_all, kind="stable")
     z_start_all = terrain.height_at(x0, y0)
     z_end_all = terrain.height_at(x1, y1)
-    for lo in range(0, n, chunk):
-        sel = order[lo:lo + chunk]
+    # the sample counts follow each segment's own length (never its batch's longest), so a segment's features are
+    # the same in any batch: segments go in groups of equal coarse count, longest-first order within
+    mc_all = _sample_count(length_all[order], COARSE_CELLS * res)
+    for sel, mc in _groups(order, mc_all, chunk):
         a0, b0 = x0[sel], y0[sel]
         length = length_all[sel]
         dx = (x1[sel] - a0).astype(np.float32)[:, None]
@@ -206,7 +209,6 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
         z_end = z_end_all[sel]
         zs = z_start[:, None]
         zlo = (np.minimum(z_start, z_end) - gap_depth_m)[:, None]
-        mc = max(2, int(np.ceil(length.max() / (COARSE_CELLS * res))) + 1)
         # centre-line samples between in-map endpoints lie in the map (the border repeats edge cells anyway)
         idx = terrain.lookup_index(*_samples(a0, b0, dx, dy, mc))
         hmin = fp_min[idx]
@@ -235,9 +237,32 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
     return SegmentFeatures(*outs, ground=ground)
 
 
+def _sample_count(length: np.ndarray, spacing_m: float) -> np.ndarray:
+    """Samples (ends included) at most ``spacing_m`` apart along segments of ``length`` (N,) m: (N,) int, >= 2."""
+    return np.maximum(2, np.ceil(np.asarray(length, np.float64) / spacing_m).astype(np.int64) + 1)
+
+
+def _groups(idx: np.ndarray, m: np.ndarray, chunk: int):
+    """``(idx[k], m)`` for each run of equal sample count ``m`` (N,), in pieces of at most ``chunk`` segments."""
+    cuts = np.flatnonzero(np.diff(m)) + 1
+    for a, b in zip(np.r_[0, cuts], np.r_[cuts, len(m)]):
+        for lo in range(a, b, chunk):
+            yield idx[lo:min(lo + chunk, b)], int(m[a])
+
+
 def _gaps(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zs, zlo) -> np.ndarray:
-    """Longest run (m) below ``zlo`` along the centre line and the footprint's two edge lines of K segments."""
-    mf = max(2, int(np.ceil(length.max() / terrain.resolution)) + 1)
+    """Longest run (m) below ``zlo`` along the centre line and the footprint's two edge lines of K segments (one
+    sample per cell of each segment's own length)."""
+    mf_all = _sample_count(length, terrain.resolution)
+    order = np.argsort(mf_all, kind="stable")
+    gap = np.zeros(len(a0), np.float64)
+    for k, mf in _groups(order, mf_all[order], len(order)):
+        gap[k] = _gaps_m(terrain, flat_h, a0[k], b0[k], dx[k], dy[k], length[k], zs[k], zlo[k], mf)
+    return gap
+
+
+def _gaps_m(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zs, zlo, mf: int) -> np.ndarray:
+    """``_gaps`` of segments that all take ``mf`` samples."""
     px, py = _samples(a0, b0, dx, dy, mf)
     ln = np.maximum(length, 1e-9).astype(np.float32)[:, None]
     ux, uy = dx / ln, dy / ln
@@ -261,11 +286,22 @@ def _surface_flat(terrain: TerrainMap) -> dict[str, np.ndarray]:
 
 def _risers(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zfloor, mc: int, g: GroundFeatures,
             out_idx: np.ndarray) -> np.ndarray:
-    """Risers along the centre lines of K segments (one sample per cell): fills ``g`` at ``out_idx`` and returns
-    (K, mc) bool, the coarse samples within a footprint of a riser. The profile is clamped at ``zfloor`` (K, 1), the
-    lower end's height: what lies below it is a gap (the gap rule's business), not a climb down and back up."""
+    """Risers along the centre lines of K segments (one sample per cell of each segment's own length): fills ``g``
+    at ``out_idx`` and returns (K, mc) bool, the coarse samples within a footprint of a riser. The profile is clamped
+    at ``zfloor`` (K, 1), the lower end's height: what lies below it is a gap (the gap rule's business), not a climb
+    down and back up."""
+    mf_all = _sample_count(length, terrain.resolution)
+    order = np.argsort(mf_all, kind="stable")
+    near = np.zeros((len(a0), mc), bool)
+    for k, mf in _groups(order, mf_all[order], len(order)):
+        near[k] = _risers_m(terrain, flat_h, a0[k], b0[k], dx[k], dy[k], length[k], zfloor[k], mc, g, out_idx[k], mf)
+    return near
+
+
+def _risers_m(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zfloor, mc: int, g: GroundFeatures,
+              out_idx: np.ndarray, mf: int) -> np.ndarray:
+    """``_risers`` of segments that all take ``mf`` fine samples."""
     res = terrain.resolution
-    mf = max(2, int(np.ceil(length.max() / res)) + 1)
     px, py = _samples(a0, b0, dx, dy, mf)
     prof = flat_h[terrain.lookup_index(px, py)]
     raw = np.where(np.isnan(prof), zfloor, prof).astype(np.float64)

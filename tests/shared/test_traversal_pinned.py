@@ -155,3 +155,32 @@ def test_real_ground_limits_are_inclusive(field, at, past):
     g = replace(g, **{field: np.array([at, past], np.float32)})
     f = SegmentFeatures(z, z, z, z, z, z, None, g)
     assert traversable(f, _at_limit_spec()).tolist() == [True, False]
+
+
+def test_features_of_a_segment_do_not_depend_on_its_batch():
+    """A segment's features are the same alone, beside a long segment, or in a shuffled batch (sample counts follow
+    each segment's own length, not the batch's longest)."""
+    c = MapCanvas(8.0, 8.0)
+    rng = np.random.default_rng(3)
+    for _ in range(40):  # steps, pits and ramps-by-terraces of random sizes
+        x, y = rng.uniform(0.5, 7.0, 2)
+        c.rect(x, x + rng.uniform(0.1, 0.6), y, y + rng.uniform(0.1, 0.6), rng.uniform(-0.3, 0.3))
+    t = c.build("batch_invariance")
+    n = 300
+    x0, y0 = rng.uniform(0.5, 7.5, n), rng.uniform(0.5, 7.5, n)
+    ang, ln = rng.uniform(-np.pi, np.pi, n), rng.uniform(0.3, 2.5, n)
+    x1, y1 = np.clip(x0 + ln * np.cos(ang), 0.1, 7.9), np.clip(y0 + ln * np.sin(ang), 0.1, 7.9)
+    whole = segment_features(t, x0, y0, x1, y1, 0.15)
+    perm = rng.permutation(n)
+    shuffled = segment_features(t, x0[perm], y0[perm], x1[perm], y1[perm], 0.15, chunk=37)
+    names = ["climb_up_m", "climb_down_m", "gap_m", "hurdle_m", "deviation_m", "deviation_end_m", "clear_rise_m"]
+    gnames = ["riser_up_m", "riser_down_m", "stair_up_m", "stair_down_m", "min_tread_m", "slope_up_deg",
+              "slope_down_deg", "slope_across_deg", "roughness_m", "slope_max_deg"]
+    for i in rng.choice(n, 25, replace=False):
+        alone = segment_features(t, x0[i:i + 1], y0[i:i + 1], x1[i:i + 1], y1[i:i + 1], 0.15)
+        j = int(np.flatnonzero(perm == i)[0])
+        for f in names:
+            assert getattr(alone, f)[0] == getattr(whole, f)[i] == getattr(shuffled, f)[j], (f, i)
+        for f in gnames:
+            a, w, s = (getattr(v.ground, f) for v in (alone, whole, shuffled))
+            assert a[0] == w[i] == s[j], (f, i)
