@@ -149,14 +149,16 @@ def event_tag(event_key: str, payload: bytes) -> bytes:
 
 def put_json(target: Any, msg: BaseModel, key: str | None = None, sign_with: str | None = None) -> None:
     """Publish ``msg`` as JSON (wire field names) with ``Encoding.APPLICATION_JSON`` on a ``zenoh.Publisher``,
-    or on ``key`` through a ``zenoh.Session``. ``sign_with``: an ``event_key``; the payload's ``event_tag`` goes
+    or on ``key`` through a ``zenoh.Session`` (congestion control BLOCK: a message is delayed, never dropped, when the
+    link is congested). ``sign_with``: an ``event_key``; the payload's ``event_tag`` goes
     in the attachment."""
     payload = msg.model_dump_json(by_alias=True).encode()
     extra = {"attachment": event_tag(sign_with, payload)} if sign_with else {}
     if key is None:
         target.put(payload, encoding=zenoh.Encoding.APPLICATION_JSON, **extra)
-    else:
-        target.put(key, payload, encoding=zenoh.Encoding.APPLICATION_JSON, **extra)
+    else:  # a plan: never dropped when the link is congested (zenoh's put default, DROP, lost plans behind a big map)
+        target.put(key, payload, encoding=zenoh.Encoding.APPLICATION_JSON,
+                   congestion_control=zenoh.CongestionControl.BLOCK, **extra)
 
 
 def decode(sample: zenoh.Sample, model: type[M]) -> M:

@@ -8,6 +8,7 @@ import random
 import threading
 
 import pytest
+import zenoh
 
 from s3d_shared import maps
 from s3d_shared.jsonguard import JsonGuardError, check_json, json_depth
@@ -82,9 +83,14 @@ def test_hostile_messages_then_a_normal_execution(client, service):
     alive: list[str] = []
     asub = client.liveliness().declare_subscriber(ALL_ALIVE, lambda s: alive.append(str(s.kind)), history=True)
     assert wait_for(lambda: alive)
+    # a fresh session can see the robot's liveliness before it knows the robot's plan subscriber, and zenoh drops
+    # puts that match no known subscriber: wait for the match. BLOCK as the planner's plan puts: with zenoh's DROP
+    # default the messages queued behind the 80 KB one were dropped (1 run in 3)
+    pub = client.declare_publisher(plan_key("go1-0"), congestion_control=zenoh.CongestionControl.BLOCK)
+    assert wait_for(lambda: pub.matching_status.matching)
     cases = hostile_payloads()
     for _name, payload in cases:
-        client.put(plan_key("go1-0"), payload)
+        pub.put(payload)
     assert wait_for(lambda: len([e for e in events if e.kind == "error"]) >= len(cases), timeout_s=20)
     errors = [e for e in events if e.kind == "error"]
     assert len(errors) == len(cases), [e.message for e in errors]
