@@ -18,7 +18,8 @@ import pytest
 
 from s3d_shared.messages import EdgeRecord, PlanMessage, RobotEvent, Totals
 from s3d_shared.zenoh_io import ZenohSettings, alive_key, events_key, open_session, plan_key, put_json
-from tests.helpers import free_port, planner_server, sim_process
+from tests.helpers import free_port, planner_server, sim_process, wait_for
+from tests.integration.test_state_relay import Reader
 
 FAKE = "fake-0"
 
@@ -218,3 +219,30 @@ def test_a_fall_ends_the_execution_as_failed(stack, fake):
     assert got["status"] == "failed" and got["outcome"] == "fell" and got["message"] == "roll"
     assert got["edges"] == [{**_edge(0, False, "fell").model_dump()}]
     assert got["totals"]["energy_j"] == 40.0 and got["waypoints_reached"] == 0
+
+
+def test_the_live_view_relays_only_signed_events(stack, fake):
+    """The relay (``GET /v1/robots/stream``) forwards an execution's events signed with its key, including the
+    final one after the record ended, and drops unsigned and wrongly signed ones."""
+    url, _, _ = stack
+    reader = Reader(url)
+    try:
+        assert wait_for(lambda: reader.of("hello"), 10), reader.messages
+        with httpx.Client(base_url=url, timeout=60.0) as c:
+            _, ex, _ = _accept(c, fake)
+            eid = ex["execution_id"]
+            fake.event(eid, "waypoint_reached", trial=0, waypoint=7, sign=False)  # forged: no signature
+            fake.keys[eid], key = "0" * 32, fake.keys[eid]
+            fake.event(eid, "waypoint_reached", trial=0, waypoint=8)  # forged: the wrong key
+            fake.keys[eid] = key
+            fake.event(eid, "started", trial=0, waypoint=0)
+            fake.event(eid, "finished", trial=0, final=True, success=True, edges=[], summary={"big": "x" * 5000},
+                       totals=Totals(energy_j=0.0, energy_signed_j=0.0, time_s=0.0))
+            wait_status(c, eid, lambda g: g["status"] not in ("pending", "running"))
+        assert wait_for(lambda: any(e["kind"] == "finished" and e["execution_id"] == eid
+                                    for e in reader.of("event")), 10), reader.of("event")
+        mine = [(e["kind"], e.get("waypoint")) for e in reader.of("event") if e["execution_id"] == eid]
+        assert mine == [("started", 0), ("finished", None)]
+        assert all("summary" not in e and "edges" not in e for e in reader.of("event"))  # compact for a view
+    finally:
+        reader.close()

@@ -85,14 +85,14 @@ def test_states_and_events_are_relayed(relay_stack):
                         summary={"big": "x" * 5000})
         put_json(session, ev, events_key("r-1"))
         assert wait_for(lambda: any(s["seq"] == 201 for s in reader.of("state")), 10), reader.of("state")[-3:]
-        assert wait_for(lambda: reader.of("event"), 10)
         states = reader.of("state")
         assert {s["robot_id"] for s in states} == {"r-1"}  # the forged and the NaN state never reach a client
         assert len(states) < 100  # thinned: the client gets the latest pose, not every one
         last = states[-1]
         assert last["x"] == pytest.approx(3.01) and last["execution_id"] == "exec-x" and "joint_q" not in last
-        e = reader.of("event")[-1]
-        assert e["kind"] == "waypoint_reached" and e["waypoint"] == 1 and "summary" not in e
+        # an unsigned event of an execution this planner never sent is not relayed (signed ones are:
+        # test_served_execution.py::test_the_live_view_relays_only_signed_events)
+        assert reader.of("event") == []
         robots = httpx.get(url + "/v1/robots", timeout=10).json()["robots"]
         assert [r["robot_id"] for r in robots] == ["r-1"] and robots[0]["seq"] == 201
         # a second client starts from the latest poses

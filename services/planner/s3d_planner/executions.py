@@ -81,6 +81,8 @@ class ExecutionManager:
         self._records: OrderedDict[str, ExecutionOut] = OrderedDict()
         self._deadlines: dict[str, float] = {}  # execution id -> time.time() deadline, while not terminal
         self._keys: dict[str, str] = {}  # execution id -> its event_key, while not terminal
+        #: the same for the live view's relay, kept past the end (its final event may come after the record's)
+        self._view_keys: OrderedDict[str, str] = OrderedDict()
         self._seqs: dict[str, int] = {}  # execution id -> seq of its last accepted event (replays are older)
         self._counts: Counter[str] = Counter()
         self._loops: dict[str, Loop] = {}  # execution id -> its closed loop (replan requested), while not terminal
@@ -203,6 +205,9 @@ class ExecutionManager:
             self._records[eid] = rec
             self._deadlines[eid] = now + rec.deadline_s
             self._keys[eid] = key
+            self._view_keys[eid] = key
+            while len(self._view_keys) > self.max_records:
+                self._view_keys.popitem(last=False)
             if msg.replan_on and req.replan is not None:
                 self._loops[eid] = Loop(req.replan, req.replan.max_replans, req, msg, plan)
             self._save(rec)
@@ -236,6 +241,13 @@ class ExecutionManager:
                 return
             assert self.session is not None
             self._subs[robot_id] = self.session.declare_subscriber(events_key(robot_id), self._on_event)
+
+    def signed(self, execution_id: str, payload: bytes, tag: bytes) -> bool:
+        """Whether ``tag`` is ``payload``'s signature with the event key of ``execution_id``, an execution this
+        planner sent (the live view's relay forwards only such events; counts nothing)."""
+        with self._lock:
+            key = self._view_keys.get(execution_id)
+        return key is not None and hmac.compare_digest(tag, event_tag(key, payload))
 
     def _on_event(self, sample: zenoh.Sample) -> None:
         try:

@@ -8,6 +8,8 @@ then ``state`` (at most one per robot per ``min_interval_s``: the sim may publis
 than real time) and ``event`` messages as they come, and a ``: ping`` comment after ``heartbeat_s`` of silence.
 Malformed samples (not the schema, a robot id other than the key's, a non-finite number, a string over
 ``MAX_TEXT``) are dropped: a forged payload cannot break the relay or a client; at most ``MAX_ROBOTS`` robots.
+Events are relayed only when ``authentic`` (the execution manager's signature check: the event is signed with the
+key of an execution this planner sent) says so, so a forged event never reaches a view either.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import logging
 import threading
 import time
 from collections import deque
-from collections.abc import AsyncIterator
+from collections.abc import AsyncIterator, Callable
 from typing import Any
 
 import zenoh
@@ -54,7 +56,10 @@ class Listener:
 class StateRelay:
     """See the module docstring. ``session``: an open zenoh session (the planner's, shared with executions)."""
 
-    def __init__(self, session: zenoh.Session) -> None:
+    def __init__(self, session: zenoh.Session,
+                 authentic: Callable[[str, bytes, bytes], bool] | None = None) -> None:
+        """``authentic(execution_id, payload, tag)``: whether an event is its execution's sim's (None: all are)."""
+        self._authentic = authentic
         self._lock = threading.Lock()
         self._latest: dict[str, dict[str, Any]] = {}
         self._version: dict[str, int] = {}
@@ -99,6 +104,9 @@ class StateRelay:
         try:
             ev = decode(sample, RobotEvent)
             if ev.robot_id != robot_id_from_key(str(sample.key_expr)):
+                return
+            tag = sample.attachment.to_bytes() if sample.attachment is not None else b""
+            if self._authentic is not None and not self._authentic(ev.execution_id, sample.payload.to_bytes(), tag):
                 return
         except Exception:
             return

@@ -29,7 +29,8 @@ def get_relay(request: Request, state: PlannerState) -> StateRelay:
     if session is None:
         raise Problem(503, "execution_unavailable", "this planner runs without zenoh (S3D_ZENOH_ENABLED=0): "
                       "no robot states to relay")
-    relay = StateRelay(session)  # routes run on the event loop: no other request makes one meanwhile
+    # routes run on the event loop: no other request makes one meanwhile
+    relay = StateRelay(session, authentic=state.executions.signed)
     request.app.state.relay = relay
     return relay
 
