@@ -5,6 +5,7 @@ import json
 
 import numpy as np
 import pytest
+import zenoh
 
 from s3d_planner.api.schemas import ExecutionRequest, PlanOut, PlanRequest
 from s3d_planner.core.planner import PlanResult
@@ -91,8 +92,9 @@ class FakeSession:
     def declare_subscriber(self, key, callback):
         return object()
 
-    def put(self, key, payload, encoding=None):
+    def put(self, key, payload, encoding=None, congestion_control=None):
         self.puts.append((key, json.loads(payload)))
+        self.congestion = congestion_control
 
 
 def test_execution_start_publishes_the_stored_plan(cap, analytical):
@@ -104,6 +106,7 @@ def test_execution_start_publishes_the_stored_plan(cap, analytical):
     assert rec.status == "pending" and rec.plan_id == out.plan_id and rec.predicted_totals == out.totals
     [(key, msg)] = mgr.session.puts
     assert "go1-3" in key
+    assert mgr.session.congestion == zenoh.CongestionControl.BLOCK  # a plan is never dropped on a congested link
     assert (msg["plan_id"], msg["map_id"], msg["robot_id"], msg["trials"]) == (out.plan_id, "min_energy", "go1-3", 2)
     assert [(w["x"], w["y"], w["heading"]) for w in msg["waypoints"]] == [(w.x, w.y, w.heading) for w in out.waypoints]
     assert mgr.get(rec.execution_id).execution_id == rec.execution_id
