@@ -130,7 +130,9 @@ def test_page_plans_min_energy_and_shows_the_robot_walking(browser, tmp_path):
         seen = js(drv, "JSON.stringify([window.s3dView.execution, window.s3dView.stream, "
                        "window.s3dView.streamMessages, window.s3dView.robots['go1-0'].state])")
         assert len(trail) > 20, f"{trail}\n{seen}\n{stack.output()[-4000:]}"  # the robot walked, the page drew it
-        assert int(js(drv, "document.querySelector(\"g.robot[data-robot-id='go1-0']\").dataset.trail")) == len(trail)
+        # the drawn trail catches up with the data (drawing is once per animation frame; idle states keep coming)
+        wait_js(drv, "+document.querySelector(\"g.robot[data-robot-id='go1-0']\").dataset.trail === "
+                     "window.s3dView.robots['go1-0'].trail.length", 5, "the trail drawn")
         start = plan["waypoints"][0]
         assert abs(trail[0][0] - start["x"]) < 1.0 and abs(trail[0][1] - start["y"]) < 1.0
         if status == "succeeded":
