@@ -146,3 +146,8 @@ class PlannerProcess:
     def stop(self) -> None:
         if self.proc is not None:
             stop_process(self.proc, timeout_s=10)
+
+
+def peer_env(endpoint: str) -> dict[str, str]:
+    """Environment of a planner that is a zenoh peer listening on ``endpoint`` (no connect, multicast off)."""
+    return {"S3D_ZENOH_MODE": "peer", "S3D_ZENOH_LISTEN": endpoint, "S3D_ZENOH_CONNECT": "", "S3D_ZENOH_MULTICAST": "0"}

@@ -19,7 +19,7 @@ import pytest
 
 from s3d_shared.messages import RobotEvent, RobotState
 from s3d_shared.zenoh_io import ALL_EVENTS, ALL_STATES, ZenohSettings, decode, open_session, robot_id_from_key
-from tests.helpers import free_port, planner_server, sim_process
+from tests.helpers import free_port, peer_env, planner_server, sim_process
 
 ROBOTS = [f"go1-{i}" for i in range(4)]
 TERMINAL = ("succeeded", "failed", "error")
@@ -28,8 +28,7 @@ TERMINAL = ("succeeded", "failed", "error")
 @pytest.fixture(scope="module")
 def stack():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    env = {"S3D_ZENOH_MODE": "peer", "S3D_ZENOH_LISTEN": endpoint, "S3D_ZENOH_CONNECT": "",
-           "S3D_ZENOH_MULTICAST": "0"}
+    env = peer_env(endpoint)
     # paced at real time, so that "at once" and "busy" mean what they would on a robot
     with planner_server(env) as url, sim_process(endpoint, "default", robots=len(ROBOTS),
                                                  extra_env={"S3D_SIM_REALTIME": "1.0"}) as sim:

@@ -13,7 +13,7 @@ import time
 import httpx
 import pytest
 
-from tests.helpers import free_port, planner_server, sim_process
+from tests.helpers import free_port, peer_env, planner_server, sim_process
 
 TERMINAL = ("succeeded", "failed", "error")
 
@@ -21,8 +21,7 @@ TERMINAL = ("succeeded", "failed", "error")
 @pytest.fixture(scope="module")
 def stack():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    env = {"S3D_ZENOH_MODE": "peer", "S3D_ZENOH_LISTEN": endpoint, "S3D_ZENOH_CONNECT": "",
-           "S3D_ZENOH_MULTICAST": "0"}
+    env = peer_env(endpoint)
     with planner_server(env) as url, sim_process(endpoint, "default", robots=2,
                                                  extra_env={"S3D_SIM_REPLAN_WAIT_S": "20"}) as sim:
         yield url, sim

@@ -18,7 +18,7 @@ import pytest
 
 from s3d_shared.messages import EdgeRecord, PlanMessage, RobotEvent, Totals
 from s3d_shared.zenoh_io import ZenohSettings, alive_key, events_key, open_session, plan_key, put_json
-from tests.helpers import free_port, planner_server, sim_process, wait_for
+from tests.helpers import free_port, peer_env, planner_server, sim_process, wait_for
 from tests.integration.test_state_relay import Reader
 
 FAKE = "fake-0"
@@ -28,8 +28,7 @@ FAKE = "fake-0"
 def stack():
     zport = free_port()
     endpoint = f"tcp/127.0.0.1:{zport}"
-    env = {"S3D_ZENOH_MODE": "peer", "S3D_ZENOH_LISTEN": endpoint, "S3D_ZENOH_CONNECT": "",
-           "S3D_ZENOH_MULTICAST": "0"}
+    env = peer_env(endpoint)
     with planner_server(env) as url:
         with sim_process(endpoint, "default") as sim:
             yield url, endpoint, sim

@@ -18,14 +18,13 @@ import pytest
 
 from s3d_shared.messages import RobotEvent, RobotState
 from s3d_shared.zenoh_io import ZenohSettings, events_key, open_session, put_json, state_key
-from tests.helpers import free_port, planner_server, stop_process, wait_for
+from tests.helpers import free_port, peer_env, planner_server, stop_process, wait_for
 
 
 @pytest.fixture(scope="module")
 def relay_stack():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    env = {"S3D_ZENOH_MODE": "peer", "S3D_ZENOH_LISTEN": endpoint, "S3D_ZENOH_CONNECT": "",
-           "S3D_ZENOH_MULTICAST": "0"}
+    env = peer_env(endpoint)
     with planner_server(env) as url:
         session = open_session(ZenohSettings(mode="peer", connect=[endpoint]), wait_s=10)
         try:

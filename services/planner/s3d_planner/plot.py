@@ -9,6 +9,31 @@ import numpy as np
 from s3d_shared.terrain import TerrainMap
 
 
+def _draw_map(ax, terrain: TerrainMap):
+    """The height map on ``ax`` (terrain colours, at least ±0.3 m of range); returns the image."""
+    x0, x1, y0, y1 = terrain.extent
+    return ax.imshow(terrain.heights, extent=(x0, x1, y0, y1), origin="upper", cmap="terrain",
+                     vmin=min(-0.3, float(terrain.heights.min())), vmax=max(0.3, float(terrain.heights.max())))
+
+
+def _mark_ends(ax, wps) -> None:
+    """Start (star) and goal (cross) of a waypoint list."""
+    ax.plot(*wps[0][:2], "k*", ms=12)
+    ax.plot(*wps[-1][:2], "kX", ms=10)
+
+
+def _save(fig, out: str | Path) -> Path:
+    """Write ``fig`` to ``out`` (PNG, folders made) and close it."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out)
+    plt.close(fig)
+    return out
+
+
 def plot_plans(terrain: TerrainMap, paths: dict[str, list[tuple[float, float, float]]], out: str | Path,
                title: str = "") -> Path:
     """Draw the height map with each named path (waypoints + heading ticks); writes ``out`` (PNG)."""
@@ -17,11 +42,9 @@ def plot_plans(terrain: TerrainMap, paths: dict[str, list[tuple[float, float, fl
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    x0, x1, y0, y1 = terrain.extent
     w, h = terrain.size_m
     fig, ax = plt.subplots(figsize=(7, 7 * h / w + 0.6), dpi=110)
-    im = ax.imshow(terrain.heights, extent=(x0, x1, y0, y1), origin="upper", cmap="terrain",
-                   vmin=min(-0.3, float(terrain.heights.min())), vmax=max(0.3, float(terrain.heights.max())))
+    im = _draw_map(ax, terrain)
     fig.colorbar(im, ax=ax, shrink=0.8, label="height [m]")
     colors = ["tab:red", "tab:blue", "tab:orange", "tab:purple", "tab:green"]
     for (name, wps), col in zip(paths.items(), colors):
@@ -33,18 +56,12 @@ def plot_plans(terrain: TerrainMap, paths: dict[str, list[tuple[float, float, fl
     if paths:
         first = next(iter(paths.values()))
         if first:
-            ax.plot(*first[0][:2], "k*", ms=12)
-            ax.plot(*first[-1][:2], "kX", ms=10)
+            _mark_ends(ax, first)
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title or terrain.name)
     ax.legend(loc="upper left", fontsize=8, framealpha=0.8)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
 
 
 def plot_front(terrain: TerrainMap, plans: list[tuple[list[tuple[float, float, float]], dict[str, float]]],
@@ -56,10 +73,8 @@ def plot_front(terrain: TerrainMap, plans: list[tuple[list[tuple[float, float, f
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    x0, x1, y0, y1 = terrain.extent
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(13, 6), dpi=110)
-    ax.imshow(terrain.heights, extent=(x0, x1, y0, y1), origin="upper", cmap="terrain",
-              vmin=min(-0.3, float(terrain.heights.min())), vmax=max(0.3, float(terrain.heights.max())))
+    _draw_map(ax, terrain)
     cmap = plt.get_cmap("viridis")
     e = np.array([t["energy_j"] for _, t in plans])
     tm = np.array([t["time_s"] for _, t in plans])
@@ -69,8 +84,7 @@ def plot_front(terrain: TerrainMap, plans: list[tuple[list[tuple[float, float, f
         ax.plot(a[:, 0], a[:, 1], "-o", color=cmap(p[i]), ms=2.5, lw=1.5)
         ax.annotate(str(i), a[len(a) // 2, :2], fontsize=8, color="k")
     if plans:
-        ax.plot(*plans[0][0][0][:2], "k*", ms=12)
-        ax.plot(*plans[0][0][-1][:2], "kX", ms=10)
+        _mark_ends(ax, plans[0][0])
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(title or terrain.name)
@@ -82,9 +96,4 @@ def plot_front(terrain: TerrainMap, plans: list[tuple[list[tuple[float, float, f
     bx.set_ylabel("predicted energy [J]")
     bx.set_title(f"{len(plans)} non-dominated plans (energy, time, success)")
     bx.grid(alpha=0.3)
-    fig.tight_layout()
-    out = Path(out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out)
-    plt.close(fig)
-    return out
+    return _save(fig, out)
