@@ -8,8 +8,10 @@ Session: ``ZenohSettings`` (mode, connect, listen, multicast scouting — OFF by
 by ``ZenohSettings.from_env()``: ``S3D_ZENOH_MODE`` (peer | client | router, default peer),
 ``S3D_ZENOH_CONNECT`` and ``S3D_ZENOH_LISTEN`` (comma-separated endpoints such as ``tcp/127.0.0.1:7447``),
 ``S3D_ZENOH_MULTICAST`` (1 to enable multicast scouting); access: ``S3D_ZENOH_CONFIG`` (a zenoh config file:
-authentication, ACL, TLS), ``S3D_ZENOH_USER`` / ``S3D_ZENOH_PASSWORD``. ``open_session(settings)`` opens a
-session. A peer given no listen endpoints listens on 127.0.0.1 only (``LOOPBACK_PEER_LISTEN``), never on every
+authentication, ACL, TLS), ``S3D_ZENOH_USER`` / ``S3D_ZENOH_PASSWORD``; TLS (``tls/host:port`` endpoints):
+``S3D_ZENOH_TLS_ROOT_CA`` (the CA that signed the router's certificate, ``s3d_shared.certs``) and, for a router with
+mutual TLS, ``S3D_ZENOH_TLS_CERT`` / ``S3D_ZENOH_TLS_KEY`` (this session's certificate). ``open_session(settings)``
+opens a session. A peer given no listen endpoints listens on 127.0.0.1 only (``LOOPBACK_PEER_LISTEN``), never on every
 interface.
 Embedded default: one process listens (``S3D_ZENOH_LISTEN=tcp/127.0.0.1:7447``) and the others connect to it, or
 all connect to a router of our own; in compose the services run in client mode against the ``eclipse/zenoh`` router.
@@ -84,7 +86,11 @@ class ZenohSettings:
     Access (opt-in, read from the process environment): ``config_file`` (``S3D_ZENOH_CONFIG``) is a zenoh JSON5
     config the session starts from — authentication, access control, TLS — with mode, endpoints and scouting
     set over it from these settings; ``user`` / ``password`` (``S3D_ZENOH_USER``, ``S3D_ZENOH_PASSWORD``) log the
-    session in to a router that requires user/password authentication (``docker/zenoh/router.json5``)."""
+    session in to a router that requires user/password authentication (``docker/zenoh/router.json5``);
+    ``tls_root_ca`` (``S3D_ZENOH_TLS_ROOT_CA``) is the CA file a ``tls/`` endpoint's certificate must chain to
+    (without it zenoh trusts only the public web roots, so our router is refused), ``tls_cert`` / ``tls_key``
+    (``S3D_ZENOH_TLS_CERT``, ``S3D_ZENOH_TLS_KEY``) this session's own certificate for mutual TLS
+    (``docker/zenoh/router-tls.json5`` with ``enable_mtls``)."""
 
     mode: str = "peer"
     connect: list[str] = field(default_factory=list)
@@ -93,6 +99,9 @@ class ZenohSettings:
     config_file: str | None = field(default_factory=lambda: _env("S3D_ZENOH_CONFIG"))
     user: str | None = field(default_factory=lambda: _env("S3D_ZENOH_USER"))
     password: str | None = field(default_factory=lambda: _env("S3D_ZENOH_PASSWORD"), repr=False)
+    tls_root_ca: str | None = field(default_factory=lambda: _env("S3D_ZENOH_TLS_ROOT_CA"))
+    tls_cert: str | None = field(default_factory=lambda: _env("S3D_ZENOH_TLS_CERT"))
+    tls_key: str | None = field(default_factory=lambda: _env("S3D_ZENOH_TLS_KEY"))
 
     @classmethod
     def from_env(cls, env: dict[str, str] | None = None) -> ZenohSettings:
@@ -116,6 +125,14 @@ class ZenohSettings:
         if self.user:
             c.insert_json5("transport/auth/usrpwd/user", json.dumps(self.user))
             c.insert_json5("transport/auth/usrpwd/password", json.dumps(self.password or ""))
+        if self.tls_root_ca:  # the CA that signed the router's certificate (tls/ endpoints)
+            c.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(self.tls_root_ca))
+        if bool(self.tls_cert) != bool(self.tls_key):
+            raise ValueError("S3D_ZENOH_TLS_CERT and S3D_ZENOH_TLS_KEY go together (mutual TLS)")
+        if self.tls_cert:  # this session's own certificate, for a router with mutual TLS (sent only with mtls on)
+            c.insert_json5("transport/link/tls/enable_mtls", "true")
+            c.insert_json5("transport/link/tls/connect_certificate", json.dumps(self.tls_cert))
+            c.insert_json5("transport/link/tls/connect_private_key", json.dumps(self.tls_key))
         if self.connect:
             c.insert_json5("connect/endpoints", json.dumps(self.connect))
         if self.listen:
