@@ -100,6 +100,23 @@ def dijkstra_in(in_ptr: np.ndarray, in_src: np.ndarray, in_w: np.ndarray, goal: 
 
 
 @jit
+def successor_ok(e: int, c: float, sn: float, gs: float, dx: np.ndarray, dy: np.ndarray, length: np.ndarray,
+                 dst: np.ndarray, g: np.ndarray, h: np.ndarray, incumbent: float,
+                 params: np.ndarray) -> tuple[bool, float, float]:
+    """Whether a state at g ``gs`` facing (``c``, ``sn``) = (cos, sin) of its heading may take edge ``e``: the turn
+    and patch rules allow it and its lower bound could improve ``g[e]`` and beat the ``incumbent``; with the
+    edge's offsets (forward, left) in that frame. ``params`` as ``astar_step``'s."""
+    weight, lb, cos_turn = params[0], params[1], params[2]
+    back, front, half_w = params[3], params[4], params[5]
+    fwd = dx[e] * c + dy[e] * sn
+    lat = dy[e] * c - dx[e] * sn
+    if fwd < cos_turn * length[e] or fwd < -back or fwd >= front or abs(lat) >= half_w:
+        return False, fwd, lat
+    g_lb = gs + lb * length[e]
+    return g_lb < g[e] and g_lb + weight * h[dst[e]] < incumbent, fwd, lat
+
+
+@jit
 def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndarray, length: np.ndarray,
                heading_of: np.ndarray, node_of: np.ndarray, h: np.ndarray, goal_ok: np.ndarray,
                g: np.ndarray, expanded_g: np.ndarray, parent: np.ndarray, step: np.ndarray,
@@ -120,8 +137,7 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
     prefill a new state's first slots. ``cand_g``, ``cand_p``, ``cand_c``, ``touch``: (E+1,) scratch (``cand_g`` all
     +inf between calls); ``miss_*``: room for every transition of one batch.
     """
-    weight, lb, cos_turn = params[0], params[1], params[2]
-    back, front, half_w = params[3], params[4], params[5]
+    weight = params[0]
     batch = int(params[6])
     for _ in range(max_batches):
         if ints[2] == 0:  # pop a fresh batch
@@ -172,12 +188,8 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
             sn = np.sin(heading_of[s])
             gs = g[s]
             for e in range(out_ptr[node], out_ptr[node + 1]):
-                fwd = dx[e] * c + dy[e] * sn
-                lat = dy[e] * c - dx[e] * sn
-                if fwd < cos_turn * length[e] or fwd < -back or fwd >= front or abs(lat) >= half_w:
-                    continue
-                g_lb = gs + lb * length[e]
-                if not (g_lb < g[e] and g_lb + weight * h[dst[e]] < best[0]):
+                ok, fwd, lat = successor_ok(e, c, sn, gs, dx, dy, length, dst, g, h, best[0], params)
+                if not ok:
                     continue
                 v = tcost[tptr[s] + e - out_ptr[node]]
                 if np.isnan(v):
@@ -201,12 +213,7 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
             sn = np.sin(heading_of[s])
             gs = g[s]
             for e in range(out_ptr[node], out_ptr[node + 1]):
-                fwd = dx[e] * c + dy[e] * sn
-                lat = dy[e] * c - dx[e] * sn
-                if fwd < cos_turn * length[e] or fwd < -back or fwd >= front or abs(lat) >= half_w:
-                    continue
-                g_lb = gs + lb * length[e]
-                if not (g_lb < g[e] and g_lb + weight * h[dst[e]] < best[0]):
+                if not successor_ok(e, c, sn, gs, dx, dy, length, dst, g, h, best[0], params)[0]:
                     continue
                 cost = tcost[tptr[s] + e - out_ptr[node]]
                 gn = gs + cost
