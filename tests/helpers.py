@@ -74,6 +74,19 @@ class StackProcess:
     def output(self) -> str:
         return "".join(self.lines)
 
+    def users_file(self) -> str | None:
+        """The stack's zenoh ``users.txt`` (per-run passwords of planner, sim, observer), once it has logged it."""
+        m = next((m for x in list(self.lines) if (m := re.search(r"zenoh logins \(.*?\) in (\S+),", x))), None)
+        return m.group(1) if m else None
+
+    def zenoh_login(self, user: str) -> dict[str, str]:
+        """``{"user": ..., "password": ...}`` of ``user`` in this stack's router (keyword arguments of
+        ``ZenohSettings``)."""
+        path = self.users_file()
+        assert path is not None, self.output()
+        logins = dict(line.split(":", 1) for line in open(path).read().splitlines() if line)
+        return {"user": user, "password": logins[user]}
+
     def stop(self) -> int:
         """SIGTERM the stack (it stops its children) and return its exit code."""
         stop_process(self.proc, timeout_s=30)

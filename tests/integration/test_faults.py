@@ -39,7 +39,7 @@ def stack():
 
     try:
         assert _wait(ready, 90, 0.5), proc.output()
-        yield url, router, proc.pids, proc.lines
+        yield url, router, proc.pids, proc.lines, proc.zenoh_login
     finally:
         proc.stop()
 
@@ -97,7 +97,7 @@ def test_a_depth_bomb_and_a_wrong_content_type_are_4xx(stack):
 
 
 def test_killed_sim_ends_the_execution_as_robot_lost(stack):
-    url, _, pids, lines = stack
+    url, _, pids, lines, _ = stack
     eid = _execute(url, goal_x=6.0)  # ~10 s of walking in real time
     assert _wait(lambda: _get(url, eid)["status"] == "running", 20)
     n = len(pids("sim"))
@@ -111,11 +111,11 @@ def test_killed_sim_ends_the_execution_as_robot_lost(stack):
 
 
 def test_a_forged_event_after_the_end_is_ignored(stack):
-    url, router, *_ = stack
+    url, router, *_, login = stack
     eid = _execute(url, goal_x=1.8)
     assert _wait(lambda: _get(url, eid)["status"] in ("succeeded", "failed"), 40)
     before = _get(url, eid)
-    s = open_session(ZenohSettings(mode="client", connect=[router]))
+    s = open_session(ZenohSettings(mode="client", connect=[router], **login("sim")))  # the ACL lets the sim put events
     try:
         forged = RobotEvent(robot_id="go1-0", execution_id=eid, kind="fell", final=True, success=False,
                             edges=[EdgeRecord(edge=0, success=False, status="fell", energy_j=1e9)],
@@ -130,7 +130,7 @@ def test_a_forged_event_after_the_end_is_ignored(stack):
 
 
 def test_killed_router_is_restarted_and_a_new_execution_succeeds(stack):
-    url, _, pids, lines = stack
+    url, _, pids, lines, _ = stack
     n = len(pids("router"))
     os.kill(pids("router")[-1], signal.SIGKILL)
     assert _wait(lambda: len(pids("router")) > n, 30), "".join(lines)
