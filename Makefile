@@ -5,7 +5,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed-stamp
 PKGS := -e shared -e services/planner -e services/sim -e services/trainer
 
-.PHONY: venv lock test demo serve bench lint clean gl-deps render coverage mutate calibration flywheel
+.PHONY: venv lock test demo serve bench lint clean gl-deps render coverage mutate calibration flywheel zenoh-certs
 
 $(STAMP): requirements.lock shared/pyproject.toml services/planner/pyproject.toml services/sim/pyproject.toml services/trainer/pyproject.toml
 	@test -x $(BIN)/python || $(PY) -m venv $(VENV)
@@ -56,6 +56,12 @@ demo: venv
 S3D_SIM_REALTIME ?= 1
 serve: venv
 	S3D_SIM_REALTIME=$(S3D_SIM_REALTIME) $(BIN)/python -m s3d_shared.stack
+
+## make zenoh-certs: docker/zenoh/certs/ for compose's zenoh over TLS (git-ignored): our CA, the router's certificate
+## for zenoh, localhost and 127.0.0.1, and client certificates for mutual TLS; openssl only, no venv needed.
+## Existing files are kept (clients trust that CA); FORCE=1 makes a new CA and everything it signs.
+zenoh-certs:
+	$(PY) shared/s3d_shared/certs.py --out docker/zenoh/certs $(if $(FORCE),--force)
 
 ## make bench: the benchmark tables (planner incl. OMPL reference, sim throughput, trainer env steps/s)
 bench: venv

@@ -31,7 +31,8 @@ DOCKERFILES = {"planner": ROOT / "docker/planner.Dockerfile", "sim": ROOT / "doc
 PACKAGE_OF = {"planner": "s3d_planner", "sim": "s3d_sim", "trainer": "s3d_trainer"}
 TORCH_PIN = "torch==2.13.0"
 CPU_INDEX = "https://download.pytorch.org/whl/cpu"
-ZENOH_ENV = {"S3D_ZENOH_MODE": "client", "S3D_ZENOH_CONNECT": "tcp/zenoh:7447"}
+ZENOH_ENV = {"S3D_ZENOH_MODE": "client", "S3D_ZENOH_CONNECT": "tls/zenoh:7447",
+             "S3D_ZENOH_TLS_ROOT_CA": "/run/secrets/zenoh_ca"}
 
 
 # ---- parsing helpers --------------------------------------------------------------------------------------------
@@ -239,7 +240,7 @@ def test_zenoh_router(compose):
     assert tag == importlib.metadata.version("eclipse-zenoh")
     assert "ports" not in z, "the router must not be published to the host (anyone could drive the robots)"
     cmd = z["command"]
-    assert cmd[cmd.index("--listen") + 1] == "tcp/0.0.0.0:7447"
+    assert cmd[cmd.index("--listen") + 1] == "tls/0.0.0.0:7447"  # TLS only: no plain tcp listener
     assert "--rest-http-port" not in cmd, "the REST plugin lets any HTTP client put on any key"
     assert "--no-multicast-scouting" in cmd
 
@@ -336,15 +337,16 @@ def test_environment_is_understood_by_the_services(compose, monkeypatch):
     ps = PlannerSettings()
     assert (ps.planner_host, ps.planner_port) == ("0.0.0.0", 8080)
     zs = ZenohSettings.from_env()
-    assert (zs.mode, zs.connect, zs.multicast_scouting) == ("client", ["tcp/zenoh:7447"], False)
+    assert (zs.mode, zs.connect, zs.multicast_scouting) == ("client", ["tls/zenoh:7447"], False)
+    assert zs.tls_root_ca == "/run/secrets/zenoh_ca"
     zs.config()  # a valid zenoh config
     assert str(models_dir()) == "/app/models"
 
     for k, v in env_of(compose["services"]["sim"]).items():
         monkeypatch.setenv(k, v)
     ss = SimSettings()
-    assert (ss.zenoh_mode, ss.zenoh_connect) == ("client", "tcp/zenoh:7447")
-    assert ss.zenoh().connect == ["tcp/zenoh:7447"]
+    assert (ss.zenoh_mode, ss.zenoh_connect) == ("client", "tls/zenoh:7447")
+    assert ss.zenoh().connect == ["tls/zenoh:7447"] and ss.zenoh().tls_root_ca == "/run/secrets/zenoh_ca"
 
 
 # ---- Dockerfiles ------------------------------------------------------------------------------------------------
@@ -477,18 +479,34 @@ def test_sim_healthcheck_without_zenoh(monkeypatch):
     assert _load_healthcheck().main(["--timeout", "1"]) == 2
 
 
-def test_zenoh_access_control_and_planner_data(compose):
-    """The router starts from the shipped ACL config with the users secret; planner and sim log in as themselves
-    (passwords required, never defaulted); the planner's data directory is a volume."""
+def test_zenoh_access_control_and_planner_data(compose, tmp_path):
+    """The router starts from the shipped TLS + ACL config with the users secret and its certificate and key; planner
+    and sim trust the CA and log in as themselves (passwords required, never defaulted); the planner's data directory
+    is a volume."""
     import zenoh
+
+    from s3d_shared.certs import make_certs
 
     z = compose["services"]["zenoh"]
     cfg = z["command"][z["command"].index("-c") + 1]
-    assert f"./docker/zenoh/router.json5:{cfg}:ro" in z["volumes"] and "zenoh_users" in z["secrets"]
+    assert f"./docker/zenoh/router-tls.json5:{cfg}:ro" in z["volumes"] and "zenoh_users" in z["secrets"]
     assert compose["secrets"]["zenoh_users"]["file"] == "./docker/zenoh/users.txt"
-    router_cfg = (ROOT / "docker" / "zenoh" / "router.json5")
-    zenoh.Config.from_file(str(router_cfg))  # a valid zenoh config
-    assert '"/run/secrets/zenoh_users"' in router_cfg.read_text()
+    router_cfg = zenoh.Config.from_file(str(ROOT / "docker" / "zenoh" / "router-tls.json5"))  # a valid zenoh config
+    assert json.loads(router_cfg.get_json("transport/auth/usrpwd/dictionary_file")) == "/run/secrets/zenoh_users"
+    tls = json.loads(router_cfg.get_json("transport/link/tls"))
+    made = make_certs(tmp_path, clients=[])  # what `make zenoh-certs` writes, with its default names
+    names = subprocess.run(["openssl", "x509", "-in", str(made["router"]), "-noout", "-ext", "subjectAltName"],
+                           capture_output=True, text=True, check=True).stdout
+    assert "DNS:zenoh" in names, "the services reach the router as tls/zenoh:7447: its certificate must name it"
+    for key, name in (("root_ca_certificate", "ca"), ("listen_certificate", "router"),
+                      ("listen_private_key", "router_key")):
+        secret = tls[key].removeprefix("/run/secrets/")
+        assert secret in z["secrets"], f"the router's {key} is no secret of it"
+        assert compose["secrets"][secret]["file"] == f"./docker/zenoh/certs/{made[name].name}", secret
+    for name in ("planner", "sim"):
+        svc = compose["services"][name]
+        assert svc["secrets"] == ["zenoh_ca"], f"{name} gets the CA, never the router's key"
+        assert env_of(svc)["S3D_ZENOH_TLS_ROOT_CA"] == "/run/secrets/zenoh_ca"
     for name, user in (("planner", "planner"), ("sim", "sim")):
         env = env_of(compose["services"][name])
         assert env["S3D_ZENOH_USER"] == user and env["S3D_ZENOH_PASSWORD"].startswith("${S3D_ZENOH_"), name
