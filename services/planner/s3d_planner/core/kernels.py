@@ -274,3 +274,204 @@ def patches_nn(padded: np.ndarray, rows: int, cols: int, cx: np.ndarray, cy: np.
                 h = padded[ri, ci]
                 out[i, r, c] = np.float32(0.0) if np.isnan(h) else h - ground[i]
     return out
+
+
+@jit
+def _cell(x: float, y: float, geo: np.ndarray, rows: int, cols: int) -> int:
+    """``TerrainMap.lookup_index`` of one float32 point: its flat index into ``padded().ravel()``. ``geo``: the
+    map's origin x, y and resolution (float32)."""
+    c = np.floor((x - geo[0]) / geo[2])
+    rb = np.floor((y - geo[1]) / geo[2])
+    ci = int(min(max(c, np.float32(-1.0)), np.float32(cols))) + 1
+    ri = int(min(max(np.float32(rows - 1) - rb, np.float32(-1.0)), np.float32(rows))) + 1
+    return ri * (cols + 2) + ci
+
+
+@jit
+def _mx(cur: float, v: float) -> float:
+    """numpy's ``max`` step (a NaN, once met, wins)."""
+    return v if (v > cur or v != v) else cur
+
+
+@jit
+def _mn(cur: float, v: float) -> float:
+    """numpy's ``min`` step (a NaN, once met, wins)."""
+    return v if (v < cur or v != v) else cur
+
+
+@jit
+def _run_risers(d: np.ndarray, n: int, tan_steep: float, sign: float, step: float, riser_min: float,
+                stair_spacing: float) -> tuple[float, float, float]:
+    """The risers of one sign along a clamped profile's steps ``d[:n]`` (``traversal._risers_m`` for one row):
+    (largest riser, largest riser in a flight, shortest tread in a flight (inf without one))."""
+    best, sb, tb = 0.0, 0.0, np.inf
+    in_run, pos, hgt = False, 0, 0.0
+    have_prev, prev_pos, prev_h = False, 0, 0.0
+    for j in range(n + 1):
+        on = j < n and abs(d[j]) > tan_steep and np.sign(d[j]) == sign
+        if on:
+            if not in_run:
+                in_run, pos, hgt = True, j, 0.0
+            hgt += abs(d[j])
+            continue
+        if not in_run:
+            continue
+        in_run = False
+        if hgt < riser_min:
+            continue
+        best = max(best, hgt)
+        if have_prev:
+            spacing = (pos - prev_pos) * step
+            if spacing < stair_spacing:
+                sb = max(sb, max(hgt, prev_h))
+                tb = min(tb, spacing)
+        have_prev, prev_pos, prev_h = True, pos, hgt
+    return best, sb, tb
+
+
+@jit
+def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, length: np.ndarray,
+               zs: np.ndarray, ze: np.ndarray, mc: np.ndarray, mf: np.ndarray, tt: np.ndarray,
+               flat_h: np.ndarray, fp_max: np.ndarray, fp_min: np.ndarray, fpw_max: np.ndarray, fpw_min: np.ndarray,
+               s_gx: np.ndarray, s_gy: np.ndarray, s_mag: np.ndarray, s_rough: np.ndarray, geo: np.ndarray,
+               rows: int, cols: int,
+               c32: np.ndarray, c64: np.ndarray, out: np.ndarray, slopes: np.ndarray, nonflat: np.ndarray) -> None:
+    """``traversal.segment_features``'s per-segment work, the same float32/float64 operations, one segment at a
+    time (the numpy version does them in length-sorted chunks; a segment's features never depend on its chunk).
+
+    ``x0``, ``y0``, ``length`` float64 (N,); ``dx``, ``dy`` (x1 − x0, y1 − y0 as float32), ``zs``, ``ze`` (heights
+    under the ends) float32; ``mc``, ``mf``: coarse and fine sample counts; ``tt[m, :m]``: ``np.linspace(0, 1, m)``
+    in float32; ``fp_*``: the footprint extrema (``fpw_*``: widened), ``s_*``: the surface grids (gx, gy, |g|,
+    roughness), all flat over ``padded()``; ``c32``: gap depth, half width, flat span;
+    ``c64``: tan(steep) , riser min, stair spacing, foot radius + resolution.
+    Writes ``out`` (12, N) float32: climb up, climb down, gap, hurdle, deviation, deviation from the end, clear
+    rise, riser up, riser down, stair up, stair down, min tread; ``slopes`` (5, N) float32: the maxima of along,
+    −along, across, |g| and roughness away from risers (before arctan), and ``nonflat`` (N,) (where those and
+    the risers were measured)."""
+    gap_depth, half_w, flat_span = c32[0], c32[1], c32[2]
+    tan35, riser_min, stair_spacing, reach_m = c64[0], c64[1], c64[2], c64[3]
+    n_seg = len(x0)
+    cidx = np.empty(tt.shape[0], np.int64)
+    near = np.zeros(tt.shape[0], np.bool_)
+    raw = np.empty(tt.shape[0])
+    d = np.empty(tt.shape[0])
+    zero = np.float32(0.0)
+    for i in range(n_seg):
+        m = mc[i]
+        a = np.float32(x0[i])
+        b = np.float32(y0[i])
+        ddx, ddy = dx[i], dy[i]
+        z0, z1 = zs[i], ze[i]
+        zlo = min(z0, z1) - gap_depth
+        top = wtop = np.float32(-np.inf)
+        hmin = wlow = np.float32(np.inf)
+        pit = False
+        for j in range(m):
+            t = tt[m, j]
+            k = _cell(a + ddx * t, b + ddy * t, geo, rows, cols)
+            cidx[j] = k
+            lo = fp_min[k]
+            top = _mx(top, fp_max[k])
+            hmin = _mn(hmin, lo)
+            wtop = _mx(wtop, fpw_max[k])
+            wlow = _mn(wlow, fpw_min[k])
+            if lo < zlo:
+                pit = True
+        zmax = max(z0, z1)
+        v = z1 - z0
+        out[0, i] = v if v > zero else zero
+        v = z0 - z1
+        out[1, i] = v if v > zero else zero
+        v = top - zmax
+        out[3, i] = v if v > zero else zero
+        out[4, i] = max(wtop - z0, z0 - wlow)
+        out[5, i] = max(wtop - z1, z1 - wlow)
+        v = wtop - zmax
+        out[6, i] = v if v > zero else zero
+        nonflat[i] = (top - hmin) > flat_span
+        nf = mf[i]
+        if nonflat[i]:
+            zfloor = min(z0, z1)
+            step = length[i] / (nf - 1)
+            tan_steep = tan35 * max(step, 1e-9)
+            hit = False
+            for j in range(nf):
+                t = tt[nf, j]
+                h = flat_h[_cell(a + ddx * t, b + ddy * t, geo, rows, cols)]
+                raw[j] = np.float64(zfloor if np.isnan(h) else h)
+            for j in range(m):
+                near[j] = False
+            reach = reach_m / max(length[i], 1e-9)
+            for j in range(nf - 1):
+                if abs(raw[j + 1] - raw[j]) > tan_steep:
+                    hit = True
+                    tj = j / (nf - 1)
+                    lo_j = min(max(np.floor((tj - reach) * (m - 1)), 0.0), m - 1.0)
+                    hi_j = min(max(np.ceil((tj + reach) * (m - 1)), 0.0), m - 1.0)
+                    for q in range(int(lo_j), int(hi_j) + 1):
+                        near[q] = True
+            riser_up = riser_down = stair_up = stair_down = zero
+            tread = np.float32(np.inf)
+            if hit:
+                zf = np.float64(zfloor)
+                for j in range(nf - 1):
+                    d[j] = max(raw[j + 1], zf) - max(raw[j], zf)
+                bu, su, tu = _run_risers(d, nf - 1, tan_steep, 1.0, step, riser_min, stair_spacing)
+                bd, sd, td = _run_risers(d, nf - 1, tan_steep, -1.0, step, riser_min, stair_spacing)
+                riser_up, stair_up = np.float32(bu), np.float32(su)
+                riser_down, stair_down = np.float32(bd), np.float32(sd)
+                tread = min(np.float32(tu), np.float32(td))
+            out[7, i], out[8, i], out[9, i], out[10, i], out[11, i] = riser_up, riser_down, stair_up, stair_down, \
+                tread
+            ln = max(length[i], 1e-9)
+            ux = np.float64(ddx) / ln
+            uy = np.float64(ddy) / ln
+            m_up, m_down, m_across = -np.inf, -np.inf, -np.inf
+            m_mag = m_rough = np.float32(-np.inf)
+            for j in range(m):
+                if near[j]:
+                    m_up = _mx(m_up, 0.0)
+                    m_down = _mx(m_down, 0.0)
+                    m_across = _mx(m_across, 0.0)
+                    m_mag = _mx(m_mag, zero)
+                    m_rough = _mx(m_rough, zero)
+                    continue
+                k = cidx[j]
+                gx = np.float64(s_gx[k])
+                gy = np.float64(s_gy[k])
+                along = gx * ux + gy * uy
+                m_up = _mx(m_up, along)
+                m_down = _mx(m_down, -along)
+                m_across = _mx(m_across, abs(-gx * uy + gy * ux))
+                m_mag = _mx(m_mag, s_mag[k])
+                m_rough = _mx(m_rough, s_rough[k])
+            slopes[0, i] = np.float32(m_up)
+            slopes[1, i] = np.float32(m_down)
+            slopes[2, i] = np.float32(m_across)
+            slopes[3, i] = m_mag
+            slopes[4, i] = m_rough
+        else:
+            out[7, i] = out[8, i] = out[9, i] = out[10, i] = zero
+            out[11, i] = np.float32(np.inf)
+        if pit:
+            ln32 = np.float32(max(length[i], 1e-9))
+            ux32 = ddx / ln32
+            uy32 = ddy / ln32
+            longest = 0
+            for side in (-half_w, zero, half_w):
+                run = 0
+                for j in range(nf):
+                    t = tt[nf, j]
+                    px = a + ddx * t
+                    py = b + ddy * t
+                    h = flat_h[_cell(px - uy32 * side, py + ux32 * side, geo, rows, cols)]
+                    if np.isnan(h):
+                        h = z0
+                    if h < zlo:
+                        run += 1
+                        longest = max(longest, run)
+                    else:
+                        run = 0
+            out[2, i] = np.float32(longest * (length[i] / (nf - 1)))
+        else:
+            out[2, i] = zero

@@ -18,10 +18,13 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
+from s3d_planner.core import kernels
+from s3d_shared import traversal
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.rules import MAX_EDGE_M, MIN_EDGE_M
+from s3d_shared.semantics import FOOT_RADIUS_M
 from s3d_shared.terrain import TerrainMap
-from s3d_shared.traversal import SegmentFeatures, segment_features, traversable
+from s3d_shared.traversal import GroundFeatures, SegmentFeatures, footprint_extrema, traversable
 
 #: Most node pairs one roadmap may check (bounds node-generation time and memory: ~1 s and ~0.5 GB here).
 MAX_CANDIDATE_PAIRS = 1_500_000
@@ -89,7 +92,7 @@ def pair_features(terrain: TerrainMap, xy: np.ndarray, iu: np.ndarray, ju: np.nd
     ``FEATURE_CHUNK``s once ``check.deadline``, a ``time.perf_counter()`` time, is less than 1 s away)."""
     x0, y0, x1, y1 = xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1]
     if len(iu) <= CALL_CHUNK:
-        return segment_features(terrain, x0, y0, x1, y1, gap_depth_m)
+        return fast_segment_features(terrain, x0, y0, x1, y1, gap_depth_m)
     order = np.argsort(np.hypot(x1 - x0, y1 - y0), kind="stable")
     deadline = getattr(check, "deadline", None)
     parts = []
@@ -102,10 +105,51 @@ def pair_features(terrain: TerrainMap, xy: np.ndarray, iu: np.ndarray, ju: np.nd
         step = FEATURE_CHUNK if near else CALL_CHUNK
         sel = order[lo:lo + step]
         lo += step
-        parts.append(segment_features(terrain, x0[sel], y0[sel], x1[sel], y1[sel], gap_depth_m))
+        parts.append(fast_segment_features(terrain, x0[sel], y0[sel], x1[sel], y1[sel], gap_depth_m))
     inv = np.empty_like(order)
     inv[order] = np.arange(len(order))
     return _concat_features(parts, inv)
+
+
+def fast_segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray,
+                          gap_depth_m: float) -> SegmentFeatures:
+    """``traversal.segment_features`` with its per-segment work compiled (``kernels.segment_nn``, one pass per
+    segment): the same features, bit for bit (``tests/planner/test_segment_kernel.py``), several times faster."""
+    x0, y0, x1, y1 = (np.ascontiguousarray(a, dtype=np.float64) for a in (x0, y0, x1, y1))
+    n = x0.shape[0]
+    res = terrain.resolution
+    length = np.hypot(x1 - x0, y1 - y0)
+    mc = traversal._sample_count(length, traversal.COARSE_CELLS * res)
+    mf = traversal._sample_count(length, res)
+    top = int(max(mc.max(), mf.max())) if n else 2
+    tt = np.zeros((top + 1, top + 1), np.float32)
+    for m in range(2, top + 1):
+        tt[m, :m] = np.linspace(0.0, 1.0, m, dtype=np.float32)
+    fp_max, fp_min = footprint_extrema(terrain)
+    fpw_max, fpw_min = footprint_extrema(terrain, widened=True)
+    surf = traversal._surface_flat(terrain)
+    if "surface_flat_mag" not in terrain.cache:
+        terrain.cache["surface_flat_mag"] = np.hypot(surf["gx"], surf["gy"])
+    rows, cols = terrain.shape
+    geo = np.array([terrain.origin[0], terrain.origin[1], res], np.float32)
+    c32 = np.array([gap_depth_m, traversal.HALF_WIDTH_M, traversal.FLAT_SPAN_M], np.float32)
+    c64 = np.array([np.tan(np.radians(traversal.STEEP_DEG)), traversal.RISER_MIN_M, traversal.STAIR_SPACING_M,
+                    FOOT_RADIUS_M + res])
+    out = np.zeros((12, n), np.float32)
+    slopes = np.zeros((5, n), np.float32)
+    nonflat = np.zeros(n, np.bool_)
+    kernels.segment_nn(x0, y0, (x1 - x0).astype(np.float32), (y1 - y0).astype(np.float32), length,
+                       terrain.height_at(x0, y0), terrain.height_at(x1, y1), mc, mf, tt, terrain.padded().ravel(),
+                       fp_max, fp_min, fpw_max, fpw_min, surf["gx"], surf["gy"], terrain.cache["surface_flat_mag"],
+                       surf["roughness_m"], geo, rows, cols, c32, c64, out, slopes, nonflat)
+    k = np.flatnonzero(nonflat)
+    deg = [np.zeros(n, np.float32) for _ in range(4)]
+    for d, raw in zip(deg, slopes[:4]):
+        d[k] = np.degrees(np.arctan(raw[k]))
+    rough = np.zeros(n, np.float32)
+    rough[k] = slopes[4, k]
+    ground = GroundFeatures(out[7], out[8], out[9], out[10], out[11], deg[0], deg[1], deg[2], rough, deg[3])
+    return SegmentFeatures(out[0], out[1], out[2], out[3], out[4], out[5], out[6], ground=ground)
 
 
 def _concat_features(parts: list[SegmentFeatures], inv: np.ndarray) -> SegmentFeatures:
@@ -178,7 +222,7 @@ def insert_nodes(rm: Roadmap, terrain: TerrainMap, new_xy: np.ndarray, cap: Capa
     iu, ju = np.concatenate(iu_l).astype(np.int64), np.concatenate(ju_l)
     order = np.lexsort((ju, iu))
     iu, ju = iu[order], ju[order]
-    f = segment_features(terrain, xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1], cap.gap_depth_m)
+    f = fast_segment_features(terrain, xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1], cap.gap_depth_m)
     src, dst, obst = _directed(iu, ju, f, cap, baseline)
     order = np.argsort(src * (m + k) + dst)
     src, dst, obst = src[order], dst[order], obst[order]
