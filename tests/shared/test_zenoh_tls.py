@@ -3,7 +3,7 @@ certificates; ``python -m s3d_shared.router`` runs the shipped ``docker/zenoh/ro
 ``router.json5``, a ``tls/`` endpoint) with them. A client that trusts the CA (``S3D_ZENOH_TLS_ROOT_CA``) and logs in
 puts and gets across; one without the CA, with another CA, speaking plain tcp to the TLS port, or without a login,
 cannot open a session; a certificate for another host name is refused; with mutual TLS, only a client with its own
-certificate from the CA gets in."""
+certificate from the CA gets in. The planner and the sim themselves, configured as compose does, talk over it."""
 
 from __future__ import annotations
 
@@ -18,12 +18,13 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import httpx
 import pytest
 import zenoh
 
 from s3d_shared.certs import make_certs
 from s3d_shared.zenoh_io import ZenohSettings, alive_key, events_key, open_session, plan_key
-from tests.helpers import free_port, stop_process
+from tests.helpers import free_port, planner_server, sim_process, stop_process, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 TLS_CONFIG = ROOT / "docker" / "zenoh" / "router-tls.json5"
@@ -178,3 +179,31 @@ def test_mutual_tls_needs_a_client_certificate_from_the_ca(pki):
             token.undeclare()
         finally:
             s.close()
+
+
+def test_the_planner_and_the_sim_run_over_tls_as_compose_configures_them(router, pki):
+    """The services themselves, configured through the environment as in compose (client, ``tls/`` endpoint, the CA,
+    their own login): the sim's state reaches the planner through the TLS router, and the sim container's health
+    check sees the robot over TLS."""
+    common = {"S3D_ZENOH_MODE": "client", "S3D_ZENOH_CONNECT": router, "S3D_ZENOH_LISTEN": "",
+              "S3D_ZENOH_MULTICAST": "0", "S3D_ZENOH_TLS_ROOT_CA": str(pki["ours"]["ca"])}
+    sim_env = {**common, "S3D_ZENOH_USER": "sim", "S3D_ZENOH_PASSWORD": USERS["sim"]}
+    planner_env = {**common, "S3D_ZENOH_USER": "planner", "S3D_ZENOH_PASSWORD": USERS["planner"],
+                   "S3D_DATA_DIR": "off", "S3D_API_TOKEN": ""}
+    with sim_process(router, "stand", extra_env=sim_env) as sim, planner_server(planner_env) as url:
+        def relayed() -> bool:
+            assert sim.poll() is None, sim.stdout.read() if sim.stdout else ""
+            robots = httpx.get(f"{url}/v1/robots", timeout=2.0).json()["robots"]
+            return any(r["robot_id"] == "go1-0" for r in robots)
+
+        assert httpx.get(f"{url}/health", timeout=2.0).json()["zenoh"]["connected"]
+        assert wait_for(relayed, 30, 0.1), "the sim's state never reached the planner over TLS"
+        check = subprocess.run([sys.executable, str(ROOT / "docker" / "healthcheck_sim.py"), "--min-robots", "1",
+                                "--timeout", "1"],
+                               env={**os.environ, **sim_env}, capture_output=True, text=True, timeout=60)
+        assert check.returncode == 0 and "go1-0" in check.stdout, check.stdout + check.stderr
+        no_ca = {**sim_env, "S3D_ZENOH_TLS_ROOT_CA": ""}
+        check = subprocess.run([sys.executable, str(ROOT / "docker" / "healthcheck_sim.py"), "--min-robots", "1",
+                                "--timeout", "1"],
+                               env={**os.environ, **no_ca}, capture_output=True, text=True, timeout=60)
+        assert check.returncode == 2 and "cannot join zenoh" in check.stderr, check.stdout + check.stderr
