@@ -24,9 +24,12 @@ lock:
 		$(if $(UPGRADE),--upgrade) -o requirements.lock requirements.in
 	sed -i 's/^torch==\([0-9.]*\)+cpu/torch==\1/' requirements.lock
 
-## make test: the whole test suite (unit, contract over real HTTP, integration over real zenoh + MuJoCo)
+## make test: the whole test suite (unit, contract over real HTTP, integration over real zenoh + MuJoCo), on
+## TEST_WORKERS pytest-xdist processes (default 2, the cores of this machine; 0 runs it serially in one process).
+## --dist loadfile keeps each file's tests, and so its module-scoped servers and stacks, in one worker.
+TEST_WORKERS ?= 2
 test: venv
-	$(BIN)/python -m pytest -q tests
+	$(BIN)/python -m pytest -q $(if $(filter 0,$(TEST_WORKERS)),,-n $(TEST_WORKERS) --dist loadfile) tests
 
 ## make coverage: the whole suite under coverage (subprocesses included: `patch = subprocess` in .coveragerc);
 ## line coverage of the cores (planner core, executor, traversal, terrain) with a 90 % floor.

@@ -1,6 +1,7 @@
 """Done-when check: 10 robots in one sim process publish 50 Hz state (paced at real time) with no drops."""
 
 import threading
+import time
 
 from s3d_shared import maps
 from s3d_shared.messages import PlanMessage, RobotEvent, RobotState
@@ -44,6 +45,7 @@ def test_ten_robots_50hz_no_dropped_state(client, endpoint):
     try:
         assert wait_for(lambda: len(alive) == n)
         flat = maps.flat(4, 4, 0.1).to_json()
+        t_sent = time.time()  # no execution can start before its plan is sent: the pacer's origin is later
         for i in range(n):
             put_json(client, PlanMessage(
                 execution_id=f"t{i}", robot_id=f"go1-{i}", map=flat, policy="stand", start_offset_m=0.0,
@@ -62,6 +64,8 @@ def test_ten_robots_50hz_no_dropped_state(client, endpoint):
             # every control step of the execution: approach step + timeout after sim_s
             assert len(lst) == round(finals[rid].time_s / 0.02), rid
             assert [round(s.sim_time_s / 0.02) for s in lst] == list(range(1, len(lst) + 1))
-            # paced at real time: never faster than the wall clock (slower only if the machine lags)
+            # paced at real time: never ahead of the wall clock since the plan was sent (a loaded machine may
+            # publish the first states late and catch up, so the first state is not the origin), and not far behind
+            assert lst[-1].stamp - t_sent > lst[-1].sim_time_s - 0.01, rid
             sim_span = lst[-1].sim_time_s - lst[0].sim_time_s
-            assert sim_span - 0.01 < lst[-1].stamp - lst[0].stamp < sim_span + 1.0
+            assert lst[-1].stamp - lst[0].stamp < sim_span + 1.0, rid
