@@ -100,20 +100,20 @@ def dijkstra_in(in_ptr: np.ndarray, in_src: np.ndarray, in_w: np.ndarray, goal: 
 
 
 @jit
-def successor_ok(e: int, c: float, sn: float, gs: float, dx: np.ndarray, dy: np.ndarray, length: np.ndarray,
-                 dst: np.ndarray, g: np.ndarray, h: np.ndarray, incumbent: float,
-                 params: np.ndarray) -> tuple[bool, float, float]:
-    """Whether a state at g ``gs`` facing (``c``, ``sn``) = (cos, sin) of its heading may take edge ``e``: the turn
-    and patch rules allow it and its lower bound could improve ``g[e]`` and beat the ``incumbent``; with the
-    edge's offsets (forward, left) in that frame. ``params`` as ``astar_step``'s."""
-    weight, lb, cos_turn = params[0], params[1], params[2]
-    back, front, half_w = params[3], params[4], params[5]
-    fwd = dx[e] * c + dy[e] * sn
-    lat = dy[e] * c - dx[e] * sn
-    if fwd < cos_turn * length[e] or fwd < -back or fwd >= front or abs(lat) >= half_w:
-        return False, fwd, lat
-    g_lb = gs + lb * length[e]
-    return g_lb < g[e] and g_lb + weight * h[dst[e]] < incumbent, fwd, lat
+def successor_ok(dx_e: float, dy_e: float, len_e: float, g_e: float, h_e: float, c: float, sn: float, gs: float,
+                 incumbent: float, weight: float, lb: float, cos_turn: float, back: float, front: float,
+                 half_w: float) -> bool:
+    """Whether a state at g ``gs`` facing (``c``, ``sn``) = (cos, sin) of its heading may take edge e (offset
+    ``dx_e``, ``dy_e``, length ``len_e``, its state's g ``g_e``, the heuristic ``h_e`` at its end): the turn and
+    patch rules allow it and its lower bound could improve ``g_e`` and beat the ``incumbent``. ``weight`` …
+    ``half_w``: ``astar_step``'s ``params``. Scalars only: array arguments would cost reference counting on every
+    call (the A* step ran 2.5x slower with them)."""
+    fwd = dx_e * c + dy_e * sn
+    lat = dy_e * c - dx_e * sn
+    if fwd < cos_turn * len_e or fwd < -back or fwd >= front or abs(lat) >= half_w:
+        return False
+    g_lb = gs + lb * len_e
+    return g_lb < g_e and g_lb + weight * h_e < incumbent
 
 
 @jit
@@ -137,7 +137,8 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
     prefill a new state's first slots. ``cand_g``, ``cand_p``, ``cand_c``, ``touch``: (E+1,) scratch (``cand_g`` all
     +inf between calls); ``miss_*``: room for every transition of one batch.
     """
-    weight = params[0]
+    weight, lb, cos_turn = params[0], params[1], params[2]
+    back, front, half_w = params[3], params[4], params[5]
     batch = int(params[6])
     for _ in range(max_batches):
         if ints[2] == 0:  # pop a fresh batch
@@ -188,14 +189,14 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
             sn = np.sin(heading_of[s])
             gs = g[s]
             for e in range(out_ptr[node], out_ptr[node + 1]):
-                ok, fwd, lat = successor_ok(e, c, sn, gs, dx, dy, length, dst, g, h, best[0], params)
-                if not ok:
+                if not successor_ok(dx[e], dy[e], length[e], g[e], h[dst[e]], c, sn, gs, best[0], weight, lb,
+                                    cos_turn, back, front, half_w):
                     continue
                 v = tcost[tptr[s] + e - out_ptr[node]]
                 if np.isnan(v):
                     miss_s[n_miss] = s
                     miss_e[n_miss] = e
-                    miss_d[n_miss] = np.arctan2(lat, fwd)
+                    miss_d[n_miss] = np.arctan2(dy[e] * c - dx[e] * sn, dx[e] * c + dy[e] * sn)
                     n_miss += 1
                 else:
                     n_push += 1
@@ -213,7 +214,8 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
             sn = np.sin(heading_of[s])
             gs = g[s]
             for e in range(out_ptr[node], out_ptr[node + 1]):
-                if not successor_ok(e, c, sn, gs, dx, dy, length, dst, g, h, best[0], params)[0]:
+                if not successor_ok(dx[e], dy[e], length[e], g[e], h[dst[e]], c, sn, gs, best[0], weight, lb,
+                                    cos_turn, back, front, half_w):
                     continue
                 cost = tcost[tptr[s] + e - out_ptr[node]]
                 gn = gs + cost
@@ -277,11 +279,11 @@ def patches_nn(padded: np.ndarray, rows: int, cols: int, cx: np.ndarray, cy: np.
 
 
 @jit
-def _cell(x: float, y: float, geo: np.ndarray, rows: int, cols: int) -> int:
-    """``TerrainMap.lookup_index`` of one float32 point: its flat index into ``padded().ravel()``. ``geo``: the
-    map's origin x, y and resolution (float32)."""
-    c = np.floor((x - geo[0]) / geo[2])
-    rb = np.floor((y - geo[1]) / geo[2])
+def _cell(x: float, y: float, ox: float, oy: float, res: float, rows: int, cols: int) -> int:
+    """``TerrainMap.lookup_index`` of one float32 point: its flat index into ``padded().ravel()`` (``ox``, ``oy``,
+    ``res``: the map's origin and resolution, float32)."""
+    c = np.floor((x - ox) / res)
+    rb = np.floor((y - oy) / res)
     ci = int(min(max(c, np.float32(-1.0)), np.float32(cols))) + 1
     ri = int(min(max(np.float32(rows - 1) - rb, np.float32(-1.0)), np.float32(rows))) + 1
     return ri * (cols + 2) + ci
@@ -349,6 +351,7 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
     −along, across, |g| and roughness away from risers (before arctan), and ``nonflat`` (N,) (where those and
     the risers were measured)."""
     gap_depth, half_w, flat_span = c32[0], c32[1], c32[2]
+    ox, oy, res = geo[0], geo[1], geo[2]
     tan35, riser_min, stair_spacing, reach_m = c64[0], c64[1], c64[2], c64[3]
     n_seg = len(x0)
     cidx = np.empty(tt.shape[0], np.int64)
@@ -368,7 +371,7 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
         pit = False
         for j in range(m):
             t = tt[m, j]
-            k = _cell(a + ddx * t, b + ddy * t, geo, rows, cols)
+            k = _cell(a + ddx * t, b + ddy * t, ox, oy, res, rows, cols)
             cidx[j] = k
             lo = fp_min[k]
             top = _mx(top, fp_max[k])
@@ -397,7 +400,7 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
             hit = False
             for j in range(nf):
                 t = tt[nf, j]
-                h = flat_h[_cell(a + ddx * t, b + ddy * t, geo, rows, cols)]
+                h = flat_h[_cell(a + ddx * t, b + ddy * t, ox, oy, res, rows, cols)]
                 raw[j] = np.float64(zfloor if np.isnan(h) else h)
             for j in range(m):
                 near[j] = False
@@ -464,7 +467,7 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
                     t = tt[nf, j]
                     px = a + ddx * t
                     py = b + ddy * t
-                    h = flat_h[_cell(px - uy32 * side, py + ux32 * side, geo, rows, cols)]
+                    h = flat_h[_cell(px - uy32 * side, py + ux32 * side, ox, oy, res, rows, cols)]
                     if np.isnan(h):
                         h = z0
                     if h < zlo:
