@@ -129,9 +129,11 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
 
     ``ints``: [heap size, batch size held in ``batch_buf``, resume flag, missing count, expansions, pushes,
     slots used in ``tcost``, transition costs reused from the kept ones].
-    ``best``: [incumbent cost, incumbent state]. ``params``: [weight, lb per metre, cos(max turn), patch back,
-    patch front, patch half width, batch]. ``tptr[s]``: offset of state s's transitions (one per out edge of
-    its node, in CSR order) in ``tcost``, −1 until allocated here (``NEED_SLOTS``: ``tcost`` is full, grow it).
+    ``h`` (E+1,): the heuristic per state (``search.astar``: the node heuristic at each state's node, or a
+    sharper admissible one). ``best``: [incumbent cost, incumbent state]. ``params``: [weight, lb per metre,
+    cos(max turn), patch back, patch front, patch half width, batch]. ``tptr[s]``: offset of state s's
+    transitions (one per out edge of its node, in CSR order) in ``tcost``, −1 until allocated here
+    (``NEED_SLOTS``: ``tcost`` is full, grow it).
     ``base_of`` (E+1,): a state's edge id in a kept (cached) roadmap or −1; ``kptr``/``kcost``: the kept costs
     per kept state (one slot per out edge of its node in the kept roadmap's CSR ``bptr``, ``bdst``), which
     prefill a new state's first slots. ``cand_g``, ``cand_p``, ``cand_c``, ``touch``: (E+1,) scratch (``cand_g`` all
@@ -147,7 +149,7 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
                 f = hf[0]
                 s = hs[0]
                 ints[0] = heap_pop(hf, hs, ints[0])
-                if g[s] >= expanded_g[s] or f > g[s] + weight * h[node_of[s]] + 1e-9:
+                if g[s] >= expanded_g[s] or f > g[s] + weight * h[s] + 1e-9:
                     continue  # stale entry, or already expanded with this g
                 expanded_g[s] = g[s]
                 batch_buf[nb] = s
@@ -189,7 +191,7 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
             sn = np.sin(heading_of[s])
             gs = g[s]
             for e in range(out_ptr[node], out_ptr[node + 1]):
-                if not successor_ok(dx[e], dy[e], length[e], g[e], h[dst[e]], c, sn, gs, best[0], weight, lb,
+                if not successor_ok(dx[e], dy[e], length[e], g[e], h[e], c, sn, gs, best[0], weight, lb,
                                     cos_turn, back, front, half_w):
                     continue
                 v = tcost[tptr[s] + e - out_ptr[node]]
@@ -214,7 +216,7 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
             sn = np.sin(heading_of[s])
             gs = g[s]
             for e in range(out_ptr[node], out_ptr[node + 1]):
-                if not successor_ok(dx[e], dy[e], length[e], g[e], h[dst[e]], c, sn, gs, best[0], weight, lb,
+                if not successor_ok(dx[e], dy[e], length[e], g[e], h[e], c, sn, gs, best[0], weight, lb,
                                     cos_turn, back, front, half_w):
                     continue
                 cost = tcost[tptr[s] + e - out_ptr[node]]
@@ -243,7 +245,7 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
                     best_new = gn
                     best_new_state = e
                 continue
-            hv = h[dst[e]]
+            hv = h[e]
             if np.isfinite(hv):
                 ints[0] = heap_push(hf, hs, ints[0], gn + weight * hv, e)
                 ints[5] += 1

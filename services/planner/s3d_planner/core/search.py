@@ -132,7 +132,7 @@ class TransitionTable:
 def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarray, weight: float,
           evaluate: Evaluator, goal_heading: float | None = None, deadline: float | None = None,
           batch: int = 16, lb_per_m: float = 0.0, table: TransitionTable | None = None,
-          cancel: threading.Event | None = None) -> SearchResult:
+          cancel: threading.Event | None = None, h_state: np.ndarray | None = None) -> SearchResult:
     """Weighted A* from the virtual start state, expanding up to ``batch`` lowest-f states per step.
 
     Batched expansion keeps A*'s guarantee: a state is re-opened whenever a cheaper g reaches it, a goal state
@@ -142,7 +142,8 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     metre; a transition that could not improve its successor's g (or beat the incumbent) even at that bound is
     never evaluated, which changes no result. ``table``: where transition costs are kept (a cache's subclass
     reuses them across plans). An ``evaluate`` with a ``set_open`` method is handed a view of the open list
-    (states, f) so it can prefetch.
+    (states, f) so it can prefetch. ``h_state`` (E + 1,): a per-state heuristic used instead of ``h`` at each
+    state's node (``h[node_of]``); it must be admissible too (``cache.RoadmapEntry.sharpened``).
     """
     n_states = rm.n_edges + 1
     start_state = rm.n_edges
@@ -157,7 +158,8 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     hf = np.empty(max(1024, n_states // 4))
     hs = np.empty(len(hf), np.int64)
     ints = np.zeros(8, np.int64)
-    ints[0] = kernels.heap_push(hf, hs, 0, weight * float(h[start]), start_state)
+    hst = np.asarray(h, np.float64)[node_of] if h_state is None else np.asarray(h_state, np.float64)
+    ints[0] = kernels.heap_push(hf, hs, 0, weight * float(hst[start_state]), start_state)
     best = np.array([np.inf, -1.0])
     buf = np.zeros(batch, np.int64)
     deg = np.diff(rm.out_ptr)
@@ -168,7 +170,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     params = patch_params(weight, lb_per_m, batch)
     arrays = (np.asarray(rm.out_ptr, np.int64), np.asarray(rm.dst, np.int64), np.asarray(rm.dx, np.float64),
               np.asarray(rm.dy, np.float64), np.asarray(rm.length, np.float64), heading_of, node_of,
-              np.asarray(h, np.float64), goal_states(rm, goal, goal_heading))
+              hst, goal_states(rm, goal, goal_heading))
     if hasattr(evaluate, "set_open"):
         evaluate.set_open(lambda: (hs[:ints[0]], hf[:ints[0]]))
     stats = SearchStats()
