@@ -154,7 +154,7 @@ def test_compiled_kernels_equal_their_python_bodies(cap, analytical, monkeypatch
     xy, _ = sample_nodes(m, cap, 250, 0)
     rm = build_roadmap(m, np.concatenate([xy, [[0.6, 0.6], [7.4, 7.4]]]), cap)
     h = backward_dijkstra(rm, rm.n_nodes - 1, 60.0)
-    for name in ("heap_push", "heap_pop", "dijkstra_in", "successor_ok", "astar_step", "patches_nn"):
+    for name in ("heap_push", "heap_pop", "dijkstra_in", "successor_ok", "astar_step", "store_costs", "patches_nn"):
         monkeypatch.setattr(kernels, name, getattr(kernels, name).py_func)
     assert np.array_equal(backward_dijkstra(rm, rm.n_nodes - 1, 60.0), h)
     same(plan(m, cap, analytical, q), compiled)

@@ -75,25 +75,19 @@ class CachedTransitions:
         self.ptr = np.full(base.n_edges, -1, np.int64)
         self.cost = np.empty(0)
         self.used = 0
+        self.max_deg = int(np.diff(base.out_ptr).max()) if base.n_nodes else 0
 
-    @property
-    def nbytes(self) -> int:
-        return int(self.ptr.nbytes + self.cost.nbytes)
-
-    def allocate(self, sb: np.ndarray) -> None:
-        sb = np.unique(sb[self.ptr[sb] < 0])
-        if not len(sb):
-            return
-        nodes = self.base.dst[sb]
-        deg = self.base.out_ptr[nodes + 1] - self.base.out_ptr[nodes]
-        need = self.used + int(deg.sum())
+    def reserve(self, extra: int) -> None:
+        """Room for ``extra`` more slots (doubling)."""
+        need = self.used + extra
         if need > len(self.cost):
             grown = np.empty(max(need, 2 * len(self.cost), 4096))
             grown[:self.used] = self.cost[:self.used]
             self.cost = grown
-        self.cost[self.used:need] = np.nan
-        self.ptr[sb] = self.used + np.cumsum(deg) - deg
-        self.used = need
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.ptr.nbytes + self.cost.nbytes)
 
 
 class _Table(TransitionTable):
@@ -110,14 +104,15 @@ class _Table(TransitionTable):
             self.bptr, self.bdst
 
     def store(self, states: np.ndarray, es: np.ndarray, cost: np.ndarray) -> None:
-        super().store(states, es, cost)
-        sb, eb = self.base_of[states], self.base_of[es]
-        ok = (sb >= 0) & (eb >= 0)
-        if not ok.any() or not self.may_grow():
-            return
-        sb, eb, cost = sb[ok], eb[ok], cost[ok]
-        self.keep.allocate(sb)
-        self.keep.cost[self.keep.ptr[sb] + eb - self.bptr[self.bdst[sb]]] = cost
+        """The search's table as ``TransitionTable.store``, and the kept one for transitions between base states
+        (slots allocated on first use) while the cache is within its budget; one compiled pass
+        (``kernels.store_costs``)."""
+        keep = self.may_grow()
+        if keep and len(states):  # at most one new slot run per run of equal states (transitions come grouped)
+            self.keep.reserve((1 + int(np.count_nonzero(states[1:] != states[:-1]))) * self.keep.max_deg)
+        self.keep.used = kernels.store_costs(states, es, np.asarray(cost, np.float64), self.ptr, self.cost,
+                                             self.rm.out_ptr, self.node_of, self.base_of, self.keep.ptr,
+                                             self.keep.cost, self.bptr, self.bdst, self.keep.used, keep)
 
 
 @dataclass

@@ -257,6 +257,35 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
 
 
 @jit
+def store_costs(states: np.ndarray, es: np.ndarray, cost: np.ndarray, tptr: np.ndarray, tcost: np.ndarray,
+                out_ptr: np.ndarray, node_of: np.ndarray, base_of: np.ndarray, kptr: np.ndarray, kcost: np.ndarray,
+                bptr: np.ndarray, bdst: np.ndarray, used: int, keep: bool) -> int:
+    """Record evaluated transitions ``states[i]`` → ``es[i]`` costing ``cost[i]`` in a search's table (``tptr``,
+    ``tcost``: slots per state in CSR ``out_ptr`` order at its node ``node_of``) and, with ``keep``, those between
+    base states (``base_of`` ≥ 0) in the kept table (``kptr``, ``kcost``: slots per base state in the base CSR
+    ``bptr`` at its node ``bdst``, NaN-filled on allocation from ``used``; the caller reserves the room). The slots
+    used in ``kcost`` afterwards."""
+    for i in range(len(states)):
+        s = states[i]
+        e = es[i]
+        tcost[tptr[s] + e - out_ptr[node_of[s]]] = cost[i]
+        if not keep:
+            continue
+        sb = base_of[s]
+        eb = base_of[e]
+        if sb < 0 or eb < 0:
+            continue
+        node = bdst[sb]
+        if kptr[sb] < 0:
+            kptr[sb] = used
+            for k in range(bptr[node + 1] - bptr[node]):
+                kcost[used + k] = np.nan
+            used += bptr[node + 1] - bptr[node]
+        kcost[kptr[sb] + eb - bptr[node]] = cost[i]
+    return used
+
+
+@jit
 def patches_nn(padded: np.ndarray, rows: int, cols: int, cx: np.ndarray, cy: np.ndarray, cs: np.ndarray,
                sn: np.ndarray, fwd: np.ndarray, left: np.ndarray, ground: np.ndarray) -> np.ndarray:
     """``s3d_shared.patch.extract_patches``'s nearest-cell lookup, the same float32 operations in one pass:
