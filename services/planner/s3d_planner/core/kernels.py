@@ -286,6 +286,25 @@ def store_costs(states: np.ndarray, es: np.ndarray, cost: np.ndarray, tptr: np.n
 
 
 @jit
+def merge_insert(base: np.ndarray, ins: np.ndarray, tail: np.ndarray, pos: np.ndarray, out: np.ndarray) -> None:
+    """``out`` = ``np.insert(base, pos, ins, axis=0)`` (each ``ins[k]`` before base row ``pos[k]``, ``pos`` sorted)
+    followed by ``tail``, all 2-D (rows, columns): the rows of a roadmap field with a query's nodes inserted."""
+    o = 0
+    prev = 0
+    for k in range(len(pos)):
+        n = pos[k] - prev
+        out[o:o + n] = base[prev:pos[k]]
+        o += n
+        prev = pos[k]
+        out[o] = ins[k]
+        o += 1
+    n = base.shape[0] - prev
+    out[o:o + n] = base[prev:]
+    o += n
+    out[o:o + tail.shape[0]] = tail
+
+
+@jit
 def patches_nn(padded: np.ndarray, rows: int, cols: int, cx: np.ndarray, cy: np.ndarray, cs: np.ndarray,
                sn: np.ndarray, fwd: np.ndarray, left: np.ndarray, ground: np.ndarray) -> np.ndarray:
     """``s3d_shared.patch.extract_patches``'s nearest-cell lookup, the same float32 operations in one pass:

@@ -111,6 +111,21 @@ def pair_features(terrain: TerrainMap, xy: np.ndarray, iu: np.ndarray, ju: np.nd
     return _concat_features(parts, inv)
 
 
+_LINSPACE: list[np.ndarray] = []
+
+
+def _linspace_table(top: int) -> np.ndarray:
+    """(T + 1, T + 1) float32, T ≥ ``top``: row m holds ``np.linspace(0, 1, m, dtype=float32)`` (kept, grown)."""
+    tt = _LINSPACE[0] if _LINSPACE else None
+    if tt is None or len(tt) <= top:  # (the local table is returned: another thread may keep a smaller one)
+        size = max(top, 64)
+        tt = np.zeros((size + 1, size + 1), np.float32)
+        for m in range(2, size + 1):
+            tt[m, :m] = np.linspace(0.0, 1.0, m, dtype=np.float32)
+        _LINSPACE[:] = [tt]
+    return tt
+
+
 def fast_segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np.ndarray, y1: np.ndarray,
                           gap_depth_m: float) -> SegmentFeatures:
     """``traversal.segment_features`` with its per-segment work compiled (``kernels.segment_nn``, one pass per
@@ -121,10 +136,7 @@ def fast_segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x
     length = np.hypot(x1 - x0, y1 - y0)
     mc = traversal._sample_count(length, traversal.COARSE_CELLS * res)
     mf = traversal._sample_count(length, res)
-    top = int(max(mc.max(), mf.max())) if n else 2
-    tt = np.zeros((top + 1, top + 1), np.float32)
-    for m in range(2, top + 1):
-        tt[m, :m] = np.linspace(0.0, 1.0, m, dtype=np.float32)
+    tt = _linspace_table(int(max(mc.max(), mf.max())) if n else 2)
     fp_max, fp_min = footprint_extrema(terrain)
     fpw_max, fpw_min = footprint_extrema(terrain, widened=True)
     surf = traversal._surface_flat(terrain)
@@ -232,18 +244,18 @@ def insert_nodes(rm: Roadmap, terrain: TerrainMap, new_xy: np.ndarray, cap: Capa
     old = src < m  # edges from old nodes go at the end of their source's run (their dst is >= m)
     pos = rm.out_ptr[src[old] + 1]  # sorted: np.insert's "before index pos" positions
     n_old, n_ins, n_tail = rm.n_edges, int(old.sum()), int((~old).sum())
-    old_at = np.arange(n_old) + np.searchsorted(pos, np.arange(n_old), side="right")
-    ins_at = pos + np.arange(n_ins)
     fields = {}
-    for name, new_vals in attrs.items():
+    for name, new_vals in attrs.items():  # one compiled merge per field (np.insert's order, then the tail)
         base_vals = getattr(rm, name)
         out = np.empty((n_old + n_ins + n_tail,) + base_vals.shape[1:], base_vals.dtype)
-        out[old_at] = base_vals
-        out[ins_at] = new_vals[old]
-        out[n_old + n_ins:] = new_vals[~old]
+        new_vals = new_vals.astype(base_vals.dtype, copy=False).reshape(len(new_vals), -1)
+        kernels.merge_insert(base_vals.reshape(n_old, -1), new_vals[old], new_vals[~old], pos,
+                             out.reshape(len(out), -1))
         fields[name] = out
-    base_of = np.full(n_old + n_ins + n_tail, -1, np.int64)
-    base_of[old_at] = np.arange(n_old)
+    base_of = np.empty((n_old + n_ins + n_tail, 1), np.int64)
+    kernels.merge_insert(np.arange(n_old)[:, None], np.full((n_ins, 1), -1, np.int64),
+                         np.full((n_tail, 1), -1, np.int64), pos, base_of)
+    base_of = base_of[:, 0]
     per_node = np.bincount(src, minlength=m + k)
     out_ptr = np.zeros(m + k + 1, np.int64)
     out_ptr[:m + 1] = rm.out_ptr + np.concatenate([[0], np.cumsum(per_node[:m])])
