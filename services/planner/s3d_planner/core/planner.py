@@ -32,6 +32,11 @@ from s3d_shared.semantics import why_not_standable
 from s3d_shared.terrain import TerrainMap
 
 
+#: The search step of ``plan``: (roadmap, start, start heading, goal, h, lb, evaluator, query, deadline, table,
+#: cancel) -> ``SearchResult``, raising ``PlanError``; ``_search`` (A*) unless ``plan`` is given another.
+SearchFn = Callable[..., SearchResult]
+
+
 class PlanError(Exception):
     """A request that cannot be planned; ``code`` is the stable problem code."""
 
@@ -55,6 +60,8 @@ class PlanQuery:
     time_budget_s: float = 30.0
     #: what unknown map cells mean: "avoid" (walls: never stood on or crossed) or "traversable" (filled heights)
     unknown: str = "avoid"
+    #: chance constraint: the least-objective plan whose predicted success Π p is at least this (``core/chance.py``)
+    min_success: float | None = None
 
 
 @dataclass
@@ -86,7 +93,7 @@ def check_endpoint(terrain: TerrainMap, cap: CapabilitySpec, x: float, y: float,
 
 def plan(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, q: PlanQuery,
          cache: MapCache | None = None, deadline: float | None = None,
-         cancel: threading.Event | None = None) -> PlanResult:
+         cancel: threading.Event | None = None, search: SearchFn | None = None) -> PlanResult:
     """Plan from ``q.start`` to ``q.goal``; raises ``PlanError`` with a stable code on failure.
 
     ``cache``: the map's caches (default: a fresh one, i.e. a cold plan). ``deadline``: an absolute
@@ -94,7 +101,13 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, q: Plan
     budget, so queue wait counts). ``cancel``: set it to stop the plan (code ``cancelled``).
     The phases, timed as the thesis's columns: check the query, sample, node generation (roadmap and heuristic),
     the search with lazy cost evaluation, and the report of the chosen path's predicted costs.
+    ``search``: replaces the A* step (same arguments as ``_search``; ``core/chance.py`` passes its
+    chance-constrained search).
     """
+    if q.min_success is not None and search is None:
+        from s3d_planner.core.chance import plan_chance  # it plans through this function
+
+        return plan_chance(terrain, cap, model, q, cache=cache, deadline=deadline, cancel=cancel)
     t_begin = time.perf_counter()
     deadline = min(deadline if deadline is not None else np.inf, t_begin + q.time_budget_s)
     check = deadline_check(deadline, cancel, q.time_budget_s)
@@ -120,13 +133,13 @@ def plan(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, q: Plan
         raise PlanError("roadmap_too_large", f"{exc}: use fewer samples for this map") from None
     with entry.lock:
         return _plan_on(entry, rm_hit, cache, terrain, cap, model, q, check, deadline, cancel, t_begin, t0,
-                        timing.get("sampling_s", 0.0), unknown_cells, baseline)
+                        timing.get("sampling_s", 0.0), unknown_cells, baseline, search or _search)
 
 
 def _plan_on(entry: RoadmapEntry, rm_hit: bool, cache: MapCache, terrain: TerrainMap, cap: CapabilitySpec,
              model: EdgeCostModel, q: PlanQuery, check: Callable[[], None], deadline: float,
              cancel: threading.Event | None, t_begin: float, t0: float, t_sampling: float, unknown_cells: int,
-             baseline: bool) -> PlanResult:
+             baseline: bool, search: SearchFn) -> PlanResult:
     """``plan`` once the roadmap entry is known and locked."""
     endpoints = np.array([[q.start[0], q.start[1]], [q.goal[0], q.goal[1]]], np.float64)
     rm, base_of = insert_nodes(entry.base, terrain, endpoints, cap, baseline)
@@ -147,7 +160,7 @@ def _plan_on(entry: RoadmapEntry, rm_hit: bool, cache: MapCache, terrain: Terrai
     table = entry.table(rm, start, base_of, (fp, q.objective, q.success_threshold, q.heading_bins),
                         cache.under_budget)
     t0 = time.perf_counter()
-    res = _search(rm, start, sh, goal, h, lb, evaluator, q, deadline, table, cancel)
+    res = search(rm, start, sh, goal, h, lb, evaluator, q, deadline, table, cancel)
     t_search_total = time.perf_counter() - t0
     cache.trim()
 
