@@ -248,9 +248,10 @@ def insert_nodes(rm: Roadmap, terrain: TerrainMap, new_xy: np.ndarray, cap: Capa
     for name, new_vals in attrs.items():  # one compiled merge per field (np.insert's order, then the tail)
         base_vals = getattr(rm, name)
         out = np.empty((n_old + n_ins + n_tail,) + base_vals.shape[1:], base_vals.dtype)
-        new_vals = new_vals.astype(base_vals.dtype, copy=False).reshape(len(new_vals), -1)
-        kernels.merge_insert(base_vals.reshape(n_old, -1), new_vals[old], new_vals[~old], pos,
-                             out.reshape(len(out), -1))
+        width = int(np.prod(base_vals.shape[1:], dtype=np.int64))  # not reshape(n, -1): n may be 0
+        new_vals = new_vals.astype(base_vals.dtype, copy=False).reshape(len(new_vals), width)
+        kernels.merge_insert(base_vals.reshape(n_old, width), new_vals[old], new_vals[~old], pos,
+                             out.reshape(len(out), width))
         fields[name] = out
     base_of = np.empty((n_old + n_ins + n_tail, 1), np.int64)
     kernels.merge_insert(np.arange(n_old)[:, None], np.full((n_ins, 1), -1, np.int64),
