@@ -3,9 +3,9 @@
 Edges are stored sorted by source node (CSR: ``out_ptr``), each with its length, heading and obstacle features
 (``s3d_shared.traversal``). Heading-implicit states of the search are exactly these directed edges.
 
-Candidate pairs come from a k-d tree (no M × M matrix), segment features are computed in the same length-sorted
-chunks ``segment_features`` uses internally (so the edges are the same as one call would give), with a deadline
-check between chunks. ``insert_nodes`` adds a query's start and goal to a cached roadmap of the samples without
+Candidate pairs come from a k-d tree (no M × M matrix), segment features are computed by the compiled twin of
+``segment_features`` (``fast_segment_features``: per segment, so in any chunks the same features), in chunks with a
+deadline check between them. ``insert_nodes`` adds a query's start and goal to a cached roadmap of the samples without
 rebuilding it.
 """
 
@@ -30,10 +30,9 @@ from s3d_shared.traversal import GroundFeatures, SegmentFeatures, footprint_extr
 MAX_CANDIDATE_PAIRS = 1_500_000
 
 
-#: ``segment_features``'s own chunk size: it measures segments in length-sorted chunks of this many.
+#: Segments per feature call once the deadline is near (``segment_features``'s own chunk size).
 FEATURE_CHUNK = 16384
-#: Segments per ``segment_features`` call here (a multiple of its chunk, over length-sorted segments, so the calls
-#: see exactly the chunks one call would: the same features), with a deadline check between calls.
+#: Segments per feature call otherwise, with a deadline check between calls.
 CALL_CHUNK = 4 * FEATURE_CHUNK
 
 
@@ -93,22 +92,19 @@ def pair_features(terrain: TerrainMap, xy: np.ndarray, iu: np.ndarray, ju: np.nd
     x0, y0, x1, y1 = xy[iu, 0], xy[iu, 1], xy[ju, 0], xy[ju, 1]
     if len(iu) <= CALL_CHUNK:
         return fast_segment_features(terrain, x0, y0, x1, y1, gap_depth_m)
-    order = np.argsort(np.hypot(x1 - x0, y1 - y0), kind="stable")
     deadline = getattr(check, "deadline", None)
     parts = []
     lo = 0
-    while lo < len(order):
+    while lo < len(iu):
         if check is not None:
             check()
-        # one segment_features chunk at a time once the deadline is near (under 1 s), so it is overshot by less
+        # one FEATURE_CHUNK at a time once the deadline is near (under 1 s), so it is overshot by less
         near = deadline is not None and deadline - time.perf_counter() < 1.0
         step = FEATURE_CHUNK if near else CALL_CHUNK
-        sel = order[lo:lo + step]
+        sel = slice(lo, lo + step)
         lo += step
         parts.append(fast_segment_features(terrain, x0[sel], y0[sel], x1[sel], y1[sel], gap_depth_m))
-    inv = np.empty_like(order)
-    inv[order] = np.arange(len(order))
-    return _concat_features(parts, inv)
+    return _concat_features(parts)
 
 
 _LINSPACE: list[np.ndarray] = []
@@ -164,8 +160,8 @@ def fast_segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x
     return SegmentFeatures(out[0], out[1], out[2], out[3], out[4], out[5], out[6], ground=ground)
 
 
-def _concat_features(parts: list[SegmentFeatures], inv: np.ndarray) -> SegmentFeatures:
-    """Concatenate chunked features and put them back in the original order (``inv``: position of each)."""
+def _concat_features(parts: list[SegmentFeatures]) -> SegmentFeatures:
+    """Concatenate chunked features."""
     from dataclasses import fields, replace
 
     def cat(objs: list) -> object:
@@ -175,7 +171,7 @@ def _concat_features(parts: list[SegmentFeatures], inv: np.ndarray) -> SegmentFe
             if vals[0] is None:
                 out[fd.name] = None
             elif isinstance(vals[0], np.ndarray):
-                out[fd.name] = np.concatenate(vals)[inv]
+                out[fd.name] = np.concatenate(vals)
             else:
                 out[fd.name] = cat(vals)
         return replace(objs[0], **out)

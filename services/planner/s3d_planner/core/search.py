@@ -64,10 +64,11 @@ class SearchResult:
 
 def in_edges(rm: Roadmap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Incoming-edge CSR of ``rm``: (in_ptr (M+1,), source node per entry, edge id per entry)."""
-    order = np.argsort(rm.dst, kind="stable")
+    small = rm.n_nodes <= np.iinfo(np.int16).max  # int16 keys: numpy's stable sort is then a radix sort
+    order = np.argsort(rm.dst.astype(np.int16) if small else rm.dst, kind="stable")
     in_ptr = np.zeros(rm.n_nodes + 1, np.int64)
-    np.add.at(in_ptr, rm.dst + 1, 1)
-    return np.cumsum(in_ptr), rm.src[order].astype(np.int64), order
+    in_ptr[1:] = np.cumsum(np.bincount(rm.dst, minlength=rm.n_nodes))
+    return in_ptr, rm.src[order].astype(np.int64), order
 
 
 def backward_dijkstra(rm: Roadmap, goal: int, lb_per_m: float) -> np.ndarray:
