@@ -154,7 +154,8 @@ def test_compiled_kernels_equal_their_python_bodies(cap, analytical, monkeypatch
     xy, _ = sample_nodes(m, cap, 250, 0)
     rm = build_roadmap(m, np.concatenate([xy, [[0.6, 0.6], [7.4, 7.4]]]), cap)
     h = backward_dijkstra(rm, rm.n_nodes - 1, 60.0)
-    for name in ("heap_push", "heap_pop", "dijkstra_in", "successor_ok", "astar_step", "store_costs", "patches_nn"):
+    for name in ("heap_push", "heap_pop", "dijkstra_in", "successor_ok", "allowed_successors", "astar_step",
+                 "store_costs", "merge_insert", "patches_nn"):
         monkeypatch.setattr(kernels, name, getattr(kernels, name).py_func)
     assert np.array_equal(backward_dijkstra(rm, rm.n_nodes - 1, 60.0), h)
     same(plan(m, cap, analytical, q), compiled)
@@ -289,3 +290,37 @@ def test_warm_up_logs_a_failing_model(cap, caplog):
 
     warmup.warm_up(cap, {"broken": Broken()})
     assert "warm-up plan failed" in caplog.text
+
+
+@pytest.mark.parametrize("model_name", ["analytical", "predicted"])
+def test_replans_to_kept_goals_equal_fresh_plans(model_name, cap, request):
+    """Replans from moved starts to a goal whose transitions the cache keeps (and to another goal, and back) equal
+    plans on fresh caches; a repeated query then evaluates only the start's transitions."""
+    model = request.getfixturevalue(model_name)
+    m = clutter(9)
+    cache = MapCache()
+    queries = [query(start=(0.6 + dx, 0.6 + dy, 0.3)) for dx, dy in ((0, 0), (0.4, 0.1), (0.2, 0.7), (0.9, 0.3))]
+    queries += [query(goal=(6.8, 1.2)), query(start=(1.0, 1.0, 1.2), goal=(6.8, 1.2)), query(start=(1.1, 0.9, 0.3)),
+                query(start=(1.1, 0.9, 0.3), goal_heading=0.5), query(start=(1.1, 0.9, 0.3), objective="time")]
+    for q in queries:
+        same(plan(m, cap, model, q, cache=cache), plan(m, cap, model, q))
+    assert cache.report()["roadmaps"][0]["goal_sets"] == 3  # energy to two goals, time to one
+    q = queries[2]
+    again = plan(m, cap, model, q, cache=cache)
+    fresh = plan(m, cap, model, q)
+    same(again, fresh)
+    assert again.stats["transitions_evaluated"] < 0.5 * fresh.stats["transitions_evaluated"]
+
+
+def test_merge_insert_is_np_insert():
+    rng = np.random.default_rng(0)
+    for dtype, cols in ((np.float64, 1), (np.float32, 4), (np.int64, 1)):
+        base = rng.normal(size=(50, cols)).astype(dtype)
+        pos = np.sort(rng.integers(0, 51, 12))
+        ins = rng.normal(size=(12, cols)).astype(dtype)
+        tail = rng.normal(size=(3, cols)).astype(dtype)
+        want = np.concatenate([np.insert(base, pos, ins, axis=0), tail])
+        for fn in (kernels.merge_insert, kernels.merge_insert.py_func):
+            out = np.empty_like(want)
+            fn(base, ins, tail, pos, out)
+            assert np.array_equal(out, want)

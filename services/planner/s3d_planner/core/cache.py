@@ -10,12 +10,15 @@ the map itself is part of every key by construction, and evicting the map drops 
   (sample node, heading bin);
 - **transitions**, + model fingerprint, objective, success threshold, heading bins: the objective cost of every
   evaluated transition between sample-node edges;
-- **heuristic**, + start, goal, objective lower bound: the backward-Dijkstra cost-to-go.
+- **heuristic**, + start, goal, objective lower bound: the backward-Dijkstra cost-to-go;
+- **goal transitions**, + transitions' key, goal position: the cost of each sample-node edge state's transition
+  along its node's edge to the goal (inserted per query, the same edge for the same goal), so a replan to the
+  same goal from a new start does not evaluate them again (81 of a 10 m replan's 86 kernel returns were for them).
 
 A query's start and goal are inserted into the cached roadmap per plan (``roadmap.insert_nodes``); contexts and
-transitions that touch them are not kept. A model's fingerprint hashes its ``info()`` and its weights, so a
-retrained or reloaded model never reads another's contexts or costs. A plan holds its entry's lock while it runs
-(plans on the same roadmap run one at a time; others run in parallel).
+transitions that touch them are not kept, but for the goal transitions above. A model's fingerprint hashes its
+``info()`` and its weights, so a retrained or reloaded model never reads another's contexts or costs. A plan holds
+its entry's lock while it runs (plans on the same roadmap run one at a time; others run in parallel).
 """
 
 from __future__ import annotations
@@ -43,6 +46,8 @@ from s3d_shared.terrain import TerrainMap
 DEFAULT_MAX_BYTES = 256 * 1024 * 1024
 #: Heuristics kept per roadmap entry (a robot replanning to one goal needs one per start).
 MAX_HEURISTICS = 8
+#: Goal-transition sets kept per roadmap entry (one per transitions' key and goal).
+MAX_GOALS = 4
 
 
 def model_fingerprint(model: EdgeCostModel) -> str:
@@ -94,14 +99,21 @@ class _Table(TransitionTable):
     """A search's transition table that starts from, and adds to, a ``CachedTransitions``."""
 
     def __init__(self, rm: Roadmap, node_of: np.ndarray, base_of: np.ndarray, kept: CachedTransitions,
-                 may_grow: Callable[[], bool]) -> None:
+                 may_grow: Callable[[], bool], goal_cost: np.ndarray | None = None) -> None:
         super().__init__(rm, node_of)
         self.base_of, self.keep, self.may_grow = np.append(base_of, -1), kept, may_grow
         self.bptr, self.bdst = kept.base.out_ptr.astype(np.int64), kept.base.dst.astype(np.int64)
+        if goal_cost is not None:  # the goal is the last node (insert_nodes)
+            goal = rm.n_nodes - 1
+            into = np.flatnonzero(rm.dst == goal)
+            nodes = rm.src[into]
+            base = nodes < kept.base.n_nodes
+            self.gslot[nodes[base]] = into[base] - rm.out_ptr[nodes[base]]
+            self.gcost = goal_cost
 
-    def kept(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    def kept(self) -> tuple[np.ndarray, ...]:
         return self.base_of, self.keep.ptr, self.keep.cost if len(self.keep.cost) else np.zeros(1), \
-            self.bptr, self.bdst
+            self.bptr, self.bdst, self.gslot, self.gcost
 
     def store(self, states: np.ndarray, es: np.ndarray, cost: np.ndarray) -> None:
         """The search's table as ``TransitionTable.store``, and the kept one for transitions between base states
@@ -112,7 +124,8 @@ class _Table(TransitionTable):
             self.keep.reserve((1 + int(np.count_nonzero(states[1:] != states[:-1]))) * self.keep.max_deg)
         self.keep.used = kernels.store_costs(states, es, np.asarray(cost, np.float64), self.ptr, self.cost,
                                              self.rm.out_ptr, self.node_of, self.base_of, self.keep.ptr,
-                                             self.keep.cost, self.bptr, self.bdst, self.keep.used, keep)
+                                             self.keep.cost, self.bptr, self.bdst, self.gslot, self.gcost,
+                                             self.keep.used, keep)
 
 
 @dataclass
@@ -131,13 +144,15 @@ class RoadmapEntry:
     contexts: dict[tuple, ContextStore] = field(default_factory=dict)
     transitions: dict[tuple, CachedTransitions] = field(default_factory=dict)
     heuristics: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
+    goal_costs: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
 
     @property
     def nbytes(self) -> int:
         return int(self.samples.nbytes + self.base.nbytes + self.in_ptr.nbytes + self.in_src.nbytes
                    + self.in_len.nbytes + sum(c.nbytes for c in self.contexts.values())
                    + sum(t.nbytes for t in self.transitions.values())
-                   + sum(h.nbytes for h in self.heuristics.values()))
+                   + sum(h.nbytes for h in self.heuristics.values())
+                   + sum(c.nbytes for c in self.goal_costs.values()))
 
     def context_store(self, fp: str, which: tuple[str, ...], heading_bins: int) -> ContextStore | None:
         if heading_bins <= 0:
@@ -152,7 +167,14 @@ class RoadmapEntry:
         if key not in self.transitions:
             self.transitions[key] = CachedTransitions(self.base)
         node_of = np.append(np.asarray(rm.dst, np.int64), start)
-        return _Table(rm, node_of, base_of, self.transitions[key], may_grow)
+        gk = key + (tuple(rm.xy[-1]),)  # the goal, inserted last
+        if gk not in self.goal_costs:
+            self.goal_costs[gk] = np.full(self.base.n_edges, np.nan)
+        self.goal_costs.move_to_end(gk)
+        goal_cost = self.goal_costs[gk]
+        while len(self.goal_costs) > MAX_GOALS:
+            self.goal_costs.popitem(last=False)
+        return _Table(rm, node_of, base_of, self.transitions[key], may_grow, goal_cost)
 
     def heuristic(self, rm: Roadmap, goal: int, lb_per_m: float, key: tuple) -> tuple[np.ndarray, bool]:
         """Backward Dijkstra to ``goal`` on ``rm`` (the base plus the query's nodes), memoised by ``key``:
@@ -253,6 +275,7 @@ class MapCache:
                         "contexts": int(sum(c.n for c in e.contexts.values())),
                         "transition_sets": len(e.transitions),
                         "transitions": int(sum(t.used for t in e.transitions.values())),
-                        "heuristics": len(e.heuristics)} for e in self._entries.values()]
+                        "heuristics": len(e.heuristics), "goal_sets": len(e.goal_costs)}
+                       for e in self._entries.values()]
             return {"bytes": int(sum(x["bytes"] for x in entries)), "max_bytes": self.max_bytes,
                     "roadmaps": entries, "hits": dict(self.hits), "misses": dict(self.misses)}

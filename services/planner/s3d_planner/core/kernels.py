@@ -122,7 +122,7 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
                g: np.ndarray, expanded_g: np.ndarray, parent: np.ndarray, step: np.ndarray,
                hf: np.ndarray, hs: np.ndarray, ints: np.ndarray, best: np.ndarray,
                tptr: np.ndarray, tcost: np.ndarray, base_of: np.ndarray, kptr: np.ndarray, kcost: np.ndarray,
-               bptr: np.ndarray, bdst: np.ndarray, batch_buf: np.ndarray,
+               bptr: np.ndarray, bdst: np.ndarray, gslot: np.ndarray, gcost: np.ndarray, batch_buf: np.ndarray,
                miss_s: np.ndarray, miss_e: np.ndarray, miss_d: np.ndarray, cand_g: np.ndarray,
                cand_p: np.ndarray, cand_c: np.ndarray, touch: np.ndarray, params: np.ndarray, max_batches: int) -> int:
     """Run A* batches until done, ``max_batches`` ran, or the driver must act; the status code.
@@ -136,7 +136,9 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
     (``NEED_SLOTS``: ``tcost`` is full, grow it).
     ``base_of`` (E+1,): a state's edge id in a kept (cached) roadmap or −1; ``kptr``/``kcost``: the kept costs
     per kept state (one slot per out edge of its node in the kept roadmap's CSR ``bptr``, ``bdst``), which
-    prefill a new state's first slots. ``cand_g``, ``cand_p``, ``cand_c``, ``touch``: (E+1,) scratch (``cand_g`` all
+    prefill a new state's first slots; ``gslot`` (M,): the slot of each node's edge to the goal among its out
+    edges, or −1, and ``gcost``: the kept cost of each kept state's transition along it (NaN: none), which
+    prefills that slot. ``cand_g``, ``cand_p``, ``cand_c``, ``touch``: (E+1,) scratch (``cand_g`` all
     +inf between calls); ``miss_*``: room for every transition of one batch.
     """
     weight, lb, cos_turn = params[0], params[1], params[2]
@@ -181,6 +183,9 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
                     tcost[off + k] = v
                     if not np.isnan(v):
                         ints[7] += 1
+            if sb >= 0 and gslot[node] >= 0 and not np.isnan(gcost[sb]):
+                tcost[off + gslot[node]] = gcost[sb]
+                ints[7] += 1
         # successors: allowed by the turn and patch rules, not pruned by the lower bound
         n_miss = 0
         n_push = 0
@@ -257,14 +262,42 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
 
 
 @jit
+def allowed_successors(states: np.ndarray, out_ptr: np.ndarray, dx: np.ndarray, dy: np.ndarray,
+                       length: np.ndarray, heading_of: np.ndarray, node_of: np.ndarray, params: np.ndarray,
+                       out_s: np.ndarray, out_e: np.ndarray, out_d: np.ndarray) -> int:
+    """Every transition of ``states`` the turn and patch rules allow (``successor_ok`` with no bound to beat), in
+    ``astar_step``'s order, with its turn as ``astar_step`` computes it: (state, edge, turn) rows written to
+    ``out_*``; their number."""
+    weight, lb, cos_turn = params[0], params[1], params[2]
+    back, front, half_w = params[3], params[4], params[5]
+    n = 0
+    for b in range(len(states)):
+        s = states[b]
+        node = node_of[s]
+        c = np.cos(heading_of[s])
+        sn = np.sin(heading_of[s])
+        for e in range(out_ptr[node], out_ptr[node + 1]):
+            if not successor_ok(dx[e], dy[e], length[e], np.inf, 0.0, c, sn, 0.0, np.inf, weight, lb, cos_turn,
+                                back, front, half_w):
+                continue
+            out_s[n] = s
+            out_e[n] = e
+            out_d[n] = np.arctan2(dy[e] * c - dx[e] * sn, dx[e] * c + dy[e] * sn)
+            n += 1
+    return n
+
+
+@jit
 def store_costs(states: np.ndarray, es: np.ndarray, cost: np.ndarray, tptr: np.ndarray, tcost: np.ndarray,
                 out_ptr: np.ndarray, node_of: np.ndarray, base_of: np.ndarray, kptr: np.ndarray, kcost: np.ndarray,
-                bptr: np.ndarray, bdst: np.ndarray, used: int, keep: bool) -> int:
+                bptr: np.ndarray, bdst: np.ndarray, gslot: np.ndarray, gcost: np.ndarray, used: int,
+                keep: bool) -> int:
     """Record evaluated transitions ``states[i]`` → ``es[i]`` costing ``cost[i]`` in a search's table (``tptr``,
     ``tcost``: slots per state in CSR ``out_ptr`` order at its node ``node_of``) and, with ``keep``, those between
     base states (``base_of`` ≥ 0) in the kept table (``kptr``, ``kcost``: slots per base state in the base CSR
-    ``bptr`` at its node ``bdst``, NaN-filled on allocation from ``used``; the caller reserves the room). The slots
-    used in ``kcost`` afterwards."""
+    ``bptr`` at its node ``bdst``, NaN-filled on allocation from ``used``; the caller reserves the room), and
+    those from a base state along its node's edge to the goal (``gslot``, see ``astar_step``) in ``gcost``. The
+    slots used in ``kcost`` afterwards."""
     for i in range(len(states)):
         s = states[i]
         e = es[i]
@@ -273,7 +306,12 @@ def store_costs(states: np.ndarray, es: np.ndarray, cost: np.ndarray, tptr: np.n
             continue
         sb = base_of[s]
         eb = base_of[e]
-        if sb < 0 or eb < 0:
+        if sb < 0:
+            continue
+        if eb < 0:
+            nd = node_of[s]
+            if gslot[nd] == e - out_ptr[nd]:
+                gcost[sb] = cost[i]
             continue
         node = bdst[sb]
         if kptr[sb] < 0:

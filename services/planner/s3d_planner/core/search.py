@@ -115,10 +115,12 @@ class TransitionTable:
         self.base_of = np.full(rm.n_edges + 1, -1, np.int64)
         self.bptr = self.bdst = self.kptr = np.zeros(1, np.int64)
         self.kcost = np.zeros(1)
+        self.gslot = np.full(rm.n_nodes, -1, np.int64)
+        self.gcost = np.zeros(1)
 
-    def kept(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(base_of, kptr, kcost, bptr, bdst) for the kernel."""
-        return self.base_of, self.kptr, self.kcost, self.bptr, self.bdst
+    def kept(self) -> tuple[np.ndarray, ...]:
+        """(base_of, kptr, kcost, bptr, bdst, gslot, gcost) for the kernel."""
+        return self.base_of, self.kptr, self.kcost, self.bptr, self.bdst, self.gslot, self.gcost
 
     def grow(self, used: int) -> None:
         grown = np.empty(2 * len(self.cost) + 4096)
@@ -175,6 +177,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     if hasattr(evaluate, "set_open"):
         evaluate.set_open(lambda: (hs[:ints[0]], hf[:ints[0]]))
     stats = SearchStats()
+    _start_batch(rm, start, start_state, heading_of, node_of, params, table, ints, evaluate, stats)
     while True:
         if deadline is not None and time.perf_counter() > deadline:
             raise SearchTimeout
@@ -203,6 +206,44 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     if best[1] < 0:
         raise NoPath
     return _unwind(int(best[1]), start_state, parent, step, stats)
+
+
+def _start_batch(rm: Roadmap, start: int, start_state: int, heading_of: np.ndarray, node_of: np.ndarray,
+                 params: np.ndarray, table: TransitionTable, ints: np.ndarray, evaluate: Evaluator,
+                 stats: SearchStats) -> None:
+    """Evaluate, in one batch, every transition the turn and patch rules allow from the virtual start and from
+    the start node's edges it may take (no cache holds them: they are new with each start), instead of one
+    kernel return per A* batch that reaches them (27 returns for 3890 transitions at 10 m). The same costs, so
+    the same plan; the search finds them in its table."""
+    first = rm.out_ptr[start + 1] - rm.out_ptr[start] + 1
+    s0, e0, d0 = np.zeros(first, np.int64), np.zeros(first, np.int64), np.zeros(first)
+    n0 = kernels.allowed_successors(np.array([start_state], np.int64), np.asarray(rm.out_ptr, np.int64),
+                                    np.asarray(rm.dx, np.float64), np.asarray(rm.dy, np.float64),
+                                    np.asarray(rm.length, np.float64), heading_of, node_of, params, s0, e0, d0)
+    states = np.append(e0[:n0], start_state).astype(np.int64)
+    states = states[table.ptr[states] < 0]
+    if not len(states):
+        return
+    deg = rm.out_ptr[node_of[states] + 1] - rm.out_ptr[node_of[states]]
+    used = int(ints[6])
+    while used + int(deg.sum()) > len(table.cost):
+        table.grow(used)
+    table.ptr[states] = used + np.cumsum(deg) - deg
+    table.cost[used:used + int(deg.sum())] = np.nan
+    ints[6] = used + int(deg.sum())
+    room = int(deg.sum())
+    s_, e_, d_ = np.zeros(room, np.int64), np.zeros(room, np.int64), np.zeros(room)
+    n = kernels.allowed_successors(states, np.asarray(rm.out_ptr, np.int64), np.asarray(rm.dx, np.float64),
+                                   np.asarray(rm.dy, np.float64), np.asarray(rm.length, np.float64), heading_of,
+                                   node_of, params, s_, e_, d_)
+    if n == 0:
+        return
+    s_, e_, d_ = s_[:n], e_[:n], d_[:n]
+    t0 = time.perf_counter()
+    cost, keep = evaluate(s_, e_, d_)
+    stats.cost_eval_s += time.perf_counter() - t0
+    stats.transitions += n
+    table.store(s_, e_, np.where(keep, cost, np.inf))
 
 
 def _unwind(best_state: int, start_state: int, parent: np.ndarray, step: np.ndarray,
