@@ -59,7 +59,7 @@ def transition_fixed(model: EdgeCostModel, ctx: np.ndarray, feats: np.ndarray, o
     if pad and model.needs_patches:
         feats = np.concatenate([feats, np.zeros((pad, feats.shape[1]), feats.dtype)])
         obstacles = np.concatenate([obstacles, np.zeros((pad, obstacles.shape[1]), obstacles.dtype)])
-        if len(ctx) > 1:
+        if len(ctx) == n and n > 1:  # (contexts already padded with zero rows, see ``CostEvaluator``, are kept)
             ctx = np.concatenate([ctx, np.zeros((pad, ctx.shape[1]), ctx.dtype)])
     o = model.transition_costs(ctx, feats, obstacles, which)
     return {k: v[:n] for k, v in o.items()}
@@ -184,8 +184,9 @@ class CostEvaluator:
             keys = keys[np.argpartition(f[first], take - 1)[:take]]
         return keys
 
-    def contexts(self, states: np.ndarray) -> np.ndarray:
-        """(n, C) patch contexts of the robot poses of ``states`` (from the store, else encoding a batch)."""
+    def contexts(self, states: np.ndarray, pad_to: int | None = None) -> np.ndarray:
+        """(n, C) patch contexts of the robot poses of ``states`` (from the store, else encoding a batch); with
+        ``pad_to`` (≥ n), (pad_to, C) with zero rows after the n."""
         if not self.model.needs_patches:
             return NO_CONTEXT
         keys = self.edge_key[states]
@@ -200,7 +201,12 @@ class CostEvaluator:
         if len(missing):
             extra = self._prefetch(-len(missing) % ENCODE_BATCH)  # fill the last padded chunk
             self._encode(np.unique(np.concatenate([missing, extra])).astype(np.int64))
-        return self.ctx[self.row[keys]]
+        if pad_to is None or pad_to == len(keys):
+            return self.ctx[self.row[keys]]
+        out = np.empty((pad_to, self.ctx.shape[1]), np.float32)
+        np.take(self.ctx, self.row[keys], axis=0, out=out[:len(keys)])
+        out[len(keys):] = 0.0
+        return out
 
     def report(self, states: list[int]) -> dict[str, list[float]]:
         """All three predicted costs of a path's transitions (patches re-encoded with every net)."""
@@ -228,7 +234,8 @@ class CostEvaluator:
         along edges ``es`` (n,) with turns ``delta`` (n,) rad."""
         self.check()
         feats = edge_features(self.rm.length[es], delta)
-        o = transition_fixed(self.model, self.contexts(states), feats, self.rm.obstacles[es], self.which)
+        ctx = self.contexts(states, len(es) + (-len(es) % CHUNK))  # gathered straight into the padded rows
+        o = transition_fixed(self.model, ctx, feats, self.rm.obstacles[es], self.which)
         keep = np.ones(len(es), bool)
         if self.threshold is not None:
             keep = o["success_p"] >= self.threshold
