@@ -14,7 +14,11 @@ Rows per size, medians over planner seeds 0..N-1:
 - **cold**: today's planner, first plan on the map (a fresh ``MapCache``: roadmap, contexts, transitions all
   built);
 - **warm replan**: the same map and cache after one plan, a new start 0.3–1.0 m from the previous one (random
-  direction, same heading and goal), ``--replans`` of them, each on the cache the previous ones left.
+  direction, same heading and goal), ``--replans`` of them, each on the cache the previous ones left; each is
+  then planned again, untimed, on a fresh cache (``warm = uncached``: same waypoints and cost, bit for bit).
+
+Times are wall clock and, beside them, the process's CPU time (``time.process_time``; one torch / BLAS thread,
+numba single-threaded), which a loaded machine inflates much less than the wall clock.
 
 Both planners get the map's derived grids (masks, footprint extrema) precomputed, as a registered map has them.
 Each (planner, size) runs in a fresh process, which first plans once on a small map untimed (numba loads the
@@ -81,35 +85,43 @@ def worker(map_path: str, samples: int, seeds: int, replans: int, cached: bool) 
     d = np.load(map_path)
     terrain = warm(TerrainMap(d["heights"], 0.05, name="clutter"), cap)
     start, goal = tuple(float(v) for v in d["start"]), tuple(float(v) for v in d["goal"])
-    out: dict[str, Any] = {"jit_s": jit_s, "cold": [], "warm": [], "cost": [], "cold_stats": []}
+    out: dict[str, Any] = {"jit_s": jit_s, "cold": [], "warm": [], "cold_cpu": [], "warm_cpu": [], "cost": [],
+                           "cold_stats": [], "warm_costs": []}
     for seed in range(seeds):
         q = PlanQuery(start=start, goal=goal, samples=samples, seed=seed, time_budget_s=300.0)
         if cached:
             from s3d_planner.core.cache import MapCache
 
             cache = MapCache()
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             r = plan(terrain, cap, model, q, cache=cache)
             out["cold"].append(time.perf_counter() - t0)
+            out["cold_cpu"].append(time.process_time() - c0)
             rng = np.random.default_rng(seed)
             sx, sy, sh = start
             for _ in range(replans):
                 a, dist = rng.uniform(0, 2 * np.pi), rng.uniform(0.3, 1.0)
                 nx, ny = sx + dist * np.cos(a), sy + dist * np.sin(a)
                 q2 = PlanQuery(start=(nx, ny, sh), goal=goal, samples=samples, seed=seed, time_budget_s=300.0)
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 try:
-                    plan(terrain, cap, model, q2, cache=cache)
+                    r2 = plan(terrain, cap, model, q2, cache=cache)
                 except Exception as exc:  # noqa: BLE001 (a moved start may be occupied: try another)
                     out.setdefault("replan_errors", []).append(str(exc)[:80])
                     continue
                 out["warm"].append(time.perf_counter() - t0)
+                out["warm_cpu"].append(time.process_time() - c0)
+                out["warm_costs"].append(r2.objective_cost)
+                fresh = plan(terrain, cap, model, q2)  # untimed: the same query on a fresh cache
+                out.setdefault("warm_equal", []).append(fresh.waypoints == r2.waypoints
+                                                        and fresh.objective_cost == r2.objective_cost)
                 sx, sy = nx, ny
             out["cache_mib"] = cache.nbytes / 2**20
         else:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             r = plan(terrain, cap, model, q)
             out["cold"].append(time.perf_counter() - t0)
+            out["cold_cpu"].append(time.process_time() - c0)
         out["cost"].append(r.objective_cost)
         out["cold_stats"].append({k: r.stats[k] for k in ("sampling_s", "node_generation_s", "cost_evaluation_s",
                                                           "search_s", "expansions", "edges")})
@@ -145,17 +157,21 @@ def med(v: list[float]) -> float:
 
 
 def table(rows: list[dict[str, Any]]) -> str:
-    lines = ["| map | samples | edges | reference cold (s) | cold (s) | warm replan (s) | cold / reference | "
-             "cost Δ vs reference | peak MiB (ref / new) | caches MiB | jit load (s) |",
-             "|---|---|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| map | samples | edges | reference cold (s) | cold (s) | warm replan (s) | CPU: reference cold / cold / "
+             "warm (s) | cold / reference | cost Δ vs reference | warm = uncached | peak MiB (ref / new) | "
+             "caches MiB | jit load (s) |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         ref, new = r["reference"], r["new"]
         dc = [abs(a - b) / b for a, b in zip(new["cost"], ref["cost"])]
+        eq = new.get("warm_equal", [])
         lines.append(
             f"| {r['size']}×{r['size']} m | {r['samples']} | {int(med([s['edges'] for s in new['cold_stats']]))} | "
             f"{med(ref['cold']):.3f} | {med(new['cold']):.3f} | {med(new['warm']):.3f} "
             f"({min(new['warm']):.3f}–{max(new['warm']):.3f}) | "
-            f"{med(new['cold']) / med(ref['cold']):.2f} | {100 * max(dc):.1f} % | "
+            f"{med(ref.get('cold_cpu', [])):.3f} / {med(new.get('cold_cpu', [])):.3f} / "
+            f"{med(new.get('warm_cpu', [])):.3f} | "
+            f"{med(new['cold']) / med(ref['cold']):.2f} | {100 * max(dc):.1g} % | {sum(eq)}/{len(eq)} | "
             f"{ref['peak_mib']:.0f} / {new['peak_mib']:.0f} | {new.get('cache_mib', 0):.0f} | {new['jit_s']:.2f} |")
     return "\n".join(lines)
 
