@@ -37,17 +37,12 @@ coverage: venv
 	@rm -f .coverage .coverage.*
 	S3D_COVERAGE_DIR=$(CURDIR) $(BIN)/python -m pytest -q -p no:cacheprovider --cov --cov-report=term-missing tests
 
-## make mutate: mutmut on the planner core, traversal, executor and go1/state.py with their in-process tests
-## (setup.cfg [mutmut]). mutmut imports mutants from mutants/src/<package>, so the packages are staged first as
-## build/mutate/src/{s3d_shared,s3d_planner}; results: `cd build/mutate && ../../$(BIN)/mutmut results`.
-MUTATE_DIR := build/mutate
+## make mutate: mutmut 3 on the cores (planner core, traversal, executor, go1/state.py), one group of modules at a time
+## against the tests that drive it (tools/mutate.py --list); MUTATE_GROUPS="search diagnose" runs some. Long: a report
+## (build/mutate/report.md, every survivor's diff), not a CI step.
+MUTATE_GROUPS ?=
 mutate: venv
-	rm -rf $(MUTATE_DIR) && mkdir -p $(MUTATE_DIR)/src
-	cp -r shared/s3d_shared services/planner/s3d_planner $(MUTATE_DIR)/src/
-	cp -r tests bench pytest.ini setup.cfg $(MUTATE_DIR)/
-	find $(MUTATE_DIR) -name __pycache__ -prune -exec rm -rf {} +
-	cd $(MUTATE_DIR) && S3D_MODELS_DIR=$(CURDIR)/models nice -n 10 $(CURDIR)/$(BIN)/mutmut run --max-children 2
-	cd $(MUTATE_DIR) && $(CURDIR)/$(BIN)/mutmut results
+	nice -n 10 $(BIN)/python tools/mutate.py $(MUTATE_GROUPS)
 
 ## make demo: plan the built-in maps with S3D and the obstacle-avoidance baseline; table + PNGs in out/demo
 demo: venv
