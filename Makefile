@@ -100,7 +100,7 @@ render: venv gl-deps
 	@echo "Rerun recording: out/demo/min_energy.rrd (open with: $(BIN)/rerun out/demo/min_energy.rrd)"
 
 lint: venv
-	$(BIN)/python -m ruff check shared services tests bench
+	$(BIN)/python -m ruff check shared services tests bench tools
 
 clean:
 	rm -rf out .pytest_cache
