@@ -146,7 +146,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     never evaluated, which changes no result. ``table``: where transition costs are kept (a cache's subclass
     reuses them across plans). An ``evaluate`` with a ``set_open`` method is handed a view of the open list
     (states, f) so it can prefetch. ``h_state`` (E + 1,): a per-state heuristic used instead of ``h`` at each
-    state's node (``h[node_of]``); it must be admissible too (``cache.RoadmapEntry.sharpened``).
+    state's node (``h[node_of]``); it must be admissible too.
     """
     n_states = rm.n_edges + 1
     start_state = rm.n_edges
