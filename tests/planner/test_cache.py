@@ -324,3 +324,36 @@ def test_merge_insert_is_np_insert():
             out = np.empty_like(want)
             fn(base, ins, tail, pos, out)
             assert np.array_equal(out, want)
+
+
+def test_the_start_repaired_heuristic_is_the_full_backward_dijkstra(cap, monkeypatch):
+    """Per goal, the Dijkstra over the samples and the goal is kept and a new start only repairs it: the same h as
+    a full Dijkstra of the roadmap with that start, bit for bit, also where the start's edges bring nodes closer."""
+    from s3d_planner.core.cache import RoadmapEntry, dijkstra_inserted
+    from s3d_planner.core.search import in_edges
+
+    m = clutter(10)
+    xy, _ = sample_nodes(m, cap, 120, 0)  # sparse: a start often bridges nodes
+    base = build_roadmap(m, xy, cap)
+    in_ptr, in_src, order = in_edges(base)
+    entry = RoadmapEntry(("k",), xy, 0, base, in_ptr, in_src, base.length[order], 0.0)
+    rng = np.random.default_rng(0)
+    repaired = 0
+    for i in range(25):
+        start = rng.uniform(0.5, 7.5, 2)
+        rm, _ = insert_nodes(base, m, np.array([start, [7.4, 7.4]]), cap)
+        goal = rm.n_nodes - 1
+        h, reused = entry.heuristic(rm, goal, 60.0, (tuple(start), (7.4, 7.4), 60.0))
+        assert reused == (i > 0)
+        full = dijkstra_inserted(entry, rm, goal, 60.0)
+        assert np.array_equal(h, full)
+        without = dijkstra_inserted(entry, rm, goal, 60.0, skip=rm.n_nodes - 2)
+        repaired += int(np.sum(full[:base.n_nodes] < without[:base.n_nodes]) > 0)
+    assert repaired >= 3
+    for name in ("heap_push", "heap_pop", "dijkstra_repair"):  # the repair kernel as Python
+        monkeypatch.setattr(kernels, name, getattr(kernels, name).py_func)
+    for _ in range(5):
+        start = rng.uniform(0.5, 7.5, 2)
+        rm, _ = insert_nodes(base, m, np.array([start, [7.4, 7.4]]), cap)
+        h, _ = entry.heuristic(rm, rm.n_nodes - 1, 60.0, (tuple(start), (7.4, 7.4), 60.0))
+        assert np.array_equal(h, dijkstra_inserted(entry, rm, rm.n_nodes - 1, 60.0))

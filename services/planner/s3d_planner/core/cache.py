@@ -10,7 +10,9 @@ the map itself is part of every key by construction, and evicting the map drops 
   (sample node, heading bin);
 - **transitions**, + model fingerprint, objective, success threshold, heading bins: the objective cost of every
   evaluated transition between sample-node edges;
-- **heuristic**, + start, goal, objective lower bound: the backward-Dijkstra cost-to-go;
+- **heuristic**, + goal, objective lower bound: the backward-Dijkstra cost-to-go over the samples and the goal,
+  which a query's start then only repairs (``RoadmapEntry.heuristic``: the start's own cost-to-go, and the nodes
+  its edges bring closer to the goal), so a replan from a new start runs no full Dijkstra (the same h, tested);
 - **goal transitions**, + transitions' key, goal position: the cost of each sample-node edge state's transition
   along its node's edge to the goal (inserted per query, the same edge for the same goal), so a replan to the
   same goal from a new start does not evaluate them again (81 of a 10 m replan's 86 kernel returns were for them).
@@ -145,6 +147,7 @@ class RoadmapEntry:
     transitions: dict[tuple, CachedTransitions] = field(default_factory=dict)
     heuristics: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
     goal_costs: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
+    goal_h: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
 
     @property
     def nbytes(self) -> int:
@@ -152,7 +155,8 @@ class RoadmapEntry:
                    + self.in_len.nbytes + sum(c.nbytes for c in self.contexts.values())
                    + sum(t.nbytes for t in self.transitions.values())
                    + sum(h.nbytes for h in self.heuristics.values())
-                   + sum(c.nbytes for c in self.goal_costs.values()))
+                   + sum(c.nbytes for c in self.goal_costs.values())
+                   + sum(h.nbytes for h in self.goal_h.values()))
 
     def context_store(self, fp: str, which: tuple[str, ...], heading_bins: int) -> ContextStore | None:
         if heading_bins <= 0:
@@ -178,20 +182,59 @@ class RoadmapEntry:
 
     def heuristic(self, rm: Roadmap, goal: int, lb_per_m: float, key: tuple) -> tuple[np.ndarray, bool]:
         """Backward Dijkstra to ``goal`` on ``rm`` (the base plus the query's nodes), memoised by ``key``:
-        (h (M,), whether it was cached)."""
+        (h (M,), whether no full Dijkstra ran). With one inserted node besides the goal (the start), the
+        Dijkstra over the base and the goal is kept per goal and lower bound and repaired for the start
+        (``start_repair``)."""
         if key in self.heuristics:
             self.heuristics.move_to_end(key)
             return self.heuristics[key], True
-        h = dijkstra_inserted(self, rm, goal, lb_per_m)
+        m = self.base.n_nodes
+        others = [v for v in range(m, rm.n_nodes) if v != goal]
+        reused = False
+        if len(others) == 1 and goal >= m:
+            gk = (tuple(rm.xy[goal]), lb_per_m)
+            hg = self.goal_h.get(gk)
+            reused = hg is not None
+            if hg is None:
+                hg = dijkstra_inserted(self, rm, goal, lb_per_m, skip=others[0])
+                self.goal_h[gk] = hg
+                while len(self.goal_h) > MAX_GOALS:
+                    self.goal_h.popitem(last=False)
+            self.goal_h.move_to_end(gk)
+            h = start_repair(self, rm, hg, others[0], lb_per_m)
+        else:
+            h = dijkstra_inserted(self, rm, goal, lb_per_m)
         self.heuristics[key] = h
         while len(self.heuristics) > MAX_HEURISTICS:
             self.heuristics.popitem(last=False)
-        return h, False
+        return h, reused
 
 
-def dijkstra_inserted(entry: RoadmapEntry, rm: Roadmap, goal: int, lb_per_m: float) -> np.ndarray:
+def start_repair(entry: RoadmapEntry, rm: Roadmap, hg: np.ndarray, start: int, lb_per_m: float) -> np.ndarray:
+    """The backward Dijkstra of ``rm`` from the one of ``rm`` without ``start``'s edges (``hg``): the start's
+    cost-to-go over its out edges, then the nodes its in edges bring closer, propagated over the base's in-edge
+    CSR (a path that improves through the start never returns to it, nor to the goal). The same sums as the full
+    Dijkstra, so the same h (tested)."""
+    h = hg.copy()
+    lo, hi = rm.out_ptr[start], rm.out_ptr[start + 1]
+    if hi > lo:
+        h[start] = np.min(h[rm.dst[lo:hi]] + rm.length[lo:hi] * lb_per_m)
+    into = np.flatnonzero(rm.dst == start)
+    cand = h[start] + rm.length[into] * lb_per_m
+    better = cand < h[rm.src[into]]
+    seeds = rm.src[into][better]
+    h[seeds] = cand[better]
+    seeds = seeds[seeds < entry.base.n_nodes]  # (the goal's 0 never improves)
+    if len(seeds):
+        kernels.dijkstra_repair(entry.in_ptr, entry.in_src, entry.in_len, lb_per_m, h, seeds.astype(np.int64))
+    return h
+
+
+def dijkstra_inserted(entry: RoadmapEntry, rm: Roadmap, goal: int, lb_per_m: float,
+                      skip: int | None = None) -> np.ndarray:
     """``search.backward_dijkstra`` on ``rm`` (the entry's base plus inserted nodes), reusing the base's
-    incoming-edge CSR: only the inserted edges are sorted per query."""
+    incoming-edge CSR: only the inserted edges are sorted per query. ``skip``: an inserted node whose edges are
+    left out (its distance is then inf)."""
     m = entry.base.n_nodes
     new = (rm.src >= m) | (rm.dst >= m)
     n = rm.n_nodes
@@ -212,6 +255,8 @@ def dijkstra_inserted(entry: RoadmapEntry, rm: Roadmap, goal: int, lb_per_m: flo
     new_pos = in_ptr[ds] + cnt_old[ds] + np.arange(len(ds)) - (np.cumsum(cnt_new) - cnt_new)[ds]
     in_src[new_pos] = src_n[order]
     in_w[new_pos] = len_n[order] * lb_per_m
+    if skip is not None:
+        in_w[new_pos[(src_n[order] == skip) | (ds == skip)]] = np.inf
     return kernels.dijkstra_in(in_ptr, in_src, in_w, int(goal), n)
 
 
@@ -275,7 +320,8 @@ class MapCache:
                         "contexts": int(sum(c.n for c in e.contexts.values())),
                         "transition_sets": len(e.transitions),
                         "transitions": int(sum(t.used for t in e.transitions.values())),
-                        "heuristics": len(e.heuristics), "goal_sets": len(e.goal_costs)}
+                        "heuristics": len(e.heuristics), "goal_sets": len(e.goal_costs),
+                        "goal_heuristics": len(e.goal_h)}
                        for e in self._entries.values()]
             return {"bytes": int(sum(x["bytes"] for x in entries)), "max_bytes": self.max_bytes,
                     "roadmaps": entries, "hits": dict(self.hits), "misses": dict(self.misses)}

@@ -100,6 +100,31 @@ def dijkstra_in(in_ptr: np.ndarray, in_src: np.ndarray, in_w: np.ndarray, goal: 
 
 
 @jit
+def dijkstra_repair(in_ptr: np.ndarray, in_src: np.ndarray, in_len: np.ndarray, lb: float, dist: np.ndarray,
+                    seeds: np.ndarray) -> None:
+    """Lower ``dist`` (distances to a goal) from the nodes ``seeds`` whose distance just dropped, over the
+    incoming-edge CSR (``in_ptr``, ``in_src``, edge lengths ``in_len`` weighted ``lb``), as ``dijkstra_in``
+    relaxes (``dist[u] + w``)."""
+    hf = np.empty(len(in_src) + len(seeds) + 1)
+    hs = np.empty(len(in_src) + len(seeds) + 1, np.int64)
+    size = 0
+    for v in seeds:
+        size = heap_push(hf, hs, size, dist[v], v)
+    while size > 0:
+        d = hf[0]
+        u = hs[0]
+        size = heap_pop(hf, hs, size)
+        if d > dist[u]:
+            continue
+        for k in range(in_ptr[u], in_ptr[u + 1]):
+            v = in_src[k]
+            nd = d + in_len[k] * lb
+            if nd < dist[v]:
+                dist[v] = nd
+                size = heap_push(hf, hs, size, nd, v)
+
+
+@jit
 def successor_ok(dx_e: float, dy_e: float, len_e: float, g_e: float, h_e: float, c: float, sn: float, gs: float,
                  incumbent: float, weight: float, lb: float, cos_turn: float, back: float, front: float,
                  half_w: float) -> bool:
