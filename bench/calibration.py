@@ -102,7 +102,8 @@ def edge_ps(terrain: Any, waypoints: np.ndarray, model: Any, gap_depth_m: float)
 
 
 def run_one(t: dict[str, Any], model: Any, cap: Any, policy: Any, k: int, seed: int,
-            log_edges: Path | None) -> dict[str, Any]:
+            log_edges: Path | None, min_success: float | None = None) -> dict[str, Any]:
+    """Plan ``t`` (with ``min_success`` when given: ``core/chance.py``), execute it K times, record both."""
     from s3d_planner.core.planner import PlanError, PlanQuery, plan
     from s3d_shared.executor import ExecConfig, execute_plan
     from s3d_shared.rules import SERVICE
@@ -110,16 +111,19 @@ def run_one(t: dict[str, Any], model: Any, cap: Any, policy: Any, k: int, seed: 
     rec = {x: t[x] for x in ("course", "family", "level", "pair", "planner", "objective", "samples")}
     planner = PLANNERS[t["planner"]][0]
     q = PlanQuery(start=t["start"], goal=t["goal"], objective=t["objective"], planner=planner, samples=t["samples"],
-                  seed=seed, time_budget_s=120.0)
+                  seed=seed, time_budget_s=120.0, min_success=min_success)
     t0 = time.perf_counter()
     try:
         r = plan(t["terrain"], cap, model, q)
     except PlanError as exc:
-        return {**rec, "planned": False, "code": exc.code, "plan_s": time.perf_counter() - t0}
+        return {**rec, "planned": False, "code": exc.code, "detail": exc.detail, **getattr(exc, "extra", {}),
+                "plan_s": time.perf_counter() - t0}
     wp = np.asarray(r.waypoints, np.float64)
     raw, calp = edge_ps(t["terrain"], wp, model, cap.gap_depth_m)
     rec.update(planned=True, plan_s=time.perf_counter() - t0, waypoints=wp.tolist(), predicted=r.totals,
                edge_p_raw=raw.tolist(), edge_p_cal=calp.tolist(), edge_p_planner=list(r.success_p))
+    if "chance" in r.stats:
+        rec["chance"] = r.stats["chance"]
     cfg = ExecConfig.of(SERVICE, trials=k, seed=seed)
     logger = None
     if log_edges is not None:
@@ -361,13 +365,16 @@ def markdown(res: dict[str, Any], command: str, a: argparse.Namespace, wall_s: f
 
 def write_plan_model(recs: list[dict[str, Any]], res: dict[str, Any], command: str) -> Path:
     from s3d_shared.capability import models_dir
-    from s3d_shared.costs.calibration import PLAN_FILE, PlanCalibration
+    from s3d_shared.costs.calibration import PLAN_FILE, PlanCalibration, plan_reliability
 
     ex = executed(recs)
     pc = PlanCalibration.fit([np.array(r["edge_p_cal"]) for r in ex], np.array([r["success"] / r["k"] for r in ex]),
                              np.array([float(r["k"]) for r in ex]), source=command)
     slim = {k: {m: v[m] for m in ("n", "trials", "ece", "brier")} for k, v in res["plan_level"].items()}
-    pc = PlanCalibration(pc.coef, pc.features, {"plans": len(ex), "cross_fitted": slim}, command)
+    pp = res["_pp"]  # the served interval: per bin of the cross-fitted prediction, the plans' measured rate
+    ok = np.isfinite(pp["learned"])
+    rel = plan_reliability(pp["learned"][ok], pp["rate"][ok], pp["w"][ok])
+    pc = PlanCalibration(pc.coef, pc.features, {"plans": len(ex), "cross_fitted": slim, "reliability": rel}, command)
     path = models_dir() / "predictors" / PLAN_FILE
     path.write_text(json.dumps(pc.to_json(), indent=1) + "\n")
     return path

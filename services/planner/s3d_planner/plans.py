@@ -1,11 +1,14 @@
 """The plan service behind ``POST /v1/plans``: a validated request → the planner's query → the plan resource.
 
-Pure functions of their arguments (no app state, no I/O); the router only resolves the map, takes a plan slot and
-stores the result. Units: m, rad, J, s.
+Pure functions of their arguments (no app state), but for the plan-level success aggregation, read from
+``models/predictors/plan_calibration.json`` and cached by modification time (``served_plan_model``); the router
+only resolves the map, takes a plan slot and stores the result. Units: m, rad, J, s.
 """
 
 from __future__ import annotations
 
+import json
+import logging
 import threading
 import time
 import uuid
@@ -13,14 +16,42 @@ from dataclasses import replace
 
 import numpy as np
 
-from s3d_planner.api.schemas import EdgeCostOut, ParetoMember, PlanOut, PlanRequest, WaypointOut
+from s3d_planner.api.schemas import EdgeCostOut, ParetoMember, PlanOut, PlanRequest, PlanSuccess, WaypointOut
 from s3d_planner.core.cache import MapCache
 from s3d_planner.core.pareto import plan_pareto
 from s3d_planner.core.planner import PlanError, PlanQuery, PlanResult, plan
-from s3d_shared.capability import CapabilitySpec
+from s3d_shared.capability import CapabilitySpec, models_dir
 from s3d_shared.costs.base import EdgeCostModel
+from s3d_shared.costs.calibration import PLAN_FILE, PlanCalibration, load_plan_calibration, plan_success
 from s3d_shared.geometry import wrap_angle
 from s3d_shared.terrain import TerrainMap
+
+log = logging.getLogger("s3d.planner")
+_PLAN_MODEL: dict[str, tuple[float, PlanCalibration | None]] = {}
+
+
+def served_plan_model() -> PlanCalibration | None:
+    """``models/predictors/plan_calibration.json`` (JSON only, validated by ``PlanCalibration.from_json``), read
+    again when its modification time changes; None when absent or invalid (logged: the plans then serve the edge
+    product)."""
+    f = models_dir() / "predictors" / PLAN_FILE
+    mtime = f.stat().st_mtime if f.is_file() else -1.0
+    hit = _PLAN_MODEL.get(str(f))
+    if hit is not None and hit[0] == mtime:
+        return hit[1]
+    pm = None
+    if mtime >= 0:
+        try:
+            pm = load_plan_calibration(f.parent)
+        except (ValueError, KeyError, TypeError, json.JSONDecodeError) as exc:
+            log.warning("ignoring %s: %s", f, exc)
+    _PLAN_MODEL[str(f)] = (mtime, pm)
+    return pm
+
+
+def plan_model_for(model: EdgeCostModel) -> PlanCalibration | None:
+    """The plan-level aggregation for plans of ``model``: only the calibrated predictors it was fitted on."""
+    return served_plan_model() if getattr(model, "calibration", None) is not None else None
 
 
 def plan_query(req: PlanRequest, max_time_budget_s: float) -> PlanQuery:
@@ -29,7 +60,8 @@ def plan_query(req: PlanRequest, max_time_budget_s: float) -> PlanQuery:
     return PlanQuery(start=(req.start.x, req.start.y, req.start.heading), goal=(req.goal.x, req.goal.y),
                      goal_heading=req.goal.heading, objective=req.objective, success_threshold=req.success_threshold,
                      planner=req.planner, heuristic_weight=req.heuristic_weight, samples=req.samples, seed=req.seed,
-                     heading_bins=req.heading_bins, time_budget_s=budget, unknown=req.unknown)
+                     heading_bins=req.heading_bins, time_budget_s=budget, unknown=req.unknown,
+                     min_success=req.min_success)
 
 
 def plan_edges(res: PlanResult) -> list[EdgeCostOut]:
@@ -59,6 +91,7 @@ def plan_response(req: PlanRequest, map_id: str, res: PlanResult, model: EdgeCos
         waypoints=[WaypointOut(x=x, y=y, heading=h) for x, y, h in res.waypoints], edges=plan_edges(res),
         energy_j=res.energy_j, time_s=res.time_s, success_p=res.success_p, totals=res.totals,
         objective_cost=res.objective_cost, stats=res.stats, cost_model=model.info(), capability=cap.report(),
+        success=PlanSuccess(**plan_success(res.success_p, plan_model_for(model))),
     )
 
 
@@ -89,7 +122,7 @@ def pareto_response(req: PlanRequest, map_id: str, plans: list[PlanResult], mode
     member with its own ``plan_id`` (``member_plans`` makes each a stored plan)."""
     created = time.time()
     outs = [plan_response(req, map_id, r, model, cap, created_at=created) for r in plans]
-    front = [ParetoMember(plan_id=o.plan_id, waypoints=o.waypoints, edges=o.edges, totals=o.totals,
+    front = [ParetoMember(plan_id=o.plan_id, waypoints=o.waypoints, edges=o.edges, totals=o.totals, success=o.success,
                           costs={"energy_j": o.totals["energy_j"], "time_s": o.totals["time_s"],
                                  "neg_log_success": float(-np.log(max(o.totals["success_p"], 1e-300)))})
              for o in outs]
@@ -104,5 +137,6 @@ def member_plans(out: PlanOut) -> list[PlanOut]:
     return [out] + [out.model_copy(update={
         "plan_id": m.plan_id, "waypoints": m.waypoints, "edges": m.edges, "totals": m.totals,
         "energy_j": [e.energy_j for e in m.edges], "time_s": [e.time_s for e in m.edges],
-        "success_p": [e.success_p for e in m.edges], "objective_cost": m.totals["energy_j"], "front": None})
+        "success_p": [e.success_p for e in m.edges], "objective_cost": m.totals["energy_j"], "front": None,
+        "success": m.success})
         for m in out.front[1:]]

@@ -22,6 +22,7 @@ outcome), ``reliability`` (per bin: mean p, observed rate, weight). Only numpy; 
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -255,11 +256,88 @@ class PlanCalibration:
             raise ValueError(f"not a plan calibration file (schema {d.get('schema')!r}, expected {PLAN_SCHEMA})")
         if tuple(d["features"]) != PLAN_FEATURES or len(d["coef"]) != len(PLAN_FEATURES) + 1:
             raise ValueError(f"plan calibration features must be {PLAN_FEATURES} plus an intercept")
-        return cls(tuple(float(c) for c in d["coef"]), PLAN_FEATURES, dict(d.get("metrics", {})),
-                   str(d.get("source", "")))
+        coef = tuple(float(c) for c in d["coef"])
+        if not all(math.isfinite(c) for c in coef):
+            raise ValueError("plan calibration coefficients must be finite")
+        metrics = dict(d.get("metrics", {}))
+        for b in metrics.get("reliability", []):
+            if not all(isinstance(b.get(k), int | float) and 0.0 <= b[k] <= 1.0 for k in ("lo", "hi", "low", "high")):
+                raise ValueError("plan calibration reliability bins need lo, hi, low, high in [0, 1]")
+        return cls(coef, PLAN_FEATURES, metrics, str(d.get("source", "")))
 
 
 def load_plan_calibration(directory: str | Path) -> PlanCalibration | None:
     """``<directory>/plan_calibration.json``, or None when absent."""
     f = Path(directory) / PLAN_FILE
     return PlanCalibration.from_json(json.loads(f.read_text())) if f.is_file() else None
+
+
+# ---- a plan's served success with its interval --------------------------------------------------------------------
+#: z of the two-sided 95 % Wilson interval
+WILSON_Z = 1.959963984540054
+
+
+def wilson(rate: float, n: float, z: float = WILSON_Z) -> tuple[float, float]:
+    """The Wilson score interval of a binomial rate observed over ``n`` trials ((0, 1) for n = 0)."""
+    if n <= 0:
+        return 0.0, 1.0
+    centre = (rate + z * z / (2 * n)) / (1 + z * z / n)
+    half = z / (1 + z * z / n) * math.sqrt(max(rate * (1 - rate) / n + z * z / (4 * n * n), 0.0))
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def plan_reliability(p: np.ndarray, rate: np.ndarray, executions: np.ndarray, bins: int = 10) -> list[dict[str, Any]]:
+    """Per non-empty bin of predicted plan success: its range, mean prediction, the measured success rate of the
+    plans in it (weighted by executions), the plans and executions, and the 95 % Wilson interval of that rate
+    counting **plans** (one plan's executions share its route and fail together, so they are not independent)."""
+    out = []
+    for b in reliability(p, rate, executions, bins):
+        lo, hi = wilson(b["rate"], b["n"])
+        out.append({"lo": b["lo"], "hi": b["hi"], "p_mean": b["p_mean"], "rate": b["rate"], "plans": b["n"],
+                    "executions": b["weight"], "low": lo, "high": hi})
+    return out
+
+
+def plan_success(edge_p: list[float] | np.ndarray, plan_model: PlanCalibration | None = None) -> dict[str, Any]:
+    """A plan's predicted success as served with the plan: ``p``, an interval ``low``–``high`` and the ``method``.
+
+    - ``learned_aggregation`` (``plan_model`` given, i.e. ``plan_calibration.json`` loaded and the plan's edges
+      come from the calibrated predictors it was fitted on): p = the aggregation; the interval is the 95 % Wilson
+      interval of the measured success rate of the executed plans whose cross-fitted prediction fell in the same
+      bin of ``plan_model.metrics["reliability"]`` (counting plans: see ``plan_reliability``). ``bin`` says which.
+      Without bins in the file the interval is (0, 1).
+    - ``edge_product``: p = Π p (independent edges); the interval is the range of the plan's success under *any*
+      dependence between its edges, given their p (Fréchet–Hoeffding): max(0, 1 − Σ (1 − p_i)) ≤ P ≤ min p_i.
+      It says nothing about whether the edge p themselves are right.
+    """
+    q = np.clip(np.asarray(edge_p, np.float64), 0.0, 1.0)
+    prod = float(np.prod(q)) if len(q) else 1.0
+    if plan_model is not None:
+        p = plan_model.predict(q) if len(q) else P_MAX
+        rel = plan_model.metrics.get("reliability") or []
+        b = next((r for r in rel if r["lo"] <= p < r["hi"] or (r["hi"] >= 1.0 and p >= r["lo"])), None)
+        out: dict[str, Any] = {"p": p, "low": 0.0, "high": 1.0, "method": "learned_aggregation",
+                               "edge_product": prod}
+        if b is not None:
+            out.update(low=float(b["low"]), high=float(b["high"]),
+                       bin={k: b[k] for k in ("lo", "hi", "rate", "plans", "executions")})
+        return out
+    low = float(max(0.0, 1.0 - np.sum(1.0 - q))) if len(q) else 1.0
+    high = float(q.min()) if len(q) else 1.0
+    return {"p": prod, "low": low, "high": high, "method": "edge_product", "edge_product": prod}
+
+
+def plan_model_info(plan_model: PlanCalibration | None) -> dict[str, Any]:
+    """What ``GET /v1/models`` shows of the plan-level aggregation."""
+    if plan_model is None:
+        return {"loaded": False, "method": "edge_product",
+                "interval": "Fréchet–Hoeffding bounds of the plan's success under any dependence between its edges"}
+    m = plan_model.metrics
+    cf = m.get("cross_fitted", {})
+    return {"loaded": True, "method": "learned_aggregation", "features": list(plan_model.features),
+            "coef": list(plan_model.coef), "source": plan_model.source, "plans": m.get("plans"),
+            "ece": cf.get("learned", {}).get("ece"), "brier": cf.get("learned", {}).get("brier"),
+            "ece_edge_product": cf.get("prod_cal", {}).get("ece"),
+            "reliability": m.get("reliability", []),
+            "interval": "95 % Wilson interval of the measured success rate of the executed plans predicted in the "
+                        "same bin (cross-fitted by course, counting plans)"}

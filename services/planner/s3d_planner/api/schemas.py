@@ -127,11 +127,19 @@ class PlanRequest(BaseModel):
     pareto_epsilon: float = Field(0.0, ge=0.0, le=1.0, description="objective pareto: 0 = the exact front; ε > 0 "
                                   "prunes plans within a factor 1 + ε in energy and time and e^-ε in success of "
                                   "one found (every exact front member is ε-dominated by a returned plan)")
+    min_success: float | None = Field(None, ge=0.0, le=1.0, description="chance constraint: the plan minimising "
+                                      "the objective among those whose predicted success (Π of the calibrated edge "
+                                      "p) is at least this; none → 422 no_valid_path with best_success "
+                                      "(core/chance.py). Exact with heuristic_weight 1, at most w × the optimum "
+                                      "above")
 
     @model_validator(mode="after")
     def _one_map(self) -> PlanRequest:
         if (self.map_id is None) == (self.map is None):
             raise ValueError("give exactly one of map_id or map")
+        if self.min_success is not None and self.objective == "pareto":
+            raise ValueError("min_success does not apply to objective pareto (every front member carries its "
+                             "costs.neg_log_success)")
         return self
 
 
@@ -176,6 +184,25 @@ class PlanStats(BaseModel):
     front_size: int | None = Field(None, description="objective pareto: plans on the front found (before "
                                    "max_plans)")
     pareto_epsilon: float | None = Field(None, description="objective pareto: the ε the front was searched with")
+    chance: dict[str, Any] | None = Field(None, description="min_success: the constraint, whether it changed the plan "
+                                          "(binding), the steps run (plan, constrained, most_likely), labels")
+
+
+class PlanSuccess(BaseModel):
+    """The plan's predicted success as served (``s3d_shared.costs.calibration.plan_success``): ``p`` with an
+    interval ``low``–``high``. ``method`` ``learned_aggregation``: the plan-level model fitted on executed plans
+    (``models/predictors/plan_calibration.json``); the interval is the 95 % Wilson interval of the measured success
+    rate of the executed plans predicted in the same bin (``bin``; counting plans). ``edge_product``: Π p of the
+    edges; the interval is the range of the plan's success under any dependence between its edges (Fréchet–Hoeffding
+    bounds: max(0, 1 − Σ (1 − p_i)) to min p_i). ``edge_product`` is Π p either way (the value ``min_success``
+    constrains)."""
+
+    p: float
+    low: float
+    high: float
+    method: Literal["learned_aggregation", "edge_product"]
+    edge_product: float
+    bin: dict[str, float] | None = None
 
 
 class ParetoMember(BaseModel):
@@ -188,6 +215,7 @@ class ParetoMember(BaseModel):
     edges: list[EdgeCostOut]
     totals: dict[str, float]
     costs: dict[str, float]
+    success: PlanSuccess | None = None
 
 
 class PlanOut(BaseModel):
@@ -209,6 +237,8 @@ class PlanOut(BaseModel):
     cost_model: dict[str, Any]
     capability: dict[str, Any]
     front: list[ParetoMember] | None = None
+    success: PlanSuccess | None = Field(None, description="predicted plan success with an interval (PlanSuccess); "
+                                        "absent on plans stored before it existed")
 
 
 class ReplanOptions(BaseModel):

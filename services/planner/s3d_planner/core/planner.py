@@ -31,7 +31,6 @@ from s3d_shared.geometry import wrap_angle
 from s3d_shared.semantics import why_not_standable
 from s3d_shared.terrain import TerrainMap
 
-
 #: The search step of ``plan``: (roadmap, start, start heading, goal, h, lb, evaluator, query, deadline, table,
 #: cancel) -> ``SearchResult``, raising ``PlanError``; ``_search`` (A*) unless ``plan`` is given another.
 SearchFn = Callable[..., SearchResult]
