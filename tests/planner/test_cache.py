@@ -73,10 +73,14 @@ def test_caches_are_keyed_by_model_settings_and_invalidated(cap, analytical):
     rep = cache.report()
     assert len(rep["roadmaps"]) == 1 and rep["roadmaps"][0]["context_sets"] == 2
     assert rep["roadmaps"][0]["transition_sets"] == 2
+    assert rep["roadmaps"][0]["goal_sets"] == 2  # the goal transitions are per model too
     assert pa.objective_cost != pb.objective_cost
     plan(m, cap, analytical, q, cache=cache)  # no patches: no context set, its own transitions
     assert cache.report()["roadmaps"][0]["context_sets"] == 2
     assert cache.report()["roadmaps"][0]["transition_sets"] == 3
+    assert cache.report()["roadmaps"][0]["goal_sets"] == 3
+    lbs = {a.lb_energy_per_m, b.lb_energy_per_m, analytical.lb_energy_per_m}
+    assert cache.report()["roadmaps"][0]["goal_heuristics"] == len(lbs)  # per goal and lower bound only
     # samples, seed, planner kind each key their own roadmap
     plan(m, cap, analytical, query(seed=1), cache=cache)
     plan(m, cap, analytical, query(samples=200), cache=cache)
