@@ -1,0 +1,118 @@
+"""search.py's parts pinned with literal expectations on small hand-built roadmaps (issue 18): the backward
+heuristic, the goal states, what the search reports (path, per-step costs, transitions costed, time in the cost
+model) and that a per-state heuristic is the one it uses."""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import pytest
+
+from s3d_planner.core.roadmap import Roadmap
+from s3d_planner.core.search import NoPath, astar, backward_dijkstra, goal_states
+
+
+def _roadmap(xy: list[tuple[float, float]], edges: list[tuple[int, int]]) -> Roadmap:
+    """Nodes and directed edges (CSR by source; headings and lengths from the geometry)."""
+    xy_a = np.array(xy, np.float64)
+    e = np.array(sorted(edges), np.int64)
+    src, dst = e[:, 0], e[:, 1]
+    d = xy_a[dst] - xy_a[src]
+    return Roadmap(xy=xy_a, src=src, dst=dst, length=np.hypot(d[:, 0], d[:, 1]),
+                   heading=np.arctan2(d[:, 1], d[:, 0]), dx=d[:, 0], dy=d[:, 1],
+                   obstacles=np.zeros((len(src), 4)),
+                   out_ptr=np.searchsorted(src, np.arange(len(xy_a) + 1)).astype(np.int64))
+
+
+#: 0 → 1 → 2 → 3 along y = 0 (1 m apart), a detour 1 → 4 → 3 above it (√2 + √2 m), 3 → 0 back, and 5 that nothing
+#: leaves toward the goal (5 → 0 only).
+LINE = _roadmap([(0, 0), (1, 0), (2, 0), (3, 0), (2, 1), (0, 1)],
+                [(0, 1), (1, 2), (2, 3), (1, 4), (4, 3), (3, 0), (5, 0)])
+
+
+def test_backward_dijkstra_is_the_lower_bound_times_the_directed_distance():
+    h = backward_dijkstra(LINE, 3, 2.5)
+    assert h.tolist() == pytest.approx([7.5, 5.0, 2.5, 0.0, 2.5 * np.sqrt(2), 10.0])
+    assert backward_dijkstra(LINE, 5, 2.5).tolist() == [np.inf] * 5 + [0.0]  # edges are walked one way only
+
+
+def test_goal_states_are_the_edges_into_the_goal_facing_its_heading():
+    e = {(int(s), int(d)): i for i, (s, d) in enumerate(zip(LINE.src, LINE.dst))}
+    into3 = np.zeros(LINE.n_edges + 1, bool)
+    into3[[e[2, 3], e[4, 3]]] = True
+    assert goal_states(LINE, 3).tolist() == into3.tolist()  # and never the virtual start (the last state)
+    facing_east = np.zeros(LINE.n_edges + 1, bool)
+    facing_east[e[2, 3]] = True
+    assert goal_states(LINE, 3, goal_heading=0.0).tolist() == facing_east.tolist()
+    # 4 → 3 faces −45°: outside a 15° tolerance of east, inside it of −40°
+    into_from_4 = np.zeros(LINE.n_edges + 1, bool)
+    into_from_4[e[4, 3]] = True
+    assert goal_states(LINE, 3, goal_heading=np.deg2rad(-40.0)).tolist() == into_from_4.tolist()
+    assert not goal_states(LINE, 0)[-1] and not goal_states(LINE, 1, 0.0)[-1]
+
+
+class Counting:
+    """Cost = edge length + 1 per transition (+ 0.5 per radian turned); records every row it is asked for and
+    sleeps ``pause_s`` per call, so the time the search books to the cost model has a floor."""
+
+    def __init__(self, rm: Roadmap, pause_s: float = 0.002) -> None:
+        self.rm, self.pause_s, self.rows, self.calls = rm, pause_s, 0, 0
+
+    def __call__(self, s, e, d):
+        self.calls += 1
+        self.rows += len(e)
+        time.sleep(self.pause_s)
+        return self.rm.length[e] + 1.0 + 0.5 * np.abs(d), np.ones(len(e), bool)
+
+
+def _grid(n: int = 7, step: float = 1.0) -> Roadmap:
+    """An n × n grid with edges both ways to the 4- and 8-neighbours."""
+    xy = [(i * step, j * step) for j in range(n) for i in range(n)]
+    edges = []
+    for j in range(n):
+        for i in range(n):
+            for di, dj in ((1, 0), (0, 1), (1, 1), (1, -1)):
+                a, b = i + di, j + dj
+                if 0 <= a < n and 0 <= b < n:
+                    edges += [(j * n + i, b * n + a), (b * n + a, j * n + i)]
+    return _roadmap(xy, edges)
+
+
+def test_the_result_reports_its_path_step_costs_transitions_and_cost_time():
+    rm = _grid()
+    goal = rm.n_nodes - 1
+    ev = Counting(rm)
+    t0 = time.perf_counter()
+    r = astar(rm, 0, 0.0, goal, backward_dijkstra(rm, goal, 1.0), 1.0, ev, batch=4, lb_per_m=1.0)
+    wall = time.perf_counter() - t0
+    assert r.states[0] == -1  # the virtual start
+    path = r.states[1:]
+    assert [int(rm.src[path[0]])] + [int(rm.dst[s]) for s in path] == [0, 8, 16, 24, 32, 40, 48]  # the diagonal
+    assert r.step_costs == pytest.approx([np.sqrt(2) + 1.0 + (0.5 * np.pi / 4 if k == 0 else 0.0)
+                                          for k in range(6)])
+    assert r.total_cost == pytest.approx(sum(r.step_costs))
+    assert r.stats.transitions == ev.rows and ev.calls > 2  # every row costed, summed over several batches
+    assert ev.calls * ev.pause_s <= r.stats.cost_eval_s <= wall
+    assert r.stats.expansions > 0
+
+
+def test_a_per_state_heuristic_replaces_the_node_heuristic():
+    rm = _grid()
+    goal = rm.n_nodes - 1
+    h = backward_dijkstra(rm, goal, 1.0)
+    plain = astar(rm, 0, 0.0, goal, h, 1.0, Counting(rm, 0.0), batch=1, lb_per_m=1.0)
+    node_of = np.append(rm.dst, 0)
+    same = astar(rm, 0, 0.0, goal, np.zeros(rm.n_nodes), 1.0, Counting(rm, 0.0), batch=1, lb_per_m=1.0,
+                 h_state=h[node_of])
+    assert same.states == plain.states and same.stats.expansions == plain.stats.expansions
+    # an inadmissible per-state heuristic that makes the diagonal's states look costly sends the search around
+    bad = h[node_of].copy()
+    bad[plain.states[2:-1]] = 1e6
+    around = astar(rm, 0, 0.0, goal, h, 1.0, Counting(rm, 0.0), batch=1, lb_per_m=1.0, h_state=bad)
+    assert around.states != plain.states and around.total_cost > plain.total_cost
+
+
+def test_no_edge_into_the_goal_is_no_path():
+    with pytest.raises(NoPath):
+        astar(LINE, 0, 0.0, 5, backward_dijkstra(LINE, 5, 1.0), 1.0, Counting(LINE, 0.0))
