@@ -77,6 +77,56 @@ def run_all(a: argparse.Namespace) -> list[dict[str, Any]]:
     return recs
 
 
+def timing(a: argparse.Namespace, command: str) -> str:
+    """Plan time with ``min_success`` on the built-in 10 × 10 m maps (1000 samples): each query cold (a fresh
+    map cache) and again warm (the same cache), against the plain plan."""
+    import torch
+
+    from s3d_planner.core.cache import MapCache
+    from s3d_planner.core.planner import PlanError, PlanQuery, plan
+    from s3d_shared.capability import load_capability
+    from s3d_shared.costs.predicted import PredictedCostModel
+    from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
+
+    torch.set_num_threads(1)
+    cap = load_capability()
+    model = PredictedCostModel.load()
+    maps = builtin_maps(cap)
+    load0 = os.getloadavg()[0]
+    lines = [f"# min_success plan time ({dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC)", "", f"`{command}`", "",
+             "Built-in maps, 1000 samples, committed calibrated predictors, one process, `torch` 1 thread. *cold*: "
+             "a fresh map cache; *warm*: the same query again on its caches. Load average "
+             f"{load0:.1f} at the start (2 cores shared with a training run and other sessions): every time here is "
+             "inflated.", "",
+             "| map | objective | w | min_success | outcome | predicted Π p | cold (s) | warm (s) | labels | "
+             "expansions |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name in a.timing_maps:
+        s, g = BUILTIN_TASKS[name]
+        for obj in ("energy", "time"):
+            for w in a.timing_weights:
+                for ms in [None, *a.min_success]:
+                    cache = MapCache()
+                    q = PlanQuery(start=s, goal=g, objective=obj, heuristic_weight=w, samples=1000, min_success=ms,
+                                  time_budget_s=300.0)
+                    times, out = [], ""
+                    for _ in range(2):
+                        t0 = time.perf_counter()
+                        try:
+                            r = plan(maps[name], cap, model, q, cache=cache)
+                            ch = r.stats.get("chance") or {}
+                            out = ("plan" if not ch else "binding" if ch["binding"] else "not binding",
+                                   f"{np.prod(r.success_p):.3f}", ch.get("labels"), ch.get("expansions"))
+                        except PlanError as exc:
+                            b = getattr(exc, "extra", {}).get("best_success")
+                            out = (f"{exc.code} (best {b:.3f})" if b is not None else exc.code, "-", None, None)
+                        times.append(time.perf_counter() - t0)
+                    lines.append(f"| {name} | {obj} | {w:g} | {'-' if ms is None else f'{ms:g}'} | {out[0]} | "
+                                 f"{out[1]} | {times[0]:.2f} | {times[1]:.2f} | {out[2] or '-'} | {out[3] or '-'} |")
+                    print(lines[-1], flush=True)
+    lines += ["", f"Load average at the end {os.getloadavg()[0]:.1f}.", ""]
+    return "\n".join(lines)
+
+
 def served(rec: dict[str, Any]) -> dict[str, Any]:
     from s3d_shared.capability import models_dir
     from s3d_shared.costs.calibration import load_plan_calibration, plan_success
@@ -168,9 +218,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--from-json", type=Path, default=None, help="only re-analyse these records (no sim)")
     ap.add_argument("--fresh", action="store_true")
     ap.add_argument("--max-minutes", type=float, default=None)
+    ap.add_argument("--timing", action="store_true", help="only time min_success plans on the built-in maps "
+                    "(writes chance_timing.md)")
+    ap.add_argument("--timing-maps", nargs="+", default=["min_energy", "min_time"])
+    ap.add_argument("--timing-weights", type=float, nargs="+", default=[1.0])
     a = ap.parse_args(argv)
     a.objective_planner = "energy"  # calibration.PLANNERS: S3D (the objective is set per task from --objective)
     cmd = " ".join(["python bench/chance.py", *(argv if argv is not None else sys.argv[1:])])
+    if a.timing:
+        a.out_dir.mkdir(parents=True, exist_ok=True)
+        text = timing(a, cmd)
+        (a.out_dir / "chance_timing.md").write_text(text)
+        print(text)
+        return 0
     recs = json.loads(a.from_json.read_text()) if a.from_json else run_all(a)
     a.out_dir.mkdir(parents=True, exist_ok=True)
     text = markdown(recs, a, cmd)
