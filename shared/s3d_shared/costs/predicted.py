@@ -74,28 +74,55 @@ def _sigmoid(x: np.ndarray) -> np.ndarray:
     return 0.5 * (1.0 + np.tanh(0.5 * x))
 
 
+def _flush_subnormal(a: np.ndarray, order: str = "C") -> np.ndarray:
+    """``a`` as a contiguous float32 copy (``order``) with its subnormal entries (|x| < 1.2e-38) set to zero.
+
+    Training leaves a few dead weights subnormal (weight decay; 13-148 per matrix in the shipped predictors). An
+    x86 core multiplies a subnormal through a microcode assist, ~100× slower than a normal multiply, and a BLAS
+    kernel that meets one in a 64×64 block ran 5× slower (0.7 µs instead of 0.12 µs per transition). A product
+    with one is below 1.2e-38·|x|, under half an ulp of any partial sum above ~1e-31, so the outputs are the same
+    floats (tested: bit-identical on random inputs and real plans)."""
+    out = np.array(a, np.float32, order=order, copy=True)
+    out[np.abs(out) < np.finfo(np.float32).tiny] = 0.0
+    return out
+
+
 class _NumpyHead:
     """The per-transition part of one CostNet, in numpy (float32), with the feature normalisation folded into
-    the first feature layer: ``relu(((x − mean)/std) W + b) = relu(x (W/std) + (b − (mean/std) W))``."""
+    the first feature layer: ``relu(((x − mean)/std) W + b) = relu(x (W/std) + (b − (mean/std) W))``.
+
+    Weights are pre-extracted, contiguous and flushed of subnormals (``_flush_subnormal``); ``raw`` works in
+    place on its own temporaries (three matmuls, no other allocations)."""
 
     def __init__(self, net: CostNet, feat_mean: np.ndarray, feat_std: np.ndarray) -> None:
         sd = {k: v.detach().cpu().numpy().astype(np.float32) for k, v in net.state_dict().items()}
-        self.wp = sd["head1.weight"][:, :EMBED].T.copy()  # (EMBED, H)
-        self.wf = sd["head1.weight"][:, EMBED:].T.copy()  # (FEAT_HIDDEN, H)
-        self.b1 = sd["head1.bias"]
+        self.wp = _flush_subnormal(sd["head1.weight"][:, :EMBED].T)  # (EMBED, H)
+        self.wf = _flush_subnormal(sd["head1.weight"][:, EMBED:].T)  # (FEAT_HIDDEN, H)
+        self.b1 = _flush_subnormal(sd["head1.bias"])
         w = sd["feat_fc.weight"].T  # (4, FEAT_HIDDEN)
-        self.wfeat = (w / feat_std[:, None]).astype(np.float32)
-        self.bfeat = (sd["feat_fc.bias"] - (feat_mean / feat_std) @ w).astype(np.float32)
-        self.w2 = sd["head2.weight"].T.copy()
-        self.b2 = sd["head2.bias"]
-        self.w3 = sd["out.weight"].T.copy()[:, 0]
-        self.b3 = float(sd["out.bias"][0])
+        # Fortran order, as ``w / std`` of the transposed view always came out: BLAS sums the 4 terms of a row in
+        # another order for the other layout (1 ulp apart), and the plans stay the floats they were
+        self.wfeat = _flush_subnormal(w / feat_std[:, None], order="F")
+        self.bfeat = _flush_subnormal(sd["feat_fc.bias"] - (feat_mean / feat_std) @ w)
+        self.w2 = _flush_subnormal(sd["head2.weight"].T)
+        self.b2 = _flush_subnormal(sd["head2.bias"])
+        self.w3 = _flush_subnormal(sd["out.weight"].T[:, 0])
+        self.b3 = np.float32(sd["out.bias"][0])
 
     def raw(self, ctx: np.ndarray, feats: np.ndarray) -> np.ndarray:
-        f = np.maximum(feats @ self.wfeat + self.bfeat, 0.0)
-        h = np.maximum(ctx + f @ self.wf, 0.0)
-        h = np.maximum(h @ self.w2 + self.b2, 0.0)
-        return h @ self.w3 + self.b3
+        """float32 raw outputs (N,) from patch contexts ``ctx`` ((N or 1), H) and raw features ``feats`` (N, 4)."""
+        f = feats @ self.wfeat
+        f += self.bfeat
+        np.maximum(f, 0.0, out=f)
+        h = f @ self.wf
+        h += ctx
+        np.maximum(h, 0.0, out=h)
+        h2 = h @ self.w2
+        h2 += self.b2
+        np.maximum(h2, 0.0, out=h2)
+        r = h2 @ self.w3
+        r += self.b3
+        return r
 
 
 class PredictedCostModel(EdgeCostModel):

@@ -134,6 +134,7 @@ class CostEvaluator:
         self.n_ctx = 0
         self.encode_s = 0.0
         self.encoded = 0
+        self._pad_buf = np.zeros((0, 0), np.float32)
         self._open: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
 
     def set_open(self, view: Callable[[], tuple[np.ndarray, np.ndarray]]) -> None:
@@ -203,8 +204,13 @@ class CostEvaluator:
             self._encode(np.unique(np.concatenate([missing, extra])).astype(np.int64))
         if pad_to is None or pad_to == len(keys):
             return self.ctx[self.row[keys]]
-        out = np.empty((pad_to, self.ctx.shape[1]), np.float32)
-        np.take(self.ctx, self.row[keys], axis=0, out=out[:len(keys)])
+        # one buffer reused across calls (its rows are read before the next call): a fresh (pad_to, C) array each
+        # call page-faulted; ``mode="clip"`` (rows are in range) lets ``take`` write ``out`` unbuffered
+        buf = self._pad_buf
+        if buf.shape[0] < pad_to or buf.shape[1] != self.ctx.shape[1]:
+            buf = self._pad_buf = np.empty((max(pad_to, 2 * buf.shape[0]), self.ctx.shape[1]), np.float32)
+        out = buf[:pad_to]
+        np.take(self.ctx, self.row[keys], axis=0, out=out[:len(keys)], mode="clip")
         out[len(keys):] = 0.0
         return out
 
