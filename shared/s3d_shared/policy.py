@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, BinaryIO, Protocol, runtime_checkable
 
 import numpy as np
 
@@ -118,9 +118,10 @@ class MLPPolicy:
         return p
 
     @classmethod
-    def load(cls, path: str | Path) -> MLPPolicy:
-        """Load a ``.npz`` written by ``save`` (no pickle); checks the observation layout version."""
-        with np.load(Path(path), allow_pickle=False) as z:
+    def load(cls, path: str | Path | BinaryIO) -> MLPPolicy:
+        """Load a ``.npz`` written by ``save`` (a path, or an open binary file such as ``io.BytesIO`` of its bytes;
+        no pickle); checks the observation layout version."""
+        with np.load(path if hasattr(path, "read") else Path(path), allow_pickle=False) as z:
             meta = json.loads(str(z["meta_json"]))
             n = sum(1 for k in z.files if k.startswith("w"))
             weights = [z[f"w{i}"] for i in range(n)]

@@ -35,6 +35,9 @@ def main(argv: list[str] | None = None) -> int:
     e.add_argument("--quick", action="store_true", help="fewer cells (smoke)")
     e.add_argument("--cells", choices=["old", "real", "all"], default="all",
                    help="old: blocks/gaps/hurdles/turns; real: slopes/stairs/rough/thick hurdles/friction/push")
+    e.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="run each curve as a task on a Ray cluster (auto, ray://host:10001, or local); default "
+                        "$S3D_RAY_ADDRESS, else in this process")
     x = sub.add_parser("export-policy", help="re-export models/policy/policy.npz from a stage checkpoint")
     x.add_argument("--stage", type=int, required=True, choices=[1, 2, 3, 4, 5])
     from .costs import cli as costs_cli  # collect, fit-analytical, predictors, datasheet
@@ -50,8 +53,10 @@ def main(argv: list[str] | None = None) -> int:
                     max_iterations=a.max_iterations, max_std=a.max_std, out_dir=a.out_dir, init_from=a.init_from)
     elif a.cmd == "eval-policy":
         from .evaluate import run_eval
+        from .fanout import ray_address
 
-        run_eval(trials=a.trials, policy_path=a.policy, out_path=a.out, quick=a.quick, cells=a.cells)
+        run_eval(trials=a.trials, policy_path=a.policy, out_path=a.out, quick=a.quick, cells=a.cells,
+                 ray=ray_address(a.ray))
     elif a.cmd == "export-policy":
         from .train import export_from_checkpoint
 

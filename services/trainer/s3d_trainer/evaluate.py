@@ -33,7 +33,7 @@ from s3d_shared.capability import models_dir
 from s3d_shared.executor import ExecConfig, ExecEvent, StepInfo, execute_plan
 from s3d_shared.maps import MapCanvas
 from s3d_shared.observation import quat_yaw, wrap_angle
-from s3d_shared.policy import MLPPolicy, load_policy
+from s3d_shared.policy import POLICY_FILE, MLPPolicy
 from s3d_shared.rules import CAPABILITY, HEADING_TOL_RAD
 from s3d_shared.scene import build_scene
 from s3d_shared.terrain import TerrainMap
@@ -300,41 +300,53 @@ def run_eval(
     quick: bool = False,
     log=print,
     cells: str = "all",
+    ray: str | None = None,
 ) -> dict[str, Any]:
     """Evaluate and write capability.json (+ capability.png beside it). Returns the report. ``cells``: ``old``
-    (blocks, gaps, hurdles, turns), ``real`` (the real-ground cells only) or ``all``."""
+    (blocks, gaps, hurdles, turns), ``real`` (the real-ground cells only) or ``all``. ``ray``: a Ray address
+    (``s3d_trainer.fanout``): each curve runs as one Ray task, with the same seeds, so the same cells."""
     if cells not in ("old", "real", "all"):
         raise ValueError("cells must be old, real or all")
-    policy = MLPPolicy.load(policy_path) if policy_path else load_policy()
+    src = Path(policy_path) if policy_path else models_dir() / POLICY_FILE
+    policy = MLPPolicy.load(src)
     out = Path(out_path) if out_path else models_dir() / "capability.json"
     sizes: dict[str, list[float]] = {}
     if cells in ("old", "all"):
         sizes.update(QUICK_SIZES if quick else SIZES)
     if cells in ("real", "all"):
         sizes.update(QUICK_REAL_SIZES if quick else REAL_SIZES)
-    curves: dict[str, list[dict[str, Any]]] = {}
-    t0 = time.time()
+    # every cell's seed, in the order of the sizes (a cell a curve stops before keeps its seed unused)
+    tasks: list[tuple[str, list[tuple[float, int]], bool]] = []
     seed = 0
     for kind, vals in sizes.items():
-        curves[kind] = []
-        low = 0
-        for v in vals:
-            seed += 1
-            if low >= STOP_AFTER:
-                log(f"[eval] {kind} {v:g}: not run (curve stopped after {STOP_AFTER} sizes below {STOP_BELOW})")
-                continue
-            c = run_cell(policy, kind, v, trials, seed, require_heading=False)
-            curves[kind].append(c)
-            _write_partial(curves, policy, trials, quick, t0, out)
-            low = low + 1 if c["success_rate"] < STOP_BELOW else 0
-            log(f"[eval] {kind} {v:g}: success {c['success_rate']:.2f} energy {c['energy_j_mean']} "
-                f"time {c['time_s_mean']} ({c['wall_s']} s) {time.time() - t0:.0f} s total")
-    curves["turn_deg_heading_rule"] = []
-    for v in [] if cells == "real" else QUICK_HEADING_TURNS_DEG if quick else HEADING_RULE_TURNS_DEG:
-        seed += 1
-        c = run_cell(policy, "turn_deg", v, trials, seed, require_heading=True)
-        curves["turn_deg_heading_rule"].append(c)
-        log(f"[eval] turn {v:g} with ±5° rule: success {c['success_rate']:.2f}")
+        tasks.append((kind, [(v, seed + 1 + i) for i, v in enumerate(vals)], False))
+        seed += len(vals)
+    turns = [] if cells == "real" else QUICK_HEADING_TURNS_DEG if quick else HEADING_RULE_TURNS_DEG
+    tasks.append(("turn_deg_heading_rule", [(v, seed + 1 + i) for i, v in enumerate(turns)], True))
+    curves: dict[str, list[dict[str, Any]]] = {}
+    t0 = time.time()
+    if ray:
+        from s3d_trainer.fanout import ray_map_unordered
+
+        blob = src.read_bytes()  # the policy travels as its .npz bytes: no path on the workers, no pickle
+        for kind, cells_done, lines in ray_map_unordered(_curve_task, [(blob, k, c, trials, h) for k, c, h in tasks],
+                                                          ray):
+            curves[kind] = cells_done
+            for line in lines:
+                log(line)
+            if kind != "turn_deg_heading_rule":
+                _write_partial(curves, policy, trials, quick, t0, out)
+        curves = {k: curves[k] for k, _, _ in tasks}  # the report's order, not the finishing order
+    else:
+        for kind, pairs, heading in tasks:
+            curves[kind] = []
+
+            def on_cell(done: list[dict[str, Any]], kind: str = kind, heading: bool = heading) -> None:
+                curves[kind] = done
+                if not heading:
+                    _write_partial(curves, policy, trials, quick, t0, out)
+
+            _curve(policy, kind, pairs, trials, heading, log, t0, on_cell)
     report = _report(curves, policy, trials, quick, t0, complete=True)
     out.with_name(out.stem + ".partial.json").unlink(missing_ok=True)
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -344,6 +356,40 @@ def run_eval(
     if policy_path is None and cells != "real":
         _update_card(report, out)
     return report
+
+
+def _curve(policy: Any, kind: str, pairs: list[tuple[float, int]], trials: int, heading_rule: bool, log,
+           t0: float, on_cell=None) -> list[dict[str, Any]]:
+    """One curve's cells in size order, each with its own seed; a capability curve stops after ``STOP_AFTER``
+    sizes in a row below ``STOP_BELOW`` (the heading-rule turns always run every size). ``on_cell(cells so far)``
+    after each cell (the partial report)."""
+    out: list[dict[str, Any]] = []
+    low = 0
+    for v, seed in pairs:
+        if low >= STOP_AFTER and not heading_rule:
+            log(f"[eval] {kind} {v:g}: not run (curve stopped after {STOP_AFTER} sizes below {STOP_BELOW})")
+            continue
+        c = run_cell(policy, "turn_deg" if heading_rule else kind, v, trials, seed, require_heading=heading_rule)
+        out.append(c)
+        if on_cell is not None:
+            on_cell(out)
+        low = low + 1 if c["success_rate"] < STOP_BELOW else 0
+        if heading_rule:
+            log(f"[eval] turn {v:g} with ±5° rule: success {c['success_rate']:.2f}")
+        else:
+            log(f"[eval] {kind} {v:g}: success {c['success_rate']:.2f} energy {c['energy_j_mean']} "
+                f"time {c['time_s_mean']} ({c['wall_s']} s) {time.time() - t0:.0f} s total")
+    return out
+
+
+def _curve_task(args: tuple[bytes, str, list[tuple[float, int]], int, bool]) -> tuple[str, list, list[str]]:
+    """A Ray task: one curve (``_curve``) with the policy given as its .npz bytes; returns (kind, cells, log)."""
+    import io
+
+    blob, kind, pairs, trials, heading_rule = args
+    lines: list[str] = []
+    t0 = time.time()
+    return kind, _curve(MLPPolicy.load(io.BytesIO(blob)), kind, pairs, trials, heading_rule, lines.append, t0), lines
 
 
 def _report(curves: dict[str, list[dict[str, Any]]], policy: Any, trials: int, quick: bool, t0: float,

@@ -82,6 +82,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--tasks-per-arena", type=int, default=10)
     c.add_argument("--trials", type=int, default=10, help="robots per task")
     c.add_argument("--workers", type=int, default=1, help="parallel processes (the machine is shared: default 1)")
+    c.add_argument("--ray", default=None, metavar="ADDRESS",
+                   help="run the shards as tasks on a Ray cluster (auto, ray://host:10001, or local: a private "
+                        "instance of --workers CPUs); default $S3D_RAY_ADDRESS, else local processes")
     c.add_argument("--max-minutes", type=float, default=None, help="stop cleanly after this long (resumable)")
     c.add_argument("--shard-size", type=int, default=10)
     c.add_argument("--seed", type=int, default=0)
@@ -157,6 +160,8 @@ def dispatch(args: argparse.Namespace) -> bool:
         pol = _policy_arg(args.policy)
         rh = _require_heading(args.require_heading, pol)
         root = Path(args.out) if args.out else models_dir() / "datasets" / "costs"
+        from s3d_trainer.fanout import ray_address
+
         worlds = ["block", "gap", "hurdle"] if args.world == "all" else [args.world]
         cap = load_capability()
         minutes = args.max_minutes
@@ -172,7 +177,7 @@ def dispatch(args: argparse.Namespace) -> bool:
                                 courses_dir=args.courses_dir, trials=args.trials, seed=args.seed,
                                 require_heading=rh, shard_size=args.shard_size)
             res = collect(cfg, root, pol, workers=args.workers, max_minutes=left, cap=cap, command=command,
-                          overwrite=args.overwrite)
+                          overwrite=args.overwrite, ray=ray_address(args.ray))
             print(json.dumps(res))
         md = write_datasheet(root)
         print(f"datasheet: {md}")

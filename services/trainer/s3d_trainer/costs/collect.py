@@ -184,21 +184,32 @@ def _summaries(e: np.ndarray, es: np.ndarray, t: np.ndarray, st: np.ndarray) -> 
             "time_s_std": std(t).astype(np.float32)}
 
 
+def _policy_key(path: str | None) -> str:
+    """The policy cache key: its path, size and modification time (``zero`` and None have no file)."""
+    if path in (None, "zero"):
+        return str(path)
+    st = Path(path).stat()
+    return f"{path}:{st.st_size}:{st.st_mtime_ns}"
+
+
 def run_shard(item: dict[str, Any]) -> dict[str, Any] | None:
     """Worker entry: run the tasks ``item["rows"]`` of one layout and write the shard file. None past the deadline."""
     if item.get("deadline") is not None and time.time() > item["deadline"]:
         return None
     cfg = CollectConfig(**item["cfg"])
     cap = CapabilitySpec.model_validate(item["cap"])
-    key = f"{cfg.world}:{item['layout']}"
+    # the world, its tasks and the scene depend on the whole config and spec, not only on the layout: a worker that
+    # outlives one collection (a Ray worker does) must not reuse another collection's scene
+    key = json.dumps([item["cfg"], item["cap"], item["layout"]], sort_keys=True, default=str)
     if _CACHE.get("key") != key:
         from s3d_shared.scene import build_scene
 
         world, tasks = world_and_tasks(cfg, item["layout"], cap)
         _CACHE.update(key=key, world=world, tasks=tasks, scene=build_scene(world.terrain, cfg.trials, mode="auto"))
-    if _CACHE.get("policy_path", "unset") != item["policy"]:
+    pkey = _policy_key(item["policy"])
+    if _CACHE.get("policy_key", "unset") != pkey:  # a policy file rewritten in place is a new policy
         _CACHE["policy"] = _load_policy(item["policy"])
-        _CACHE["policy_path"] = item["policy"]
+        _CACHE["policy_key"] = pkey
     world, tasks, scene, policy = _CACHE["world"], _CACHE["tasks"], _CACHE["scene"], _CACHE["policy"]
     rows = np.asarray(item["rows"], np.int64)
     sub = tasks.take(rows)
@@ -267,10 +278,13 @@ def _meta_compat(old: dict[str, Any], new: dict[str, Any]) -> list[str]:
 
 def collect(cfg: CollectConfig, out_dir: str | Path, policy_path: str | Path | None, workers: int = 1,
             max_minutes: float | None = None, cap: CapabilitySpec | None = None, command: str = "",
-            progress: bool = True, overwrite: bool = False) -> dict[str, Any]:
+            progress: bool = True, overwrite: bool = False, ray: str | None = None) -> dict[str, Any]:
     """Collect (or resume) the dataset of ``cfg.world`` under ``out_dir/<world>/``; returns a summary dict.
 
-    ``policy_path`` None or ``"zero"`` uses the zero-action policy. ``workers`` processes run shards in parallel.
+    ``policy_path`` None or ``"zero"`` uses the zero-action policy. ``workers`` processes run shards in parallel;
+    ``ray``: a Ray address (``s3d_trainer.fanout``) runs each shard as a Ray task instead (the tasks write their
+    shards to ``out_dir`` and read the policy from ``policy_path``, so a cluster needs them on a shared filesystem;
+    ``local`` starts a private instance of ``workers`` CPUs here).
     Refuses to resume a folder made with another policy, config or capability spec unless ``overwrite``.
     """
     if cfg.world not in (*WORLD_KINDS, COURSES):
@@ -333,7 +347,7 @@ def collect(cfg: CollectConfig, out_dir: str | Path, policy_path: str | Path | N
     bar = Progress(todo, f"collect {cfg.world}") if progress else None
     t0 = time.time()
     done_n, sim_s, skipped = 0, 0.0, 0
-    for res in _run_items(items, workers):
+    for res in _run_items(items, workers, ray):
         if res is None:
             skipped += 1
             continue
@@ -348,14 +362,20 @@ def collect(cfg: CollectConfig, out_dir: str | Path, policy_path: str | Path | N
     meta_new["collection_wall_s"] = float(meta_new["collection_wall_s"] + wall)
     meta_new["runs"].append({"finished_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
                              "samples": done_n, "wall_s": round(wall, 1), "sim_s": round(sim_s, 1),
-                             "workers": workers, "command": command, "stopped_by_deadline_shards": skipped})
+                             "workers": workers, "ray": ray, "command": command,
+                             "stopped_by_deadline_shards": skipped})
     meta_path.write_text(json.dumps(meta_new, indent=2))
     n_have = sum(1 for _ in wdir.glob("shard_*.npz"))
     return {"world": cfg.world, "dir": str(wdir), "new_samples": done_n, "wall_s": wall, "sim_s": sim_s,
             "shards": n_have, "pending_shards": skipped, "policy": pid["id"]}
 
 
-def _run_items(items: list[dict[str, Any]], workers: int) -> Iterable[dict[str, Any] | None]:
+def _run_items(items: list[dict[str, Any]], workers: int, ray: str | None = None) -> Iterable[dict[str, Any] | None]:
+    if ray:
+        from s3d_trainer.fanout import ray_map_unordered
+
+        yield from ray_map_unordered(run_shard, items, ray, num_cpus=max(workers, 1))
+        return
     if workers <= 1:
         for it in items:
             yield run_shard(it)
