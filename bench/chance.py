@@ -93,8 +93,12 @@ def timing(a: argparse.Namespace, command: str) -> str:
     model = PredictedCostModel.load()
     maps = builtin_maps(cap)
     load0 = os.getloadavg()[0]
+    import subprocess
+
+    head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     lines = [f"# min_success plan time ({dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC)", "", f"`{command}`", "",
-             "Built-in maps, 1000 samples, committed calibrated predictors, one process, `torch` 1 thread. *cold*: "
+             f"Commit {head or '?'}. Built-in maps, 1000 samples, committed calibrated predictors, one process, "
+             "`torch` 1 thread. *cold*: "
              "a fresh map cache; *warm*: the same query again on its caches. Load average "
              f"{load0:.1f} at the start (2 cores shared with a training run and other sessions): every time here is "
              "inflated.", "",
