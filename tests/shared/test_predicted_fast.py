@@ -165,3 +165,17 @@ def test_real_plan_is_bit_identical_to_the_unflushed_weights(shipped, cap, monke
     a, b = plan(m, cap, shipped, q), plan(m, cap, raw_weights, q)
     assert a.waypoints == b.waypoints and a.objective_cost == b.objective_cost
     assert a.energy_j == b.energy_j and a.time_s == b.time_s and a.success_p == b.success_p
+
+
+@pytest.mark.parametrize("n", [1, 64, 200])
+def test_encode_is_bit_identical_to_the_trained_nets(shipped, n):
+    patches, _ = random_inputs(n, 11)
+    ctx = shipped.encode(patches)
+    p = torch.from_numpy(patches / shipped.patch_scale)
+    with torch.no_grad():
+        for i, k in enumerate(OUTPUTS):
+            net = shipped.nets[k]
+            sd = {name: v.numpy() for name, v in net.state_dict().items()}
+            want = net.embed(p).numpy() @ sd["head1.weight"][:, :EMBED].T.copy() + sd["head1.bias"]
+            np.testing.assert_array_equal(ctx[:, i * HEAD_HIDDEN:(i + 1) * HEAD_HIDDEN], want)
+    assert all(e is not shipped.nets[k] for k, e in shipped._encoders.items())

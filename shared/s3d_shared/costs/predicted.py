@@ -14,6 +14,7 @@ patch, ``encode``) and a feature part (computed per transition, ``transition_cos
 
 from __future__ import annotations
 
+import copy
 import json
 from pathlib import Path
 from typing import Any
@@ -87,6 +88,17 @@ def _flush_subnormal(a: np.ndarray, order: str = "C") -> np.ndarray:
     return out
 
 
+def _inference_copy(net: CostNet) -> CostNet:
+    """A frozen copy of ``net`` for encoding, its subnormal weights set to zero (as ``_flush_subnormal``: the
+    patch layer of the shipped success net has 148; the same floats out, tested). The original stays the
+    trained, saved and fingerprinted net."""
+    out = copy.deepcopy(net).eval().requires_grad_(False)
+    with torch.no_grad():
+        for p in out.parameters():
+            p[p.abs() < torch.finfo(torch.float32).tiny] = 0.0
+    return out
+
+
 class _NumpyHead:
     """The per-transition part of one CostNet, in numpy (float32), with the feature normalisation folded into
     the first feature layer: ``relu(((x − mean)/std) W + b) = relu(x (W/std) + (b − (mean/std) W))``.
@@ -145,6 +157,7 @@ class PredictedCostModel(EdgeCostModel):
         self.lb_energy_per_m = self.lb["energy_j"]
         self.lb_time_per_m = self.lb["time_s"]
         self._heads = {k: _NumpyHead(n, self.feat_mean, self.feat_std) for k, n in self.nets.items()}
+        self._encoders = {k: _inference_copy(n) for k, n in self.nets.items()}
         #: raw σ(raw) → calibrated success p (``calibration.py``); None = raw
         self.calibration: EdgeCalibration | None = None
 
@@ -191,7 +204,7 @@ class PredictedCostModel(EdgeCostModel):
             for i, k in enumerate(OUTPUTS):
                 if k not in which:
                     continue
-                e = self.nets[k].embed(p).numpy()
+                e = self._encoders[k].embed(p).numpy()
                 h = self._heads[k]
                 out[lo:lo + batch, i * HEAD_HIDDEN:(i + 1) * HEAD_HIDDEN] = e @ h.wp + h.b1
         return out
