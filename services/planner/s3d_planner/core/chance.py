@@ -15,7 +15,8 @@ ordinary ``planner.plan`` on the same per-map caches:
 ``constrained_search`` is a label-setting search over (objective g, −log p r). Labels are popped in lexicographic
 order of (f = g + h, r) with h the objective's consistent backward-Dijkstra bound, so at one state labels come
 out with non-decreasing g: a label is dominated there exactly when a label already expanded there had r ≤ its r
-(one number per state, the least r expanded). A label whose r plus an admissible bound of the −log p still to
+(one number per state, the least r expanded); a label is not pushed either when one pushed at its state before
+is no worse in both (a 2-D staircase per state). A label whose r plus an admissible bound of the −log p still to
 pay (``h_risk``; 0 in the planner: the cost models promise only −log p ≥ 0) exceeds B is never pushed, nor one
 whose f exceeds the upper bound. The first goal label popped is then an optimal feasible plan (tested against
 every simple path of small random graphs). Each state's successors are costed once, with the objective's and
@@ -37,7 +38,7 @@ import numpy as np
 
 from s3d_planner.core.cache import MapCache
 from s3d_planner.core.evaluate import CostEvaluator, transition_fixed
-from s3d_planner.core.pareto import EVAL_BATCH, ParetoStats, _evaluate_states
+from s3d_planner.core.pareto import EVAL_BATCH, ParetoStats, Staircase, _evaluate_states
 from s3d_planner.core.planner import PlanError, PlanQuery, PlanResult, plan
 from s3d_planner.core.roadmap import Roadmap
 from s3d_planner.core.search import SearchResult, SearchStats, TransitionTable, goal_states
@@ -119,6 +120,7 @@ def constrained_search(rm: Roadmap, start: int, start_heading: float, goal_ok: n
     stats = ParetoStats()
     lab_g, lab_r, lab_s, lab_p = [0.0], [0.0], [start_state], [-1]
     best_r = [math.inf] * n_states  # the least −log p of a label expanded at each state
+    seen: list[Staircase | None] = [None] * n_states  # the (g, r) of the labels pushed at each state, non-dominated
     if succ is None:
         succ = [None] * n_states
     if ho[start] == math.inf or hr[start] > budget:
@@ -159,10 +161,17 @@ def constrained_search(rm: Roadmap, start: int, start_heading: float, goal_ok: n
             nt = node_of[t]
             if nr + hr[nt] > budget or best_r[t] <= nr:
                 continue
-            nf = g + c + ho[nt]
+            ng = g + c
+            nf = ng + ho[nt]
             if nf > upper or nf == math.inf:  # (with weight != 1, upper bounds f = g + weight·h)
                 continue
-            lab_g.append(g + c)
+            sc = seen[t]
+            if sc is None:
+                sc = seen[t] = Staircase()
+            elif sc.dominates(ng, nr):  # a label pushed there already is no worse in both
+                continue
+            sc.add(ng, nr)
+            lab_g.append(ng)
             lab_r.append(nr)
             lab_s.append(t)
             lab_p.append(lid)
