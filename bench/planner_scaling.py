@@ -217,6 +217,7 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(worker(mp, int(samples), int(seeds), int(replans), cached == "1")))
         return 0
     rows = []
+    load0 = os.getloadavg()
     with tempfile.TemporaryDirectory() as tmp:
         ref = reference_tree(a.reference, Path(tmp))
         for size in a.sizes:
@@ -231,7 +232,8 @@ def main(argv: list[str] | None = None) -> int:
     head = [f"# Planner scaling (issue 14) — {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}", "",
             f"`.venv/bin/python bench/planner_scaling.py --sizes {' '.join(map(str, a.sizes))} --seeds {a.seeds} "
             f"--replans {a.replans} --reference {a.reference}`", "",
-            f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load average at the end "
+            f"Machine: {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, load average at the start "
+            f"{load0[0]:.1f} / {load0[1]:.1f} / {load0[2]:.1f}, at the end "
             f"{load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f}." + (f" {a.note}" if a.note else ""),
             "Medians over seeds (warm: over seeds × replans, with min–max). Method: `bench/planner_scaling.py`'s "
             "docstring.", ""]

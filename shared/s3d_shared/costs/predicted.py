@@ -9,7 +9,9 @@ normalisation, per-output lower bound, scale, metrics, provenance) and one ``{ou
 loaded with ``torch.load(weights_only=True)``.
 
 The planner uses a factored form that is exact: the first head layer splits into a patch part (computed once per
-patch, ``encode``) and a feature part (computed per transition, ``transition_costs``), evaluated in numpy.
+patch, ``encode``) and a feature part (computed per transition, ``transition_costs``), evaluated in numpy
+float32 on weights extracted once, their subnormal entries set to zero (``_flush_subnormal``: same floats, many
+times faster). ``nets`` stay the trained torch reference (``forward_reference``, ``save``, training).
 """
 
 from __future__ import annotations
