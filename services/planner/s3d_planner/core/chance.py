@@ -6,11 +6,11 @@ ordinary ``planner.plan`` on the same per-map caches:
 
 1. the plan of the query itself (its objective, heuristic weight): when it meets the budget it is the answer
    (so ``min_success = 0`` returns exactly the unconstrained plan);
-2. the most likely plan (objective ``success``, w = 1: an exact minimum of Σ −log p); when even it misses the
-   budget the answer is ``no_valid_path`` (``ChanceInfeasible``) stating that best achievable success;
-3. otherwise the resource-constrained search (``constrained_search``, passed to ``plan`` as its search step) on
-   the same heading-implicit edge-state graph and transition rules as A*, with the most likely plan's objective
-   cost as an upper bound.
+2. otherwise the resource-constrained search (``constrained_search``, passed to ``plan`` as its search step) on
+   the same heading-implicit edge-state graph, roadmap, heuristic, patch contexts and transition rules as A*;
+3. when no plan meets the budget, the most likely plan (objective ``success``: a Dijkstra on Σ −log p) and
+   ``no_valid_path`` (``ChanceInfeasible``) stating its success, or null when the time budget ran out first.
+   With objective ``success`` step 1's plan is the most likely one already: step 3 follows it directly.
 
 ``constrained_search`` is a label-setting search over (objective g, −log p r). Labels are popped in lexicographic
 order of (f = g + h, r) with h the objective's consistent backward-Dijkstra bound, so at one state labels come
@@ -20,8 +20,9 @@ is no worse in both (a 2-D staircase per state). A label whose r plus an admissi
 pay (``h_risk``; 0 in the planner: the cost models promise only −log p ≥ 0) exceeds B is never pushed, nor one
 whose f exceeds the upper bound. The first goal label popped is then an optimal feasible plan (tested against
 every simple path of small random graphs). Each state's successors are costed once, with the objective's and
-the success net, in batches of up to ``EVAL_BATCH`` states. The search is exact: ``heuristic_weight`` applies
-to step 1 only.
+the success net, in batches of up to ``EVAL_BATCH`` states. The request's ``heuristic_weight`` w applies to
+both searches: with w = 1 the search is exact, with w > 1 it pops by g + w·h and its plan costs at most w × the
+constrained optimum (tested too).
 """
 
 from __future__ import annotations
