@@ -116,3 +116,18 @@ def test_a_per_state_heuristic_replaces_the_node_heuristic():
 def test_no_edge_into_the_goal_is_no_path():
     with pytest.raises(NoPath):
         astar(LINE, 0, 0.0, 5, backward_dijkstra(LINE, 5, 1.0), 1.0, Counting(LINE, 0.0))
+
+
+def test_a_roadmap_holds_the_dtypes_the_kernels_take():
+    """Fields given as int32 / float32 become int64 / float64 (the search hands them to numba as they are);
+    the obstacle features keep theirs."""
+    rm = Roadmap(xy=np.zeros((2, 2), np.float32), src=np.array([0], np.int32), dst=np.array([1], np.int32),
+                 length=np.ones(1, np.float32), heading=np.zeros(1, np.float32), dx=np.ones(1, np.float32),
+                 dy=np.zeros(1, np.float32), obstacles=np.zeros((1, 4), np.float32),
+                 out_ptr=np.array([0, 1, 1], np.int32))
+    assert {k: getattr(rm, k).dtype for k in ("src", "dst", "out_ptr")} == dict.fromkeys(("src", "dst", "out_ptr"),
+                                                                                        np.dtype(np.int64))
+    floats = ("xy", "length", "heading", "dx", "dy")
+    assert {k: getattr(rm, k).dtype for k in floats} == dict.fromkeys(floats, np.dtype(np.float64))
+    assert rm.obstacles.dtype == np.float32
+    assert all(getattr(rm, k).flags.c_contiguous for k in (*floats, "src", "dst", "out_ptr"))

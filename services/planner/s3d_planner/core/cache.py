@@ -104,7 +104,7 @@ class _Table(TransitionTable):
                  may_grow: Callable[[], bool], goal_cost: np.ndarray | None = None) -> None:
         super().__init__(rm, node_of)
         self.base_of, self.keep, self.may_grow = np.append(base_of, -1), kept, may_grow
-        self.bptr, self.bdst = kept.base.out_ptr.astype(np.int64), kept.base.dst.astype(np.int64)
+        self.bptr, self.bdst = kept.base.out_ptr, kept.base.dst  # int64 (Roadmap), read by the kernel only
         if goal_cost is not None:  # the goal is the last node (insert_nodes)
             goal = rm.n_nodes - 1
             into = np.flatnonzero(rm.dst == goal)
@@ -170,7 +170,7 @@ class RoadmapEntry:
               may_grow: Callable[[], bool]) -> _Table:
         if key not in self.transitions:
             self.transitions[key] = CachedTransitions(self.base)
-        node_of = np.append(np.asarray(rm.dst, np.int64), start)
+        node_of = np.append(rm.dst, start)
         gk = key + (tuple(rm.xy[-1]),)  # the goal, inserted last
         if gk not in self.goal_costs:
             self.goal_costs[gk] = np.full(self.base.n_edges, np.nan)

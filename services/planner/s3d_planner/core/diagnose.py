@@ -57,7 +57,7 @@ def limit_violations(f: SegmentFeatures, cap: CapabilitySpec,
 
 def reached_from(rm: Roadmap, start: int) -> np.ndarray:
     """(M,) bool: nodes reachable from ``start`` along directed roadmap edges."""
-    d = kernels.dijkstra_in(rm.out_ptr.astype(np.int64), rm.dst.astype(np.int64), np.ones(rm.n_edges),
+    d = kernels.dijkstra_in(rm.out_ptr, rm.dst, np.ones(rm.n_edges),
                             int(start), rm.n_nodes)
     return np.isfinite(d)
 

@@ -54,6 +54,14 @@ class Roadmap:
     obstacles: np.ndarray
     out_ptr: np.ndarray
 
+    def __post_init__(self) -> None:
+        """Every field in the dtype the compiled kernels take (so callers pass them as they are): int64 indices,
+        float64 geometry; ``obstacles`` keeps its own (float32 from the traversability features)."""
+        for name in ("src", "dst", "out_ptr"):
+            object.__setattr__(self, name, np.ascontiguousarray(getattr(self, name), np.int64))
+        for name in ("xy", "length", "heading", "dx", "dy"):
+            object.__setattr__(self, name, np.ascontiguousarray(getattr(self, name), np.float64))
+
     @property
     def n_nodes(self) -> int:
         return len(self.xy)

@@ -150,8 +150,8 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     """
     n_states = rm.n_edges + 1
     start_state = rm.n_edges
-    heading_of = np.append(np.asarray(rm.heading, np.float64), start_heading)
-    node_of = np.append(np.asarray(rm.dst, np.int64), start)
+    heading_of = np.append(rm.heading, start_heading)  # the Roadmap holds int64 / float64 fields
+    node_of = np.append(rm.dst, start)
     table = table or TransitionTable(rm, node_of)
     g = np.full(n_states, np.inf)
     g[start_state] = 0.0
@@ -171,8 +171,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     cand_g, cand_p, cand_c, touch = np.full(n_states, np.inf), np.zeros(n_states, np.int64), np.zeros(n_states), \
         np.zeros(n_states, np.int64)
     params = patch_params(weight, lb_per_m, batch)
-    arrays = (np.asarray(rm.out_ptr, np.int64), np.asarray(rm.dst, np.int64), np.asarray(rm.dx, np.float64),
-              np.asarray(rm.dy, np.float64), np.asarray(rm.length, np.float64), heading_of, node_of,
+    arrays = (rm.out_ptr, rm.dst, rm.dx, rm.dy, rm.length, heading_of, node_of,
               hst, goal_states(rm, goal, goal_heading))
     if hasattr(evaluate, "set_open"):
         evaluate.set_open(lambda: (hs[:ints[0]], hf[:ints[0]]))
@@ -217,9 +216,8 @@ def _start_batch(rm: Roadmap, start: int, start_state: int, heading_of: np.ndarr
     the same plan; the search finds them in its table."""
     first = rm.out_ptr[start + 1] - rm.out_ptr[start] + 1
     s0, e0, d0 = np.zeros(first, np.int64), np.zeros(first, np.int64), np.zeros(first)
-    n0 = kernels.allowed_successors(np.array([start_state], np.int64), np.asarray(rm.out_ptr, np.int64),
-                                    np.asarray(rm.dx, np.float64), np.asarray(rm.dy, np.float64),
-                                    np.asarray(rm.length, np.float64), heading_of, node_of, params, s0, e0, d0)
+    n0 = kernels.allowed_successors(np.array([start_state], np.int64), rm.out_ptr, rm.dx, rm.dy, rm.length,
+                                    heading_of, node_of, params, s0, e0, d0)
     states = np.append(e0[:n0], start_state).astype(np.int64)
     states = states[table.ptr[states] < 0]
     if not len(states):
@@ -233,9 +231,8 @@ def _start_batch(rm: Roadmap, start: int, start_state: int, heading_of: np.ndarr
     ints[6] = used + int(deg.sum())
     room = int(deg.sum())
     s_, e_, d_ = np.zeros(room, np.int64), np.zeros(room, np.int64), np.zeros(room)
-    n = kernels.allowed_successors(states, np.asarray(rm.out_ptr, np.int64), np.asarray(rm.dx, np.float64),
-                                   np.asarray(rm.dy, np.float64), np.asarray(rm.length, np.float64), heading_of,
-                                   node_of, params, s_, e_, d_)
+    n = kernels.allowed_successors(states, rm.out_ptr, rm.dx, rm.dy, rm.length, heading_of, node_of, params, s_,
+                                   e_, d_)
     if n == 0:
         return
     s_, e_, d_ = s_[:n], e_[:n], d_[:n]
