@@ -131,3 +131,21 @@ def test_a_roadmap_holds_the_dtypes_the_kernels_take():
     assert {k: getattr(rm, k).dtype for k in floats} == dict.fromkeys(floats, np.dtype(np.float64))
     assert rm.obstacles.dtype == np.float32
     assert all(getattr(rm, k).flags.c_contiguous for k in (*floats, "src", "dst", "out_ptr"))
+
+
+@pytest.mark.parametrize("n", [300, 40_000])
+def test_incoming_edges_in_stable_order_beyond_int16_node_ids(n):
+    """in_edges sorts by destination with int16 keys when node ids fit (a radix sort): past 32767 nodes it must not."""
+    from s3d_planner.core.search import in_edges
+
+    rng = np.random.default_rng(3)
+    src = np.sort(rng.integers(0, n, 3 * n))
+    dst = rng.integers(0, n, 3 * n)
+    rm = Roadmap(xy=np.zeros((n, 2)), src=src, dst=dst, length=np.ones(3 * n), heading=np.zeros(3 * n),
+                 dx=np.ones(3 * n), dy=np.zeros(3 * n), obstacles=np.zeros((3 * n, 4), np.float32),
+                 out_ptr=np.searchsorted(src, np.arange(n + 1)))
+    in_ptr, in_src, order = in_edges(rm)
+    ref = sorted(range(3 * n), key=lambda e: (int(dst[e]), e))  # by destination, then edge id (stable)
+    assert order.tolist() == ref
+    assert in_src.tolist() == src[ref].tolist()
+    assert in_ptr.tolist() == [0, *np.cumsum(np.bincount(dst, minlength=n)).tolist()]
