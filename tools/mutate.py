@@ -41,7 +41,7 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
     "diagnose": (["s3d_planner/core/diagnose.py"],
                  ["tests/planner/test_diagnose_pinned.py", "tests/planner/test_no_path_detail.py"]),
     "sampling": (["s3d_planner/core/sampling.py"],
-                 ["tests/planner/test_sampling.py", "tests/planner/test_rules_contract.py",
+                 ["tests/planner/test_sampling*.py", "tests/planner/test_rules_contract.py",
                   "tests/planner/test_search_rules_pinned.py"]),
     "roadmap": (["s3d_planner/core/roadmap.py"],
                 ["tests/planner/test_cache.py", "tests/planner/test_segment_kernel.py",
