@@ -164,3 +164,17 @@ class PlannerProcess:
 def peer_env(endpoint: str) -> dict[str, str]:
     """Environment of a planner that is a zenoh peer listening on ``endpoint`` (no connect, multicast off)."""
     return {"S3D_ZENOH_MODE": "peer", "S3D_ZENOH_LISTEN": endpoint, "S3D_ZENOH_CONNECT": "", "S3D_ZENOH_MULTICAST": "0"}
+
+
+def clutter(seed: int = 0, size: float = 8.0):
+    """A ``size`` × ``size`` m map with six seeded boxes: 0.1 m and 0.15 m steps and 0.8 m walls."""
+    import numpy as np
+
+    from s3d_shared.maps import MapCanvas
+
+    rng = np.random.default_rng(seed)
+    c = MapCanvas(size, size)
+    for _ in range(6):
+        x, y = rng.uniform(1.5, size - 2.5, 2)
+        c.rect(x, x + rng.uniform(0.3, 1.0), y, y + rng.uniform(0.3, 1.0), rng.choice([0.1, 0.15, 0.8]))
+    return c.build(f"clutter{seed}")

@@ -16,15 +16,7 @@ from s3d_shared.costs.predicted import random_provisional
 from s3d_shared.maps import MapCanvas
 from s3d_shared.rules import MAX_EDGE_M, MIN_EDGE_M
 from s3d_shared.traversal import segment_features, traversable
-
-
-def clutter(seed: int = 0, size: float = 8.0):
-    rng = np.random.default_rng(seed)
-    c = MapCanvas(size, size)
-    for _ in range(6):
-        x, y = rng.uniform(1.5, size - 2.5, 2)
-        c.rect(x, x + rng.uniform(0.3, 1.0), y, y + rng.uniform(0.3, 1.0), rng.choice([0.1, 0.15, 0.8]))
-    return c.build(f"clutter{seed}")
+from tests.helpers import clutter
 
 
 def query(**kw):

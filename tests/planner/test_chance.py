@@ -12,26 +12,12 @@ from hypothesis import strategies as st
 
 from s3d_planner.core.chance import ChanceInfeasible, LabelLimit, budget_of, constrained_search
 from s3d_planner.core.planner import PlanError, PlanQuery, plan
-from s3d_planner.core.roadmap import build_roadmap
 from s3d_planner.core.search import backward_dijkstra, goal_states
-from s3d_shared.capability import PROVISIONAL
-from s3d_shared.geometry import to_local, wrap_angle
-from s3d_shared.maps import BUILTIN_TASKS, MapCanvas, builtin_maps
+from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
 
-#: Thesis 3.3 and Fig 3.8 as literals (the brute force does not use the rulebook the search uses).
-MAX_TURN_RAD = np.deg2rad(120.0)
+from .bruteforce import points, simple_plans, small_graph
+
 LB_OBJ, LB_RISK = 50.0, 0.05  # the synthetic costs' lower bounds per metre
-FLAT = MapCanvas(4.0, 4.0).build("flat4")
-
-
-def in_patch(forward: float, left: float) -> bool:
-    return (forward >= -0.688) and (forward < 3.44 - 0.688) and (abs(left) < 2.752 / 2)
-
-
-def small_graph(points):
-    xy = np.asarray(list(points) + [(0.4, 2.0), (3.6, 2.0)], float)
-    rm = build_roadmap(FLAT, xy, PROVISIONAL)
-    return rm, len(xy) - 2, len(xy) - 1
 
 
 class Synthetic:
@@ -53,39 +39,14 @@ class Synthetic:
 
 
 def all_paths(rm, start, heading, goal, costs: Synthetic, goal_heading=None):
-    """(objective, −log p) of every simple path of states from the virtual start to a goal state, by depth-first
-    search with the transition rule written out."""
-    start_state = rm.n_edges
-    found = []
+    """(objective, −log p) of every simple plan (``bruteforce.simple_plans``), forbidden transitions left out."""
+    def step(s, e):
+        c, keep = costs.vector(s, e)
+        return c if keep else None
 
-    def pose(s):
-        return (rm.xy[start], heading) if s == start_state else (rm.xy[rm.dst[s]], rm.heading[s])
-
-    def dfs(s, used, g):
-        (x, y), psi = pose(s)
-        node = start if s == start_state else rm.dst[s]
-        for e in range(rm.n_edges):
-            if rm.src[e] != node or e in used:
-                continue
-            delta = wrap_angle(rm.heading[e] - psi)
-            fwd, left = to_local(rm.xy[rm.dst[e], 0], rm.xy[rm.dst[e], 1], x, y, psi)
-            if abs(delta) > MAX_TURN_RAD + 1e-12 or not in_patch(fwd, left):
-                continue
-            c, keep = costs.vector(s, e)
-            if not keep:
-                continue
-            gn = g + c
-            if rm.dst[e] == goal and (goal_heading is None
-                                      or abs(wrap_angle(rm.heading[e] - goal_heading)) <= np.deg2rad(15.0)):
-                found.append(gn)
-                continue
-            dfs(e, used | {e}, gn)
-
-    dfs(start_state, frozenset(), np.zeros(2))
-    return np.asarray(found, float).reshape(-1, 2)
+    return simple_plans(rm, start, heading, goal, step, 2, goal_heading)
 
 
-points = st.lists(st.tuples(st.floats(0.8, 3.2), st.floats(1.0, 3.0)), min_size=2, max_size=6)
 
 
 @settings(max_examples=80, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -17,28 +17,12 @@ from s3d_planner.core.pareto import (
     select_spread,
 )
 from s3d_planner.core.planner import PlanError, PlanQuery, plan
-from s3d_planner.core.roadmap import build_roadmap
 from s3d_planner.core.search import backward_dijkstra, goal_states
-from s3d_shared.capability import PROVISIONAL
-from s3d_shared.geometry import to_local, wrap_angle
 from s3d_shared.maps import MapCanvas
 
-#: Thesis 3.3 and Fig 3.8 as literals (the brute force does not use the rulebook the search uses).
-MAX_TURN_RAD = np.deg2rad(120.0)
+from .bruteforce import points, simple_plans, small_graph
+
 LB = (50.0, 1.5, 0.0)  # J/m, s/m, 1/m: the synthetic costs' lower bounds per metre
-FLAT = MapCanvas(4.0, 4.0).build("flat4")
-
-
-def in_patch(forward: float, left: float) -> bool:
-    return (forward >= -0.688) and (forward < 3.44 - 0.688) and (abs(left) < 2.752 / 2)
-
-
-def small_graph(points: list[tuple[float, float]]):
-    """A roadmap over ``points`` plus the start (0.4, 2) and the goal (3.6, 2) (the last two nodes: 3.2 m apart,
-    so a plan takes two edges or more) on a flat 4 × 4 m map."""
-    xy = np.asarray(list(points) + [(0.4, 2.0), (3.6, 2.0)], float)
-    rm = build_roadmap(FLAT, xy, PROVISIONAL)
-    return rm, len(xy) - 2, len(xy) - 1
 
 
 class SyntheticCosts:
@@ -57,34 +41,8 @@ class SyntheticCosts:
 
 
 def brute_front(rm, start, start_heading, goal, costs: SyntheticCosts, goal_heading=None):
-    """Every simple path of states from the virtual start to a goal state (an edge into the goal, facing
-    ``goal_heading`` within 15° when given; a plan may pass the goal node at another heading and come back), by
-    depth-first search with the transition rule written out; returns the Pareto filter of their cost vectors."""
-    start_state = rm.n_edges
-    found = []
-
-    def pose(s):
-        return (rm.xy[start], start_heading) if s == start_state else (rm.xy[rm.dst[s]], rm.heading[s])
-
-    def dfs(s, used, g):
-        (x, y), psi = pose(s)
-        node = start if s == start_state else rm.dst[s]
-        for e in range(rm.n_edges):
-            if rm.src[e] != node or e in used:
-                continue
-            delta = wrap_angle(rm.heading[e] - psi)
-            fwd, left = to_local(rm.xy[rm.dst[e], 0], rm.xy[rm.dst[e], 1], x, y, psi)
-            if abs(delta) > MAX_TURN_RAD + 1e-12 or not in_patch(fwd, left):
-                continue
-            gn = g + costs.vector(s, e)
-            if rm.dst[e] == goal and (goal_heading is None
-                                      or abs(wrap_angle(rm.heading[e] - goal_heading)) <= np.deg2rad(15.0)):
-                found.append(gn)  # a goal state ends the plan
-                continue
-            dfs(e, used | {e}, gn)  # on through the goal node too when not facing the goal heading
-
-    dfs(start_state, frozenset(), np.zeros(3))
-    arr = np.asarray(found, float).reshape(-1, 3)
+    """The Pareto filter of the cost vectors of every simple plan (``bruteforce.simple_plans``)."""
+    arr = simple_plans(rm, start, start_heading, goal, costs.vector, 3, goal_heading)
     return arr[pareto_filter(arr)] if len(arr) else arr
 
 
@@ -96,7 +54,6 @@ def as_set(a: np.ndarray) -> set[tuple[float, ...]]:
     return {tuple(np.round(r, 6)) for r in a}
 
 
-points = st.lists(st.tuples(st.floats(0.8, 3.2), st.floats(1.0, 3.0)), min_size=2, max_size=6)
 
 
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])

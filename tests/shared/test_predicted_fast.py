@@ -8,8 +8,8 @@ import torch
 from s3d_planner.core.planner import PlanQuery, plan
 from s3d_shared.costs.base import edge_features
 from s3d_shared.costs.predicted import EMBED, HEAD_HIDDEN, OUTPUTS, PredictedCostModel, random_provisional
-from s3d_shared.maps import MapCanvas
 from s3d_shared.patch import COLS, ROWS
+from tests.helpers import clutter
 
 torch.set_num_threads(1)
 
@@ -123,15 +123,6 @@ def test_flushing_subnormal_weights_changes_no_float(shipped, n):
     for i, k in enumerate(OUTPUTS):
         c = ctx[:, i * HEAD_HIDDEN:(i + 1) * HEAD_HIDDEN]
         np.testing.assert_array_equal(shipped._heads[k].raw(c, feats), unflushed_raw(shipped, k, c, feats))
-
-
-def clutter(seed=0, size=8.0):
-    rng = np.random.default_rng(seed)
-    c = MapCanvas(size, size)
-    for _ in range(6):
-        x, y = rng.uniform(1.5, size - 2.5, 2)
-        c.rect(x, x + rng.uniform(0.3, 1.0), y, y + rng.uniform(0.3, 1.0), rng.choice([0.1, 0.15, 0.8]))
-    return c.build(f"clutter{seed}")
 
 
 @pytest.mark.parametrize("objective", ["energy", "success"])
