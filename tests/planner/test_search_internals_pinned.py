@@ -149,3 +149,39 @@ def test_incoming_edges_in_stable_order_beyond_int16_node_ids(n):
     assert order.tolist() == ref
     assert in_src.tolist() == src[ref].tolist()
     assert in_ptr.tolist() == [0, *np.cumsum(np.bincount(dst, minlength=n)).tolist()]
+
+
+def test_the_start_transitions_are_costed_in_the_first_batch_and_never_again():
+    """The search costs, in its first evaluation, every transition the rules allow from the virtual start and
+    from each start edge it may take (the turn and patch rules written out: tests/planner/bruteforce.py)."""
+    from s3d_shared.geometry import to_local, wrap_angle
+
+    from .bruteforce import MAX_TURN_RAD, in_patch
+
+    rm = _grid()
+    goal, start, start_state = rm.n_nodes - 1, 8, rm.n_edges  # start at (1, 1), facing +x
+    node_of = np.append(rm.dst, start)
+    heading_of = np.append(rm.heading, 0.0)
+
+    def allowed(s: int) -> list[int]:
+        n, psi = int(node_of[s]), float(heading_of[s])
+        x, y = rm.xy[n]
+        out = []
+        for e in range(rm.out_ptr[n], rm.out_ptr[n + 1]):
+            fwd, left = to_local(rm.xy[rm.dst[e], 0], rm.xy[rm.dst[e], 1], x, y, psi)
+            if abs(wrap_angle(rm.heading[e] - psi)) <= MAX_TURN_RAD + 1e-12 and in_patch(fwd, left):
+                out.append(e)
+        return out
+
+    calls: list[set[tuple[int, int]]] = []
+
+    def ev(s, e, d):
+        calls.append(set(zip(s.tolist(), e.tolist(), strict=True)))
+        return rm.length[e] + 1.0, np.ones(len(e), bool)
+
+    astar(rm, start, 0.0, goal, backward_dijkstra(rm, goal, 1.0), 1.0, ev, lb_per_m=1.0)
+    first_hop = allowed(start_state)
+    expected = {(start_state, e) for e in first_hop} | {(s, e) for s in first_hop for e in allowed(s)}
+    assert len(first_hop) == 5  # east, north-east, north, south-east, south: not the three behind
+    assert calls[0] == expected
+    assert all(not (c & expected) for c in calls[1:]) and len(calls) > 1
