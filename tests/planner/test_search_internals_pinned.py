@@ -185,3 +185,22 @@ def test_the_start_transitions_are_costed_in_the_first_batch_and_never_again():
     assert len(first_hop) == 5  # east, north-east, north, south-east, south: not the three behind
     assert calls[0] == expected
     assert all(not (c & expected) for c in calls[1:]) and len(calls) > 1
+
+
+def test_patch_contexts_by_heading_bin_or_by_state():
+    """A transition reads the patch of its (node, nearest heading bin) context; with 0 bins, of its own state."""
+    from s3d_planner.core.evaluate import context_keys
+
+    rm = LINE  # headings: 0 (0->1, 1->2, 2->3), 45 deg (1->4), -45 deg (4->3), 180 deg (3->0), -90 deg (5->0)
+    key, node, heading = context_keys(rm, 5, np.deg2rad(100.0), 4)  # bins at -180, -90, 0, 90 deg
+    assert node.tolist() == [n for n in range(6) for _ in range(4)]
+    assert np.rad2deg(heading).tolist() == pytest.approx([-180.0, -90.0, 0.0, 90.0] * 6)
+    e = {(int(s), int(d)): i for i, (s, d) in enumerate(zip(rm.src, rm.dst, strict=True))}
+    # +-45 deg lie halfway between two bins and round up (to 90 and to 0 deg); 180 deg wraps to the -180 bin
+    want = {e[0, 1]: 1 * 4 + 2, e[1, 2]: 2 * 4 + 2, e[2, 3]: 3 * 4 + 2, e[1, 4]: 4 * 4 + 3,
+            e[4, 3]: 3 * 4 + 2, e[3, 0]: 0 * 4 + 0, e[5, 0]: 0 * 4 + 1}
+    assert [int(key[i]) for i in range(rm.n_edges)] == [want[i] for i in range(rm.n_edges)]
+    assert int(key[-1]) == 5 * 4 + 3  # the virtual start at node 5, 100 deg: the 90 deg bin
+    key0, node0, heading0 = context_keys(rm, 5, 1.0, 0)
+    assert key0.tolist() == list(range(rm.n_edges + 1))
+    assert node0.tolist() == [*rm.dst.tolist(), 5] and heading0.tolist() == [*rm.heading.tolist(), 1.0]

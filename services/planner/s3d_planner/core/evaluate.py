@@ -96,6 +96,21 @@ class ContextStore:
         self.n = need
 
 
+def context_keys(rm: Roadmap, start: int, start_heading: float,
+                 heading_bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Which patch context each search state's transitions read: (edge_key (E + 1,) the context of each state,
+    the virtual start last; key_node (K,); key_heading (K,) rad). With ``heading_bins`` > 0 a context is a (node,
+    heading bin) pair, K = M · bins, bin b centred on −π + b · 2π / bins (a state takes its nearest); with 0 every
+    state has its own context at its exact heading, K = E + 1."""
+    if heading_bins > 0:
+        ebin = np.floor((rm.heading + np.pi) / (2 * np.pi) * heading_bins + 0.5).astype(np.int64) % heading_bins
+        sbin = int(np.floor((start_heading + np.pi) / (2 * np.pi) * heading_bins + 0.5)) % heading_bins
+        keys = np.arange(rm.n_nodes * heading_bins)
+        return (np.append(rm.dst * heading_bins + ebin, start * heading_bins + sbin), keys // heading_bins,
+                -np.pi + (keys % heading_bins) * (2 * np.pi / heading_bins))
+    return np.arange(rm.n_edges + 1), np.append(rm.dst, start), np.append(rm.heading, start_heading)
+
+
 class CostEvaluator:
     """The search's ``Evaluator`` (see the module docstring).
 
@@ -116,20 +131,8 @@ class CostEvaluator:
         self.check = check or (lambda: None)
         self.store = store if heading_bins > 0 else None
         self.n_base_keys = n_base * heading_bins
-        if heading_bins > 0:
-            ebin = np.floor((rm.heading + np.pi) / (2 * np.pi) * heading_bins + 0.5).astype(np.int64) % heading_bins
-            sbin = int(np.floor((start_heading + np.pi) / (2 * np.pi) * heading_bins + 0.5)) % heading_bins
-            self.edge_key = np.append(rm.dst * heading_bins + ebin, start * heading_bins + sbin)
-            n_keys = rm.n_nodes * heading_bins
-            keys = np.arange(n_keys)
-            self.key_node = keys // heading_bins
-            self.key_heading = -np.pi + (keys % heading_bins) * (2 * np.pi / heading_bins)
-        else:
-            n_keys = rm.n_edges + 1
-            self.edge_key = np.arange(n_keys)
-            self.key_node = np.append(rm.dst, start)
-            self.key_heading = np.append(rm.heading, start_heading)
-        self.row = np.full(n_keys, -1, np.int64)
+        self.edge_key, self.key_node, self.key_heading = context_keys(rm, start, start_heading, heading_bins)
+        self.row = np.full(len(self.key_node), -1, np.int64)
         self.ctx = np.zeros((0, 0), np.float32)
         self.n_ctx = 0
         self.encode_s = 0.0

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 
+from s3d_planner.core.evaluate import context_keys
 from s3d_planner.core.planner import PlanError, PlanQuery, PlanResult, check_query, planning_terrain
 from s3d_planner.core.roadmap import Roadmap, RoadmapTooLarge, build_roadmap
 from s3d_planner.core.sampling import free_mask, sample_nodes
@@ -288,17 +289,7 @@ class TripleCosts:
     def __init__(self, terrain: TerrainMap, rm: Roadmap, model: EdgeCostModel, threshold: float | None,
                  heading_bins: int, start: int, start_heading: float) -> None:
         self.terrain, self.rm, self.model, self.threshold = terrain, rm, model, threshold
-        if heading_bins > 0:
-            ebin = np.floor((rm.heading + np.pi) / (2 * np.pi) * heading_bins + 0.5).astype(np.int64) % heading_bins
-            sbin = int(np.floor((start_heading + np.pi) / (2 * np.pi) * heading_bins + 0.5)) % heading_bins
-            self.edge_key = np.append(rm.dst * heading_bins + ebin, start * heading_bins + sbin)
-            keys = np.arange(rm.n_nodes * heading_bins)
-            self.key_node = keys // heading_bins
-            self.key_heading = -np.pi + (keys % heading_bins) * (2 * np.pi / heading_bins)
-        else:
-            self.edge_key = np.arange(rm.n_edges + 1)
-            self.key_node = np.append(rm.dst, start)
-            self.key_heading = np.append(rm.heading, start_heading)
+        self.edge_key, self.key_node, self.key_heading = context_keys(rm, start, start_heading, heading_bins)
         self.row = np.full(len(self.key_node), -1, np.int64)
         self.pending_f = np.full(len(self.key_node), np.inf)
         self.ctx: list[np.ndarray] = []
