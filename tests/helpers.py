@@ -178,3 +178,21 @@ def clutter(seed: int = 0, size: float = 8.0):
         x, y = rng.uniform(1.5, size - 2.5, 2)
         c.rect(x, x + rng.uniform(0.3, 1.0), y, y + rng.uniform(0.3, 1.0), rng.choice([0.1, 0.15, 0.8]))
     return c.build(f"clutter{seed}")
+
+
+class Heard:
+    """Every payload a zenoh subscription on ``key`` receives, in order (thread-safe: zenoh calls back from its
+    own threads)."""
+
+    def __init__(self, session, key: str) -> None:
+        self.got: list[bytes] = []
+        self.lock = threading.Lock()
+        self.sub = session.declare_subscriber(key, self._on)
+
+    def _on(self, s) -> None:
+        with self.lock:
+            self.got.append(s.payload.to_bytes())
+
+    def payloads(self) -> list[bytes]:
+        with self.lock:
+            return list(self.got)

@@ -9,7 +9,6 @@ from __future__ import annotations
 import os
 import stat
 import sys
-import threading
 import time
 from pathlib import Path
 
@@ -19,7 +18,7 @@ import zenoh
 
 from s3d_shared.stack import SHIPPED_ROUTER_CONFIG, children
 from s3d_shared.zenoh_io import ZenohSettings, events_key, open_session, plan_key, state_key
-from tests.helpers import StackProcess, free_port, wait_for
+from tests.helpers import Heard, StackProcess, free_port, wait_for
 
 
 def test_the_stack_router_refuses_sessions_without_a_login_and_the_services_still_connect():
@@ -54,28 +53,19 @@ def test_the_stack_router_refuses_sessions_without_a_login_and_the_services_stil
         observer = open_session(ZenohSettings(mode="client", connect=[router], **stack.zenoh_login("observer")))
         planner = open_session(ZenohSettings(mode="client", connect=[router], **stack.zenoh_login("planner")))
         try:
-            heard: dict[str, list[bytes]] = {"state": [], "event": []}
-            lock = threading.Lock()
-
-            def on(kind: str):
-                def cb(s: zenoh.Sample) -> None:
-                    with lock:
-                        heard[kind].append(s.payload.to_bytes())
-                return cb
-
-            subs = [observer.declare_subscriber(state_key("go1-0"), on("state")),
-                    observer.declare_subscriber(events_key("go1-0"), on("event"))]
-            assert wait_for(lambda: heard["state"], 10, 0.05), "the observer must hear the sim's idle states"
+            states, events = Heard(observer, state_key("go1-0")), Heard(observer, events_key("go1-0"))
+            assert wait_for(states.payloads, 10, 0.05), "the observer must hear the sim's idle states"
             time.sleep(0.2)
             # not a plan: a sim that gets it answers with an error event, which the observer would hear
             observer.put(plan_key("go1-0"), b'{"execution_id": "from-the-observer"}')
             time.sleep(1.0)
-            assert heard["event"] == [], "the ACL must keep the observer's put from the sim"
+            assert events.payloads() == [], "the ACL must keep the observer's put from the sim"
             planner.put(plan_key("go1-0"), b'{"execution_id": "from-the-planner"}')  # the planner's login may
-            assert wait_for(lambda: heard["event"], 10, 0.05)
-            assert b"from-the-planner" in heard["event"][0] and b'"error"' in heard["event"][0]
-            for sub in subs:
-                sub.undeclare()
+            assert wait_for(events.payloads, 10, 0.05)
+            first = events.payloads()[0]
+            assert b"from-the-planner" in first and b'"error"' in first
+            for h in (states, events):
+                h.sub.undeclare()
         finally:
             observer.close()
             planner.close()

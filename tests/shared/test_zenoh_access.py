@@ -7,7 +7,6 @@ reach anyone; the sim's events and liveliness reach the planner. Sessions log in
 from __future__ import annotations
 
 import json
-import threading
 import time
 from pathlib import Path
 
@@ -15,7 +14,7 @@ import pytest
 import zenoh
 
 from s3d_shared.zenoh_io import ZenohSettings, alive_key, events_key, open_session, plan_key
-from tests.helpers import free_port, wait_for
+from tests.helpers import Heard, free_port, wait_for
 
 ROUTER_CONFIG = Path(__file__).resolve().parents[2] / "docker" / "zenoh" / "router.json5"
 USERS = {"planner": "planner-secret", "sim": "sim-secret", "observer": "observer-secret"}
@@ -39,21 +38,6 @@ def _login(endpoint: str, user: str | None, password: str | None = None, monkeyp
         monkeypatch.setenv("S3D_ZENOH_PASSWORD", password or "")
         return open_session(ZenohSettings(mode="client", connect=[endpoint]))
     return open_session(ZenohSettings(mode="client", connect=[endpoint], user=user, password=password))
-
-
-class Heard:
-    def __init__(self, session: zenoh.Session, key: str) -> None:
-        self.got: list[bytes] = []
-        self.lock = threading.Lock()
-        self.sub = session.declare_subscriber(key, self._on)
-
-    def _on(self, s: zenoh.Sample) -> None:
-        with self.lock:
-            self.got.append(s.payload.to_bytes())
-
-    def payloads(self) -> list[bytes]:
-        with self.lock:
-            return list(self.got)
 
 
 def test_no_credentials_no_session(router):

@@ -12,7 +12,6 @@ import os
 import stat
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -24,7 +23,7 @@ import zenoh
 
 from s3d_shared.certs import make_certs
 from s3d_shared.zenoh_io import ZenohSettings, alive_key, events_key, open_session, plan_key
-from tests.helpers import free_port, planner_server, sim_process, stop_process, wait_for
+from tests.helpers import Heard, free_port, planner_server, sim_process, stop_process, wait_for
 
 ROOT = Path(__file__).resolve().parents[2]
 TLS_CONFIG = ROOT / "docker" / "zenoh" / "router-tls.json5"
@@ -116,17 +115,7 @@ def test_with_the_ca_and_a_login_puts_and_gets_cross_the_tls_router(router, pki,
     planner = open_session(ZenohSettings(mode="client", connect=[router]))
     sim = _client(router, "sim", ca)
     try:
-        got: dict[str, list[bytes]] = {"plan": [], "event": []}
-        lock = threading.Lock()
-
-        def on(kind):
-            def cb(s: zenoh.Sample) -> None:
-                with lock:
-                    got[kind].append(s.payload.to_bytes())
-            return cb
-
-        subs = [sim.declare_subscriber(plan_key("go1-0"), on("plan")),
-                planner.declare_subscriber(events_key("go1-0"), on("event"))]
+        plans, events = Heard(sim, plan_key("go1-0")), Heard(planner, events_key("go1-0"))
         token = sim.liveliness().declare_token(alive_key("go1-0"))
         deadline = time.monotonic() + 10
         while not any(r.ok for r in planner.liveliness().get(alive_key("go1-0"), timeout=1.0)):
@@ -134,13 +123,11 @@ def test_with_the_ca_and_a_login_puts_and_gets_cross_the_tls_router(router, pki,
         time.sleep(0.2)
         planner.put(plan_key("go1-0"), b"plan over tls")
         sim.put(events_key("go1-0"), b"event over tls")
-        while not (got["plan"] and got["event"]):
-            assert time.monotonic() < deadline + 5, got
-            time.sleep(0.02)
-        assert got == {"plan": [b"plan over tls"], "event": [b"event over tls"]}
+        assert wait_for(lambda: plans.payloads() and events.payloads(), 15), (plans.payloads(), events.payloads())
+        assert (plans.payloads(), events.payloads()) == ([b"plan over tls"], [b"event over tls"])
         token.undeclare()
-        for s in subs:
-            s.undeclare()
+        for h in (plans, events):
+            h.sub.undeclare()
     finally:
         planner.close()
         sim.close()
