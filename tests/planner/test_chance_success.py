@@ -60,7 +60,10 @@ def test_served_plan_model_reads_json_safely(tmp_path, monkeypatch, caplog):
     assert pm is not None and pm.metrics["reliability"][0]["plans"] == 90
     for bad in ("not json", json.dumps({"schema": "other"}),
                 json.dumps({**model_with_bins().to_json(), "coef": [1, 2, 3, "nan"]}),
-                json.dumps({**model_with_bins().to_json(), "metrics": {"reliability": [{"lo": 0, "hi": 2}]}})):
+                json.dumps({**model_with_bins().to_json(), "metrics": {"reliability": [{"lo": 0, "hi": 2}]}}),
+                # a bin without the rate and counts the served interval reports (a KeyError on every plan before)
+                json.dumps({**model_with_bins().to_json(),
+                            "metrics": {"reliability": [{"lo": 0, "hi": 1, "low": 0.1, "high": 0.9}]}})):
         f.write_text(bad)
         st = f.stat()
         os.utime(f, ns=(st.st_atime_ns, st.st_mtime_ns + 1_000_000))  # a new modification time: read again

@@ -260,9 +260,12 @@ class PlanCalibration:
         if not all(math.isfinite(c) for c in coef):
             raise ValueError("plan calibration coefficients must be finite")
         metrics = dict(d.get("metrics", {}))
-        for b in metrics.get("reliability", []):
-            if not all(isinstance(b.get(k), int | float) and 0.0 <= b[k] <= 1.0 for k in ("lo", "hi", "low", "high")):
-                raise ValueError("plan calibration reliability bins need lo, hi, low, high in [0, 1]")
+        for b in metrics.get("reliability", []):  # every key plan_success reads, so a bad file never fails a plan
+            if not all(isinstance(b.get(k), int | float) and 0.0 <= b[k] <= 1.0
+                       for k in ("lo", "hi", "low", "high", "rate")):
+                raise ValueError("plan calibration reliability bins need lo, hi, low, high, rate in [0, 1]")
+            if not all(isinstance(b.get(k), int | float) and b[k] >= 0 for k in ("plans", "executions")):
+                raise ValueError("plan calibration reliability bins need plans and executions counts >= 0")
         return cls(coef, PLAN_FEATURES, metrics, str(d.get("source", "")))
 
 

@@ -54,7 +54,7 @@ def install(app: FastAPI) -> None:
 
     @app.exception_handler(PlanError)
     async def _plan_error(request: Request, exc: PlanError) -> JSONResponse:
-        return problem_response(request, exc.status, exc.code, exc.detail, **getattr(exc, "extra", {}))
+        return problem_response(request, exc.status, exc.code, exc.detail, **exc.extra)
 
     @app.exception_handler(MapError)
     async def _map_error(request: Request, exc: MapError) -> JSONResponse:

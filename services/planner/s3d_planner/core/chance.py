@@ -62,8 +62,7 @@ class ChanceInfeasible(PlanError):
     (``best_success``: the most likely plan's predicted success, ``min_success``)."""
 
     def __init__(self, detail: str, best_success: float | None, min_success: float) -> None:
-        super().__init__("no_valid_path", detail)
-        self.extra = {"best_success": best_success, "min_success": min_success}
+        super().__init__("no_valid_path", detail, extra={"best_success": best_success, "min_success": min_success})
 
 
 class NoFeasible(PlanError):

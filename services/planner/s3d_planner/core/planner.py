@@ -37,11 +37,12 @@ SearchFn = Callable[..., SearchResult]
 
 
 class PlanError(Exception):
-    """A request that cannot be planned; ``code`` is the stable problem code."""
+    """A request that cannot be planned; ``code`` is the stable problem code, ``extra`` further members of the
+    problem document."""
 
-    def __init__(self, code: str, detail: str, status: int = 422) -> None:
+    def __init__(self, code: str, detail: str, status: int = 422, extra: dict[str, Any] | None = None) -> None:
         super().__init__(detail)
-        self.code, self.detail, self.status = code, detail, status
+        self.code, self.detail, self.status, self.extra = code, detail, status, dict(extra or {})
 
 
 @dataclass(frozen=True)
