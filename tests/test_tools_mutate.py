@@ -12,14 +12,10 @@ mutate = importlib.util.module_from_spec(spec)
 spec.loader.exec_module(mutate)
 
 
-def _src(module: str) -> Path:
-    return ROOT / ("shared" if module.startswith("s3d_shared") else "services/planner") / module
-
-
 def test_every_group_names_existing_modules_and_tests():
     scoped = set()
     for group, (modules, globs) in mutate.GROUPS.items():
-        assert all(_src(m).is_file() for m in modules), group
+        assert all(mutate.src_path(m).is_file() for m in modules), group
         for g in globs:
             assert glob.glob(str(ROOT / g)), f"{group}: {g} matches no test file"
         scoped.update(modules)

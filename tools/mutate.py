@@ -64,6 +64,11 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
 STATUSES = ("killed", "survived", "timeout", "suspicious", "no tests", "skipped", "segfault", "not checked")
 
 
+def src_path(module: str) -> Path:
+    """The repository file of a module named as under src/ (``s3d_shared/...`` or ``s3d_planner/...``)."""
+    return ROOT / ("shared" if module.startswith("s3d_shared") else "services/planner") / module
+
+
 def _setup_cfg(modules: list[str], tests: list[str]) -> str:
     """The repository's setup.cfg with this group's ``only_mutate`` and test selection."""
     s = (ROOT / "setup.cfg").read_text()
@@ -136,11 +141,6 @@ def results(d: Path) -> dict[str, str]:
 
 def run_group(group: str, children: int) -> dict:
     modules, _ = GROUPS[group]
-    if not all((ROOT / ("shared" if m.startswith("s3d_shared") else "services/planner") / m).exists()
-               for m in modules):
-        r = {"group": group, "skipped": "module missing"}
-        (OUT / f"{group}.json").write_text(json.dumps(r))
-        return r
     d, tests = stage(group)
     t0 = time.monotonic()
     print(f"[mutate] {group}: {', '.join(modules)} against {len(tests)} test files ...", flush=True)
@@ -165,9 +165,7 @@ def report(rows: list[dict]) -> str:
     lines = ["# Mutation scores (`make mutate`)", "", f"mutmut 3, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}",
              "", "| group | modules | killed / run | score | survived | minutes |", "|---|---|---|---|---|---|"]
     for r in rows:
-        if "skipped" in r:
-            lines.append(f"| {r['group']} | — | — | — | — | skipped: {r['skipped']} |")
-        elif r["error"]:
+        if r["error"]:
             lines.append(f"| {r['group']} | {', '.join(r['modules'])} | — | error (see below) | — | "
                          f"{r['minutes']:.1f} |")
         else:

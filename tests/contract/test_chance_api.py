@@ -45,9 +45,9 @@ def test_plan_carries_success_with_an_interval(client):
     s = out["success"]
     assert s["edge_product"] == pytest.approx(out["totals"]["success_p"])
     assert 0.0 <= s["low"] <= s["high"] <= 1.0 and 0.0 < s["p"] < 1.0
-    if (PRED / PLAN_FILE).is_file():
-        assert s["method"] == "learned_aggregation"
-        assert s["bin"]["lo"] <= s["p"] <= s["bin"]["hi"]
+    assert (PRED / PLAN_FILE).is_file()  # committed with the predictors
+    assert s["method"] == "learned_aggregation"
+    assert s["bin"]["lo"] <= s["p"] <= s["bin"]["hi"]
     assert client.get(f"/v1/plans/{out['plan_id']}").json()["success"] == s  # stored with the plan
     ana = post(client, objective="time", cost_model="analytical").json()
     p = np.array(ana["success_p"])

@@ -12,13 +12,7 @@ from s3d_planner.core.search import NoPath, astar, backward_dijkstra
 from s3d_shared.geometry import to_local, wrap_angle
 from s3d_shared.maps import MapCanvas, min_energy, min_time
 
-#: Thesis 3.3 (|δ| ≤ 120°), as a literal: the test checks the planner against the spec, not against the rulebook.
-MAX_TURN_RAD = np.deg2rad(120.0)
-
-
-def in_patch(forward, left):
-    """Thesis Fig 3.8 as literals: the 3.44 m x 2.752 m patch reaching 0.688 m (one robot length) behind."""
-    return (forward >= -0.688) and (forward < 3.44 - 0.688) and (abs(left) < 2.752 / 2)
+from .bruteforce import MAX_TURN_RAD, in_patch  # thesis 3.3 and Fig 3.8 as literals, not the rulebook
 
 
 def random_map(seed: int):
