@@ -9,7 +9,8 @@ with ``mutmut run``. numba-decorated kernels are not mutated (mutmut skips decor
 the Python bodies is tested instead.
 
 Each group's result is kept as ``build/mutate/<group>.json``; ``build/mutate/report.md`` (a score per group and
-every survivor's diff) is rebuilt from all of them, so groups can be run one at a time.
+every survivor's diff; copied to ``bench/results/mutate.md``) is rebuilt from all of them, so groups can be run one
+at a time.
 
     python tools/mutate.py                      # every group
     python tools/mutate.py search diagnose      # some groups
@@ -162,16 +163,19 @@ def run_group(group: str, children: int) -> dict:
 
 
 def report(rows: list[dict]) -> str:
-    lines = ["# Mutation scores (`make mutate`)", "", f"mutmut 3, {time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}",
-             "", "| group | modules | killed / run | score | survived | minutes |", "|---|---|---|---|---|---|"]
+    built = time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())
+    lines = ["# Mutation scores (`make mutate`)", "", f"mutmut 3; report rebuilt {built} from each group's last run",
+             "", "Killed includes timeouts; *other* are mutants that crashed the test process (segfault) or that "
+             "mutmut marked suspicious, counted as neither.", "",
+             "| group | modules | killed / run | score | survived | other | minutes |", "|---|---|---|---|---|---|---|"]
     for r in rows:
         if r["error"]:
-            lines.append(f"| {r['group']} | {', '.join(r['modules'])} | — | error (see below) | — | "
+            lines.append(f"| {r['group']} | {', '.join(r['modules'])} | — | error (see below) | — | — | "
                          f"{r['minutes']:.1f} |")
         else:
             mods = ", ".join(m.split("/")[-1] for m in r["modules"])
             lines.append(f"| {r['group']} | {mods} | {r['killed']}/{r['run']} | {100 * r['score']:.1f} % | "
-                         f"{r['survived']} | {r['minutes']:.1f} |")
+                         f"{r['survived']} | {r['run'] - r['killed'] - r['survived']} | {r['minutes']:.1f} |")
     for r in rows:
         if r.get("error"):
             lines += ["", f"## {r['group']}: mutmut failed", "", "```", r["error"], "```"]
@@ -203,7 +207,8 @@ def main(argv: list[str] | None = None) -> int:
     rows = [json.loads((OUT / f"{g}.json").read_text()) for g in GROUPS if (OUT / f"{g}.json").exists()]
     text = report(rows)
     (OUT / "report.md").write_text(text)
-    print("\n".join(text.splitlines()[:6 + len(rows)]))
+    (ROOT / "bench" / "results" / "mutate.md").write_text(text)  # the committed copy the README cites
+    print("\n".join(text.splitlines()[:8 + len(rows)]))
     print(f"survivors and their diffs: {OUT / 'report.md'}")
     return 0
 
