@@ -275,12 +275,14 @@ def _gaps_m(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zs,
 
 
 def _surface_flat(terrain: TerrainMap) -> dict[str, np.ndarray]:
-    """``semantics.surface`` grids padded like ``terrain.padded()`` and flattened (lookup by ``lookup_index``)."""
+    """``semantics.surface`` grids padded like ``terrain.padded()`` and flattened (lookup by ``lookup_index``), with
+    ``mag`` = |(gx, gy)| (float32, what the compiled segment features read)."""
     key = "surface_flat"
     if key not in terrain.cache:
         s = surface(terrain)
-        terrain.cache[key] = {k: np.pad(s[k].astype(np.float32), 1, mode="edge").ravel()
-                              for k in ("gx", "gy", "roughness_m")}
+        flat = {k: np.pad(s[k].astype(np.float32), 1, mode="edge").ravel() for k in ("gx", "gy", "roughness_m")}
+        flat["mag"] = np.hypot(flat["gx"], flat["gy"])
+        terrain.cache[key] = flat
     return terrain.cache[key]
 
 

@@ -21,7 +21,7 @@ from s3d_planner.core.cache import MapCache
 from s3d_planner.core.pareto import plan_pareto
 from s3d_planner.core.planner import PlanError, PlanQuery, PlanResult, plan
 from s3d_shared.capability import CapabilitySpec, models_dir
-from s3d_shared.costs.base import EdgeCostModel
+from s3d_shared.costs.base import EdgeCostModel, neg_log_p
 from s3d_shared.costs.calibration import PLAN_FILE, PlanCalibration, load_plan_calibration, plan_success
 from s3d_shared.geometry import wrap_angle
 from s3d_shared.terrain import TerrainMap
@@ -124,7 +124,7 @@ def pareto_response(req: PlanRequest, map_id: str, plans: list[PlanResult], mode
     outs = [plan_response(req, map_id, r, model, cap, created_at=created) for r in plans]
     front = [ParetoMember(plan_id=o.plan_id, waypoints=o.waypoints, edges=o.edges, totals=o.totals, success=o.success,
                           costs={"energy_j": o.totals["energy_j"], "time_s": o.totals["time_s"],
-                                 "neg_log_success": float(-np.log(max(o.totals["success_p"], 1e-300)))})
+                                 "neg_log_success": float(neg_log_p(o.totals["success_p"]))})
              for o in outs]
     return outs[0].model_copy(update={"front": front})
 

@@ -17,6 +17,12 @@ from typing import Any, Protocol, runtime_checkable
 import numpy as np
 
 
+def neg_log_p(p) -> np.ndarray:
+    """−log p of success probabilities, float64, with p clipped to [1e-300, 1] (a zero p costs ~690, finite):
+    the risk objective the multi-objective searches and their reports share."""
+    return -np.log(np.clip(np.asarray(p, np.float64), 1e-300, 1.0))
+
+
 def edge_features(d: np.ndarray, delta: np.ndarray) -> np.ndarray:
     """(N, 4) float32 edge features [Δd (m), δ (rad), sin δ, cos δ]."""
     delta = np.asarray(delta)

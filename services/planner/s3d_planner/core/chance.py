@@ -44,7 +44,7 @@ from s3d_planner.core.planner import PlanError, PlanQuery, PlanResult, plan
 from s3d_planner.core.roadmap import Roadmap
 from s3d_planner.core.search import SearchResult, SearchStats, TransitionTable, goal_states
 from s3d_shared.capability import CapabilitySpec
-from s3d_shared.costs.base import EdgeCostModel, edge_features
+from s3d_shared.costs.base import EdgeCostModel, edge_features, neg_log_p
 from s3d_shared.terrain import TerrainMap
 
 #: Most labels one constrained search may create (≈ 100 B each): past it, ``front_too_large``.
@@ -201,7 +201,7 @@ def model_costs(evaluator: CostEvaluator, threshold: float | None) -> Evaluator2
         feats = edge_features(rm.length[es], delta)
         o = transition_fixed(model, evaluator.contexts(states), feats, rm.obstacles[es], evaluator.which)
         p = np.asarray(o["success_p"], np.float64)
-        risk = -np.log(np.clip(p, 1e-300, 1.0))
+        risk = neg_log_p(p)
         obj = risk if evaluator.out == "success_p" else np.asarray(o[evaluator.out], np.float64)
         keep = p >= threshold if threshold is not None else np.ones(len(es), bool)
         return np.stack([obj, risk], axis=1), keep
@@ -238,7 +238,7 @@ def chance_search(budget: float, threshold: float | None, weight: float,
 
 def neg_log_success(res: PlanResult) -> float:
     """Σ −log p of a plan's reported edge success."""
-    return float(-np.sum(np.log(np.clip(np.asarray(res.success_p, np.float64), 1e-300, 1.0))))
+    return float(np.sum(neg_log_p(res.success_p)))
 
 
 def plan_chance(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, q: PlanQuery,

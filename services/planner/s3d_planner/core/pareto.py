@@ -40,7 +40,7 @@ from s3d_planner.core.roadmap import Roadmap, RoadmapTooLarge, build_roadmap
 from s3d_planner.core.sampling import free_mask, sample_nodes
 from s3d_planner.core.search import SearchTimeout, backward_dijkstra, goal_states
 from s3d_shared.capability import CapabilitySpec
-from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, edge_features
+from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, edge_features, neg_log_p
 from s3d_shared.geometry import wrap_angle
 from s3d_shared.patch import extract_patches
 from s3d_shared.rules import MAX_TURN_RAD, in_patch
@@ -333,7 +333,7 @@ class TripleCosts:
         o = self.model.transition_costs(self.contexts(states), feats, self.rm.obstacles[es], OUTPUTS)
         p = np.asarray(o["success_p"], float)
         cost = np.stack([np.asarray(o["energy_j"], float), np.asarray(o["time_s"], float),
-                         -np.log(np.clip(p, 1e-300, 1.0))], axis=1)
+                         neg_log_p(p)], axis=1)
         keep = p >= self.threshold if self.threshold is not None else np.ones(len(es), bool)
         return cost, keep
 

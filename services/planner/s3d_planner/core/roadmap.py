@@ -144,8 +144,6 @@ def fast_segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x
     fp_max, fp_min = footprint_extrema(terrain)
     fpw_max, fpw_min = footprint_extrema(terrain, widened=True)
     surf = traversal._surface_flat(terrain)
-    if "surface_flat_mag" not in terrain.cache:
-        terrain.cache["surface_flat_mag"] = np.hypot(surf["gx"], surf["gy"])
     rows, cols = terrain.shape
     geo = np.array([terrain.origin[0], terrain.origin[1], res], np.float32)
     c32 = np.array([gap_depth_m, traversal.HALF_WIDTH_M, traversal.FLAT_SPAN_M], np.float32)
@@ -156,7 +154,7 @@ def fast_segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x
     nonflat = np.zeros(n, np.bool_)
     kernels.segment_nn(x0, y0, (x1 - x0).astype(np.float32), (y1 - y0).astype(np.float32), length,
                        terrain.height_at(x0, y0), terrain.height_at(x1, y1), mc, mf, tt, terrain.padded().ravel(),
-                       fp_max, fp_min, fpw_max, fpw_min, surf["gx"], surf["gy"], terrain.cache["surface_flat_mag"],
+                       fp_max, fp_min, fpw_max, fpw_min, surf["gx"], surf["gy"], surf["mag"],
                        surf["roughness_m"], geo, rows, cols, c32, c64, out, slopes, nonflat)
     k = np.flatnonzero(nonflat)
     deg = [np.zeros(n, np.float32) for _ in range(4)]

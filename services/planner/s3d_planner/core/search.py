@@ -68,7 +68,7 @@ def in_edges(rm: Roadmap) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     order = np.argsort(rm.dst.astype(np.int16) if small else rm.dst, kind="stable")
     in_ptr = np.zeros(rm.n_nodes + 1, np.int64)
     in_ptr[1:] = np.cumsum(np.bincount(rm.dst, minlength=rm.n_nodes))
-    return in_ptr, rm.src[order].astype(np.int64), order
+    return in_ptr, rm.src[order], order  # a new int64 array (Roadmap fields are int64)
 
 
 def backward_dijkstra(rm: Roadmap, goal: int, lb_per_m: float) -> np.ndarray:
@@ -218,7 +218,7 @@ def _start_batch(rm: Roadmap, start: int, start_state: int, heading_of: np.ndarr
     s0, e0, d0 = np.zeros(first, np.int64), np.zeros(first, np.int64), np.zeros(first)
     n0 = kernels.allowed_successors(np.array([start_state], np.int64), rm.out_ptr, rm.dx, rm.dy, rm.length,
                                     heading_of, node_of, params, s0, e0, d0)
-    states = np.append(e0[:n0], start_state).astype(np.int64)
+    states = np.append(e0[:n0], start_state)  # int64, as e0
     states = states[table.ptr[states] < 0]
     if not len(states):
         return
