@@ -167,10 +167,15 @@ class ZeroPolicy:
         """No internal state."""
 
 
-def load_policy(path: str | Path | None = None) -> MLPPolicy:
-    """Load the committed policy (``models/policy/policy.npz`` by default, honouring ``S3D_MODELS_DIR``)."""
-    if path is None:
-        from s3d_shared.capability import models_dir
+def policy_path(path: str | Path | None = None) -> Path:
+    """``path``, or the committed policy ``models/policy/policy.npz`` (honouring ``S3D_MODELS_DIR``)."""
+    if path is not None:
+        return Path(path)
+    from s3d_shared.capability import models_dir
 
-        path = models_dir() / POLICY_FILE
-    return MLPPolicy.load(path)
+    return models_dir() / POLICY_FILE
+
+
+def load_policy(path: str | Path | None = None) -> MLPPolicy:
+    """Load the committed policy (``policy_path``'s default) or the one at ``path``."""
+    return MLPPolicy.load(policy_path(path))

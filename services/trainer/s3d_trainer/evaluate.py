@@ -33,7 +33,8 @@ from s3d_shared.capability import models_dir
 from s3d_shared.executor import ExecConfig, ExecEvent, StepInfo, execute_plan
 from s3d_shared.maps import MapCanvas
 from s3d_shared.observation import quat_yaw, wrap_angle
-from s3d_shared.policy import POLICY_FILE, MLPPolicy
+from s3d_shared.policy import MLPPolicy
+from s3d_shared.policy import policy_path as resolve_policy_path
 from s3d_shared.rules import CAPABILITY, HEADING_TOL_RAD
 from s3d_shared.scene import build_scene
 from s3d_shared.terrain import TerrainMap
@@ -307,7 +308,7 @@ def run_eval(
     (``s3d_trainer.fanout``): each curve runs as one Ray task, with the same seeds, so the same cells."""
     if cells not in ("old", "real", "all"):
         raise ValueError("cells must be old, real or all")
-    src = Path(policy_path) if policy_path else models_dir() / POLICY_FILE
+    src = resolve_policy_path(policy_path)
     policy = MLPPolicy.load(src)
     out = Path(out_path) if out_path else models_dir() / "capability.json"
     sizes: dict[str, list[float]] = {}

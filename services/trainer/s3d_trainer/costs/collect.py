@@ -184,14 +184,6 @@ def _summaries(e: np.ndarray, es: np.ndarray, t: np.ndarray, st: np.ndarray) -> 
             "time_s_std": std(t).astype(np.float32)}
 
 
-def _policy_key(path: str | None) -> str:
-    """The policy cache key: its path, size and modification time (``zero`` and None have no file)."""
-    if path in (None, "zero"):
-        return str(path)
-    st = Path(path).stat()
-    return f"{path}:{st.st_size}:{st.st_mtime_ns}"
-
-
 def run_shard(item: dict[str, Any]) -> dict[str, Any] | None:
     """Worker entry: run the tasks ``item["rows"]`` of one layout and write the shard file. None past the deadline."""
     if item.get("deadline") is not None and time.time() > item["deadline"]:
@@ -206,8 +198,8 @@ def run_shard(item: dict[str, Any]) -> dict[str, Any] | None:
 
         world, tasks = world_and_tasks(cfg, item["layout"], cap)
         _CACHE.update(key=key, world=world, tasks=tasks, scene=build_scene(world.terrain, cfg.trials, mode="auto"))
-    pkey = _policy_key(item["policy"])
-    if _CACHE.get("policy_key", "unset") != pkey:  # a policy file rewritten in place is a new policy
+    pkey = (item["policy"], item["policy_sha256"])  # the driver's hash: a file rewritten in place is a new policy
+    if _CACHE.get("policy_key", "unset") != pkey:
         _CACHE["policy"] = _load_policy(item["policy"])
         _CACHE["policy_key"] = pkey
     world, tasks, scene, policy = _CACHE["world"], _CACHE["tasks"], _CACHE["scene"], _CACHE["policy"]
@@ -330,7 +322,8 @@ def collect(cfg: CollectConfig, out_dir: str | Path, policy_path: str | Path | N
                 continue
             mine.append({"cfg": asdict(cfg), "cap": cap.model_dump(), "layout": layout,
                          "rows": list(range(lo, min(lo + cfg.shard_size, len(tasks)))), "path": str(path),
-                         "policy": None if policy_path is None else str(policy_path)})
+                         "policy": None if policy_path is None else str(policy_path),
+                         "policy_sha256": pid["sha256"]})
         per_layout.append(mine)
     # interleave layouts (a run cut short still covers all of them)
     for j in range(max((len(m) for m in per_layout), default=0)):
