@@ -38,13 +38,13 @@ from typing import Any
 import numpy as np
 
 from s3d_planner.core.cache import MapCache
-from s3d_planner.core.evaluate import CostEvaluator, transition_fixed
+from s3d_planner.core.evaluate import CostEvaluator
 from s3d_planner.core.pareto import EVAL_BATCH, ParetoStats, Staircase, _evaluate_states
 from s3d_planner.core.planner import PlanError, PlanQuery, PlanResult, plan
 from s3d_planner.core.roadmap import Roadmap
 from s3d_planner.core.search import SearchResult, SearchStats, TransitionTable, goal_states
 from s3d_shared.capability import CapabilitySpec
-from s3d_shared.costs.base import EdgeCostModel, edge_features, neg_log_p
+from s3d_shared.costs.base import EdgeCostModel, neg_log_p
 from s3d_shared.terrain import TerrainMap
 
 #: Most labels one constrained search may create (≈ 100 B each): past it, ``front_too_large``.
@@ -194,12 +194,8 @@ def model_costs(evaluator: CostEvaluator, threshold: float | None) -> Evaluator2
     """``Evaluator2`` over the planner's ``CostEvaluator`` (its patch contexts, stores and deadline check; it must
     have been made with the success net among its outputs): (objective, −log p) of each transition, ``keep`` by
     the request's ``threshold``."""
-    rm, model = evaluator.rm, evaluator.model
-
     def evaluate(states: np.ndarray, es: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        evaluator.check()
-        feats = edge_features(rm.length[es], delta)
-        o = transition_fixed(model, evaluator.contexts(states), feats, rm.obstacles[es], evaluator.which)
+        o = evaluator.outputs(states, es, delta)
         p = np.asarray(o["success_p"], np.float64)
         risk = neg_log_p(p)
         obj = risk if evaluator.out == "success_p" else np.asarray(o[evaluator.out], np.float64)

@@ -238,13 +238,17 @@ class CostEvaluator:
         o = transition_fixed(self.model, ctx, feats, rm.obstacles[nxt], OUTPUTS)
         return {k: [float(v) for v in o[k]] for k in OUTPUTS}
 
-    def __call__(self, states: np.ndarray, es: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(objective cost (n,), kept by the success threshold (n,)) of the transitions leaving ``states`` (n,)
-        along edges ``es`` (n,) with turns ``delta`` (n,) rad."""
+    def outputs(self, states: np.ndarray, es: np.ndarray, delta: np.ndarray) -> dict[str, np.ndarray]:
+        """The model's ``which`` outputs (each (n,)) for the transitions leaving ``states`` (n,) along edges ``es``
+        (n,) with turns ``delta`` (n,) rad; checks the deadline first."""
         self.check()
         feats = edge_features(self.rm.length[es], delta)
         ctx = self.contexts(states, len(es) + (-len(es) % CHUNK))  # gathered straight into the padded rows
-        o = transition_fixed(self.model, ctx, feats, self.rm.obstacles[es], self.which)
+        return transition_fixed(self.model, ctx, feats, self.rm.obstacles[es], self.which)
+
+    def __call__(self, states: np.ndarray, es: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(objective cost (n,), kept by the success threshold (n,)) of the transitions (``outputs``' arguments)."""
+        o = self.outputs(states, es, delta)
         keep = np.ones(len(es), bool)
         if self.threshold is not None:
             keep = o["success_p"] >= self.threshold
