@@ -16,7 +16,7 @@ torch.set_num_threads(1)
 
 @pytest.fixture(scope="module")
 def shipped():
-    """The shipped predictors (with their success calibration) — they have subnormal weights — else a random one."""
+    """The shipped predictors, with their success calibration (their weights hold subnormals)."""
     return PredictedCostModel.load()
 
 
