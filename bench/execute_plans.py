@@ -1,6 +1,7 @@
 """Ground-truth check of plans (thesis 4.2.2): plan the built-in maps, execute the plans in the sim, compare.
 
     .venv/bin/python bench/execute_plans.py [--maps min_energy] [--trials 20] [--model predicted|analytical]
+                                            [--policy default policy-next ...]
                                             [--out bench/results/execution.md] [--json-dir out/execution]
 
 Per map: S3D (the chosen cost model, w = 1, the map's objective), S3D with ``--success-threshold`` (edges predicted
@@ -9,7 +10,9 @@ below it pruned; 0 skips the row) and the obstacle-avoidance baseline (same mode
 committed policy in ``s3d_shared.executor`` (trial 0 on the start, the others up to 0.5 m off it, each first
 aligning at the start; ±5° heading rule at every waypoint). Reported: success n/K with the failures by kind and
 edge, the plan's predicted success probability (product over its edges), and the predicted vs measured energy
-(J, Σ|τ·ω|Δt) and time (s) over the successful trials.
+(J, Σ|τ·ω|Δt) and time (s) over the successful trials. Several ``--policy`` values (``default``, a folder under
+``models/`` such as ``policy-next``, or a ``.npz`` path) execute the same plans with each policy, on the same trial
+seeds, one row per policy.
 """
 
 from __future__ import annotations
@@ -34,7 +37,7 @@ from s3d_shared.costs.analytical import AnalyticalCostModel
 from s3d_shared.costs.predicted import PredictedCostModel
 from s3d_shared.executor import ExecConfig, execute_plan
 from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
-from s3d_shared.policy import load_policy
+from s3d_sim.policies import resolve_policy
 
 OBJECTIVE = {"min_energy": ("energy", 1000), "min_time": ("time", 1000), "long_horizon": ("time", 1400)}
 
@@ -49,6 +52,14 @@ def failures(res) -> str:
     return ", ".join(f"{n} {k}" for k, n in c.most_common()) or "-"
 
 
+def label_of(name: str) -> str:
+    """A policy's column label: ``default``, the models/ folder name, or the .npz file's folder/stem."""
+    if name.endswith(".npz"):
+        p = Path(name)
+        return p.parent.name if p.stem == "policy" else p.stem
+    return name
+
+
 def fmt(v: float | None, spec: str) -> str:
     return "-" if v is None else format(v, spec)
 
@@ -61,6 +72,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--success-threshold", type=float, default=0.5,
                     help="also plan S3D with edges predicted below this success probability pruned (0: skip)")
+    ap.add_argument("--policy", nargs="+", default=["default"],
+                    help="execute every plan with each of these policies (default, a models/ folder, or a .npz)")
     ap.add_argument("--out", type=Path, default=None, help="also write the table to this markdown file")
     ap.add_argument("--json-dir", type=Path, default=Path("out/execution"), help="plans and full results")
     a = ap.parse_args(argv)
@@ -68,10 +81,10 @@ def main(argv: list[str] | None = None) -> int:
     cap = load_capability()
     maps = builtin_maps(cap)
     model = PredictedCostModel.load() if a.model == "predicted" else AnalyticalCostModel.load(cap=cap)
-    policy = load_policy()
+    policies = [(label_of(n), resolve_policy(None, default=n)) for n in a.policy]
     a.json_dir.mkdir(parents=True, exist_ok=True)
-    rows = ["| map | planner | waypoints | success meas (pred p) | failures | energy J pred / meas | "
-            "time s pred / meas |", "|---|---|---|---|---|---|---|"]
+    rows = ["| map | planner | policy | waypoints | success meas (pred p) | failures | energy J pred / meas | "
+            "time s pred / meas |", "|---|---|---|---|---|---|---|---|"]
     thr = a.success_threshold
     variants = [("s3d", "s3d", None)] + ([(f"s3d p>={thr:g}", "s3d", thr)] if thr > 0 else []) + [
         ("obstacle_avoidance", "obstacle_avoidance", None)]
@@ -85,26 +98,29 @@ def main(argv: list[str] | None = None) -> int:
             try:
                 r = plan(maps[name], cap, model, q)
             except PlanError as exc:
-                rows.append(f"| {name} | {label} | - | no plan: {exc.code} | - | - | - |")
+                rows.append(f"| {name} | {label} | - | - | no plan: {exc.code} | - | - | - |")
                 continue
             t = r.totals
-            res = execute_plan(maps[name], r.waypoints, policy, ExecConfig(trials=a.trials, seed=a.seed))
             stem = f"{name}.{planner}" + ("" if threshold is None else f".p{threshold:g}")
             (a.json_dir / f"{stem}.plan.json").write_text(json.dumps(
                 {"map_id": name, "planner": planner, "success_threshold": threshold, "model": a.model, "totals": t,
                  "waypoints": [{"x": x, "y": y, "heading": h} for x, y, h in r.waypoints]}, indent=1))
-            (a.json_dir / f"{stem}.exec.json").write_text(json.dumps(res.to_dict(), indent=1, default=float))
-            e_meas = f"{fmt(res.energy_j_mean, '.0f')} ± {fmt(res.energy_j_std, '.0f')}"
-            t_meas = f"{fmt(res.time_s_mean, '.1f')} ± {fmt(res.time_s_std, '.1f')}"
-            rows.append(f"| {name} | {label} | {len(r.waypoints)} | {res.n_success}/{res.n_trials} "
-                        f"({t['success_p']:.2f}) | "
-                        f"{failures(res)} | {t['energy_j']:.0f} / {e_meas} | {t['time_s']:.1f} / {t_meas} |")
-            print(rows[-1], flush=True)
+            for pol_label, policy in policies:  # the same plan and trial seeds for every policy
+                res = execute_plan(maps[name], r.waypoints, policy, ExecConfig(trials=a.trials, seed=a.seed))
+                suffix = "" if len(policies) == 1 else f".{pol_label}"
+                (a.json_dir / f"{stem}{suffix}.exec.json").write_text(
+                    json.dumps(res.to_dict(), indent=1, default=float))
+                e_meas = f"{fmt(res.energy_j_mean, '.0f')} ± {fmt(res.energy_j_std, '.0f')}"
+                t_meas = f"{fmt(res.time_s_mean, '.1f')} ± {fmt(res.time_s_std, '.1f')}"
+                rows.append(f"| {name} | {label} | {pol_label} | {len(r.waypoints)} | {res.n_success}/{res.n_trials} "
+                            f"({t['success_p']:.2f}) | "
+                            f"{failures(res)} | {t['energy_j']:.0f} / {e_meas} | {t['time_s']:.1f} / {t_meas} |")
+                print(rows[-1], flush=True)
     pol = json.loads((Path(os.environ.get("S3D_MODELS_DIR", "models")) / "policy" / "card.json").read_text())
     head = [f"# Plans executed in the sim ({dt.datetime.now(dt.timezone.utc):%Y-%m-%d %H:%M} UTC)", "",
             f"`python bench/execute_plans.py --maps {' '.join(a.maps)} --trials {a.trials} --model {a.model} "
-            f"--success-threshold {thr:g} --seed {a.seed}`; "
-            f"policy stage {pol.get('latest_stage')}, cost model {a.model} "
+            f"--success-threshold {thr:g} --seed {a.seed} --policy {' '.join(a.policy)}`; "
+            f"default policy stage {pol.get('latest_stage')}, cost model {a.model} "
             f"({'provisional' if model.info().get('provisional') else 'trained'}), capability "
             f"{'provisional' if cap.provisional else 'measured'}; {time.perf_counter() - t_start:.0f} s.", ""]
     text = "\n".join(head + rows) + "\n"

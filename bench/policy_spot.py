@@ -1,38 +1,88 @@
-"""Spot check of a policy on the capability cells that decide its promotion (50 trials each, CAPABILITY rules).
+"""Spot check of policies on the capability cells that decide a promotion (CAPABILITY rules, fixed seeds).
 
-    .venv/bin/python bench/policy_spot.py [--policy models/policy-next/policy.npz] [--trials 50] [--out FILE.json]
+Two cell sets:
+- ``spot`` (default, 50 trials): the real-ground gains and the old cells stage V once lost;
+- ``targets`` (issue 11's table, 200 trials): each target cell with its goal, so the verdict is measured.
+
+    .venv/bin/python bench/policy_spot.py [--policy models/policy-next/policy.npz ...] [--set spot|targets]
+        [--trials N] [--out FILE.json] [--md FILE.md]
+
+Several ``--policy`` files run on the same cells and seeds, side by side (the first is the reference).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import time
 
 #: (eval cell, size): the real-ground gains and the old cells stage V once lost
-CELLS = [("slope_down_deg", 25.0), ("slope_down_deg", 30.0), ("stairs_down_m", 0.18), ("stairs_up_m", 0.15),
-         ("hurdle_t0.1_m", 0.3), ("friction", 0.15), ("gap", 0.9), ("rough_m", 0.04), ("slope_up_deg", 25.0),
-         ("gap", 0.8), ("friction", 0.3)]
+SPOT = [("slope_down_deg", 25.0), ("slope_down_deg", 30.0), ("stairs_down_m", 0.18), ("stairs_up_m", 0.15),
+        ("hurdle_t0.1_m", 0.3), ("friction", 0.15), ("gap", 0.9), ("rough_m", 0.04), ("slope_up_deg", 25.0),
+        ("gap", 0.8), ("friction", 0.3)]
+
+#: issue 11's target table: (eval cell, size, goal success). Rough: 8 m of waypoints with ±45° turns; slopes and
+#: stairs: a 5-riser flight of 0.30 m treads (stairs) or a 2 m ramp (slopes) up, then down; friction: flat with a
+#: 90° turn; push: a 5 m walk with two sideways kicks; blocks 0.5 m up and down; gap 0.8 m.
+TARGETS = [("rough_m", 0.05, 0.95), ("slope_up_deg", 20.0, 0.95), ("slope_down_deg", 20.0, 0.95),
+           ("stairs_up_m", 0.15, 0.90), ("stairs_down_m", 0.15, 0.90), ("hurdle_t0.1_m", 0.3, 0.90),
+           ("friction", 0.4, 0.95), ("push_mps", 0.5, 0.95), ("block_up", 0.5, 0.90), ("block_down", 0.5, 0.90),
+           ("gap", 0.8, 0.90)]
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--policy", default="models/policy-next/policy.npz")
-    ap.add_argument("--trials", type=int, default=50)
+    ap.add_argument("--policy", nargs="+", default=["models/policy-next/policy.npz"])
+    ap.add_argument("--set", choices=["spot", "targets"], default="spot")
+    ap.add_argument("--trials", type=int, default=None, help="trials per cell (default 50 spot, 200 targets)")
     ap.add_argument("--out", default=None, help="write the cells as JSON here")
+    ap.add_argument("--md", default=None, help="write the table as markdown here")
     a = ap.parse_args()
     from s3d_shared.policy import MLPPolicy
     from s3d_trainer.evaluate import run_cell
 
-    pol = MLPPolicy.load(a.policy)
-    out = []
-    for i, (kind, size) in enumerate(CELLS):
-        c = run_cell(pol, kind, size, a.trials, 100 + i, False)
-        out.append({"kind": kind, "size": size, "success_rate": c["success_rate"], "trials": c["trials"],
-                    "failures": c["failures"]})
-        print(f"| {kind} | {size} | {c['success_rate']:.2f} |", flush=True)
+    cells = TARGETS if a.set == "targets" else [(k, s, None) for k, s in SPOT]
+    trials = a.trials or (200 if a.set == "targets" else 50)
+    pols = [MLPPolicy.load(p) for p in a.policy]
+    t0 = time.time()
+    rows = []
+    for i, (kind, size, goal) in enumerate(cells):
+        row = {"kind": kind, "size": size, "goal": goal, "trials": trials, "by_policy": []}
+        for p in pols:
+            c = run_cell(p, kind, size, trials, 100 + i, False)  # same seed for every policy: the same worlds
+            row["by_policy"].append({"success_rate": c["success_rate"], "failures": c["failures"]})
+        rows.append(row)
+        done = i + 1
+        eta = (time.time() - t0) / done * (len(cells) - done)
+        rates = " | ".join(f"{r['success_rate']:.3f}" for r in row["by_policy"])
+        print(f"| {kind} | {size:g} | {rates} | {'' if goal is None else goal} |  [{done}/{len(cells)}, "
+              f"ETA {eta:.0f} s]", flush=True)
+    meta = [{"file": f, **p.meta} for f, p in zip(a.policy, pols, strict=True)]
     if a.out:
         with open(a.out, "w") as f:
-            json.dump({"policy": pol.meta, "cells": out}, f, indent=2)
+            json.dump({"set": a.set, "trials": trials, "seconds": time.time() - t0, "policies": meta,
+                       "cells": rows}, f, indent=2)
+    if a.md:
+        with open(a.md, "w") as f:
+            f.write(markdown(a, meta, rows, trials, time.time() - t0))
+
+
+def markdown(a: argparse.Namespace, meta: list[dict], rows: list[dict], trials: int, seconds: float) -> str:
+    """The cells as a table: one success column per policy, the goal and whether the last policy meets it."""
+    names = [f"{m['file']} (stage {m.get('stage', '?')}, {m.get('total_steps', '?')} steps)" for m in meta]
+    lines = [f"# Policy {a.set} cells ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})", "",
+             f"`python bench/policy_spot.py --set {a.set} --trials {trials} --policy {' '.join(a.policy)}`; "
+             f"{trials} trials per cell, seed 100 + cell index, CAPABILITY rules; {seconds:.0f} s.", "",
+             *[f"- policy {i + 1}: {n}" for i, n in enumerate(names)], "",
+             "| cell | size | " + " | ".join(f"policy {i + 1}" for i in range(len(meta))) + " | goal | met (last) |",
+             "|---|---|" + "---|" * len(meta) + "---|---|"]
+    for r in rows:
+        rates = [b["success_rate"] for b in r["by_policy"]]
+        goal = r["goal"]
+        met = "" if goal is None else ("yes" if rates[-1] >= goal else "**no**")
+        lines.append(f"| {r['kind']} | {r['size']:g} | " + " | ".join(f"{x:.3f}" for x in rates) +
+                     f" | {'' if goal is None else f'≥ {goal:.2f}'} | {met} |")
+    return "\n".join(lines) + "\n"
 
 
 if __name__ == "__main__":
