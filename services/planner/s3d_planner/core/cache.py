@@ -15,7 +15,11 @@ the map itself is part of every key by construction, and evicting the map drops 
   its edges bring closer to the goal), so a replan from a new start runs no full Dijkstra (the same h, tested);
 - **goal transitions**, + transitions' key, goal position: the cost of each sample-node edge state's transition
   along its node's edge to the goal (inserted per query, the same edge for the same goal), so a replan to the
-  same goal from a new start does not evaluate them again (81 of a 10 m replan's 86 kernel returns were for them).
+  same goal from a new start does not evaluate them again (81 of a 10 m replan's 86 kernel returns were for them);
+- **routes**, + transitions' key, goal position and heading: the ends of the last ``MAX_ROUTES`` plans there
+  (their sample-node edge states up to the goal, with the cost to go from each), from which a replan's search
+  takes an upper bound of its optimum (``search.astar``'s ``routes``: it then evaluates fewer transitions and
+  returns the same plan; a bound that proves wrong is dropped and the search reruns without it).
 
 A query's start and goal are inserted into the cached roadmap per plan (``roadmap.insert_nodes``); contexts and
 transitions that touch them are not kept, but for the goal transitions above. A model's fingerprint hashes its
@@ -39,7 +43,7 @@ import numpy as np
 from s3d_planner.core import kernels
 from s3d_planner.core.evaluate import ContextStore
 from s3d_planner.core.roadmap import Roadmap, build_roadmap
-from s3d_planner.core.search import TransitionTable, in_edges
+from s3d_planner.core.search import TransitionTable, grown, in_edges
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.costs.base import EdgeCostModel
 from s3d_shared.terrain import TerrainMap
@@ -50,6 +54,8 @@ DEFAULT_MAX_BYTES = 256 * 1024 * 1024
 MAX_HEURISTICS = 8
 #: Goal-transition sets kept per roadmap entry (one per transitions' key and goal).
 MAX_GOALS = 4
+#: Routes kept per transitions' key, goal and goal heading (the ends of the last plans there).
+MAX_ROUTES = 8
 
 
 def model_fingerprint(model: EdgeCostModel) -> str:
@@ -84,13 +90,16 @@ class CachedTransitions:
         self.used = 0
         self.max_deg = int(np.diff(base.out_ptr).max()) if base.n_nodes else 0
 
-    def reserve(self, extra: int) -> None:
-        """Room for ``extra`` more slots (doubling)."""
+    def reserve(self, extra: int, may_grow: Callable[[], bool]) -> bool:
+        """Room for ``extra`` more slots (``search.grown``: doubling), if it is there or ``may_grow()`` allows
+        the buffer to grow; whether there is."""
         need = self.used + extra
-        if need > len(self.cost):
-            grown = np.empty(max(need, 2 * len(self.cost), 4096))
-            grown[:self.used] = self.cost[:self.used]
-            self.cost = grown
+        if need <= len(self.cost):
+            return True
+        if not may_grow():
+            return False
+        self.cost = grown(self.cost, self.used, need)
+        return True
 
     @property
     def nbytes(self) -> int:
@@ -101,17 +110,13 @@ class _Table(TransitionTable):
     """A search's transition table that starts from, and adds to, a ``CachedTransitions``."""
 
     def __init__(self, rm: Roadmap, node_of: np.ndarray, base_of: np.ndarray, kept: CachedTransitions,
-                 may_grow: Callable[[], bool], goal_cost: np.ndarray | None = None) -> None:
+                 may_grow: Callable[[], bool], goal_cost: np.ndarray, into_goal: np.ndarray) -> None:
         super().__init__(rm, node_of)
         self.base_of, self.keep, self.may_grow = np.append(base_of, -1), kept, may_grow
         self.bptr, self.bdst = kept.base.out_ptr, kept.base.dst  # int64 (Roadmap), read by the kernel only
-        if goal_cost is not None:  # the goal is the last node (insert_nodes)
-            goal = rm.n_nodes - 1
-            into = np.flatnonzero(rm.dst == goal)
-            nodes = rm.src[into]
-            base = nodes < kept.base.n_nodes
-            self.gslot[nodes[base]] = into[base] - rm.out_ptr[nodes[base]]
-            self.gcost = goal_cost
+        nodes = rm.src[into_goal]  # the sample nodes' edges to the goal (``inserted_edges``)
+        self.gslot[nodes] = into_goal - rm.out_ptr[nodes]
+        self.gcost = goal_cost
 
     def kept(self) -> tuple[np.ndarray, ...]:
         return self.base_of, self.keep.ptr, self.keep.cost if len(self.keep.cost) else np.zeros(1), \
@@ -119,15 +124,27 @@ class _Table(TransitionTable):
 
     def store(self, states: np.ndarray, es: np.ndarray, cost: np.ndarray) -> None:
         """The search's table as ``TransitionTable.store``, and the kept one for transitions between base states
-        (slots allocated on first use) while the cache is within its budget; one compiled pass
-        (``kernels.store_costs``)."""
-        keep = self.may_grow()
-        if keep and len(states):  # at most one new slot run per run of equal states (transitions come grouped)
-            self.keep.reserve((1 + int(np.count_nonzero(states[1:] != states[:-1]))) * self.keep.max_deg)
+        (slots allocated on first use) where there is room, or the cache's budget lets it grow (``may_grow``,
+        asked only then); one compiled pass (``kernels.store_costs``)."""
+        keep = False
+        if len(states):  # at most one new slot run per run of equal states (transitions come grouped)
+            runs = 1 + int(np.count_nonzero(states[1:] != states[:-1]))
+            keep = self.keep.reserve(runs * self.keep.max_deg, self.may_grow)
         self.keep.used = kernels.store_costs(states, es, np.asarray(cost, np.float64), self.ptr, self.cost,
                                              self.rm.out_ptr, self.node_of, self.base_of, self.keep.ptr,
                                              self.keep.cost, self.bptr, self.bdst, self.gslot, self.gcost,
                                              self.keep.used, keep)
+
+
+def inserted_edges(base: Roadmap, rm: Roadmap) -> np.ndarray:
+    """The edges ``roadmap.insert_nodes`` added to ``base``'s sample nodes (into the inserted nodes), found from
+    the two CSR offsets (each sample node's extra edges close its run), without a pass over every edge."""
+    m = base.n_nodes
+    extra = np.diff(rm.out_ptr[:m + 1]) - np.diff(base.out_ptr)
+    nodes = np.flatnonzero(extra)
+    cnt = extra[nodes]
+    first = rm.out_ptr[nodes + 1] - cnt
+    return np.repeat(first - (np.cumsum(cnt) - cnt), cnt) + np.arange(int(cnt.sum()))
 
 
 @dataclass
@@ -148,6 +165,7 @@ class RoadmapEntry:
     heuristics: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
     goal_costs: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
     goal_h: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
+    routes: OrderedDict[tuple, list[tuple[np.ndarray, int, np.ndarray]]] = field(default_factory=OrderedDict)
 
     @property
     def nbytes(self) -> int:
@@ -156,7 +174,8 @@ class RoadmapEntry:
                    + sum(t.nbytes for t in self.transitions.values())
                    + sum(h.nbytes for h in self.heuristics.values())
                    + sum(c.nbytes for c in self.goal_costs.values())
-                   + sum(h.nbytes for h in self.goal_h.values()))
+                   + sum(h.nbytes for h in self.goal_h.values())
+                   + sum(b.nbytes + t.nbytes for r in self.routes.values() for b, _, t in r))
 
     def context_store(self, fp: str, which: tuple[str, ...], heading_bins: int) -> ContextStore | None:
         if heading_bins <= 0:
@@ -166,28 +185,72 @@ class RoadmapEntry:
             self.contexts[k] = ContextStore(self.base.n_nodes * heading_bins)
         return self.contexts[k]
 
-    def table(self, rm: Roadmap, start: int, base_of: np.ndarray, key: tuple,
+    def table(self, rm: Roadmap, start: int, goal: int, base_of: np.ndarray, inserted: np.ndarray, key: tuple,
               may_grow: Callable[[], bool]) -> _Table:
+        """The search's transition table for transitions' ``key`` on ``rm`` (the base with ``start`` and
+        ``goal`` inserted; ``base_of`` and ``inserted`` as ``insert_nodes`` and ``inserted_edges`` give them)."""
         if key not in self.transitions:
             self.transitions[key] = CachedTransitions(self.base)
         node_of = np.append(rm.dst, start)
-        gk = key + (tuple(rm.xy[-1]),)  # the goal, inserted last
+        gk = key + (tuple(rm.xy[goal]),)
         if gk not in self.goal_costs:
             self.goal_costs[gk] = np.full(self.base.n_edges, np.nan)
         self.goal_costs.move_to_end(gk)
         goal_cost = self.goal_costs[gk]
         while len(self.goal_costs) > MAX_GOALS:
             self.goal_costs.popitem(last=False)
-        return _Table(rm, node_of, base_of, self.transitions[key], may_grow, goal_cost)
+        return _Table(rm, node_of, base_of, self.transitions[key], may_grow, goal_cost,
+                      inserted[rm.dst[inserted] == goal])
 
-    def heuristic(self, rm: Roadmap, goal: int, lb_per_m: float, key: tuple) -> tuple[np.ndarray, bool]:
+    def routes_to(self, rm: Roadmap, goal: int, key: tuple) -> list[tuple[np.ndarray, np.ndarray]]:
+        """The kept routes of ``key`` (``remember_route``) as ``search.astar`` takes them: (states of ``rm``,
+        cost to go from each); a route whose edge into the goal ``rm`` lacks is left out."""
+        out = []
+        for b_states, x, to_go in self.routes.get(key, ()):
+            src = self.base.src[b_states]
+            states = b_states + (rm.out_ptr[src] - self.base.out_ptr[src])  # inserted edges close each run
+            lo, hi = int(rm.out_ptr[x]), int(rm.out_ptr[x + 1])
+            j = lo + int(np.searchsorted(rm.dst[lo:hi], goal))
+            if j < hi and rm.dst[j] == goal:
+                out.append((np.append(states, j), to_go))
+        if out:
+            self.routes.move_to_end(key)
+        return out
+
+    def remember_route(self, rm: Roadmap, key: tuple, base_of: np.ndarray, states: list[int],
+                       step_costs: list[float]) -> None:
+        """Keep the end of a plan (``states`` after the virtual start, each with the ``step_costs`` paid into it)
+        under ``key``: its longest run of sample-node edges before the goal state, and that state's source, with
+        the cost to go from each. A later plan to the same goal with the same transitions' key bounds its
+        optimum with it (``search.astar``'s ``routes``)."""
+        if not states:
+            return
+        x = int(rm.src[states[-1]])
+        b = base_of[np.asarray(states[:-1], np.int64)]
+        first = len(b)
+        while first > 0 and b[first - 1] >= 0:
+            first -= 1
+        if x >= self.base.n_nodes:
+            return
+        after = np.cumsum(np.asarray(step_costs, np.float64)[::-1])[::-1]  # cost paid into each state and later
+        to_go = np.append(after[first + 1:], 0.0)
+        route = (b[first:].copy(), x, to_go)
+        kept = [r for r in self.routes.get(key, []) if not (r[1] == x and np.array_equal(r[0], route[0]))]
+        self.routes[key] = [route] + kept[:MAX_ROUTES - 1]
+        self.routes.move_to_end(key)
+        while len(self.routes) > MAX_GOALS:
+            self.routes.popitem(last=False)
+
+    def heuristic(self, rm: Roadmap, goal: int, lb_per_m: float, key: tuple,
+                  inserted: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
         """Backward Dijkstra to ``goal`` on ``rm`` (the base plus the query's nodes), memoised by ``key``:
         (h (M,), whether no full Dijkstra ran). With one inserted node besides the goal (the start), the
         Dijkstra over the base and the goal is kept per goal and lower bound and repaired for the start
-        (``start_repair``)."""
+        (``start_repair``). ``inserted``: ``inserted_edges(base, rm)`` (computed here without it)."""
         if key in self.heuristics:
             self.heuristics.move_to_end(key)
             return self.heuristics[key], True
+        inserted = inserted_edges(self.base, rm) if inserted is None else inserted
         m = self.base.n_nodes
         others = [v for v in range(m, rm.n_nodes) if v != goal]
         reused = False
@@ -196,30 +259,32 @@ class RoadmapEntry:
             hg = self.goal_h.get(gk)
             reused = hg is not None
             if hg is None:
-                hg = dijkstra_inserted(self, rm, goal, lb_per_m, skip=others[0])
+                hg = dijkstra_inserted(self, rm, goal, lb_per_m, others[0], inserted)
                 self.goal_h[gk] = hg
                 while len(self.goal_h) > MAX_GOALS:
                     self.goal_h.popitem(last=False)
             self.goal_h.move_to_end(gk)
-            h = start_repair(self, rm, hg, others[0], lb_per_m)
+            h = start_repair(self, rm, hg, others[0], lb_per_m, inserted)
         else:
-            h = dijkstra_inserted(self, rm, goal, lb_per_m)
+            h = dijkstra_inserted(self, rm, goal, lb_per_m, None, inserted)
         self.heuristics[key] = h
         while len(self.heuristics) > MAX_HEURISTICS:
             self.heuristics.popitem(last=False)
         return h, reused
 
 
-def start_repair(entry: RoadmapEntry, rm: Roadmap, hg: np.ndarray, start: int, lb_per_m: float) -> np.ndarray:
+def start_repair(entry: RoadmapEntry, rm: Roadmap, hg: np.ndarray, start: int, lb_per_m: float,
+                 inserted: np.ndarray) -> np.ndarray:
     """The backward Dijkstra of ``rm`` from the one of ``rm`` without ``start``'s edges (``hg``): the start's
     cost-to-go over its out edges, then the nodes its in edges bring closer, propagated over the base's in-edge
     CSR (a path that improves through the start never returns to it, nor to the goal). The same sums as the full
-    Dijkstra, so the same h (tested)."""
+    Dijkstra, so the same h (tested). ``inserted``: ``inserted_edges(entry.base, rm)``."""
     h = hg.copy()
     lo, hi = rm.out_ptr[start], rm.out_ptr[start + 1]
     if hi > lo:
         h[start] = np.min(h[rm.dst[lo:hi]] + rm.length[lo:hi] * lb_per_m)
-    into = np.flatnonzero(rm.dst == start)
+    into = inserted[rm.dst[inserted] == start]  # the start's in edges are from sample nodes, or from the goal's
+    into = np.concatenate([into, _tail_into(entry, rm, start)])
     cand = h[start] + rm.length[into] * lb_per_m
     better = cand < h[rm.src[into]]
     seeds = rm.src[into][better]
@@ -230,13 +295,21 @@ def start_repair(entry: RoadmapEntry, rm: Roadmap, hg: np.ndarray, start: int, l
     return h
 
 
-def dijkstra_inserted(entry: RoadmapEntry, rm: Roadmap, goal: int, lb_per_m: float,
-                      skip: int | None = None) -> np.ndarray:
+def _tail_into(entry: RoadmapEntry, rm: Roadmap, node: int) -> np.ndarray:
+    """The edges into ``node`` that leave an inserted node (the roadmap's tail, after the sample nodes' runs)."""
+    lo = int(rm.out_ptr[entry.base.n_nodes])
+    return lo + np.flatnonzero(rm.dst[lo:] == node)
+
+
+def dijkstra_inserted(entry: RoadmapEntry, rm: Roadmap, goal: int, lb_per_m: float, skip: int | None = None,
+                      inserted: np.ndarray | None = None) -> np.ndarray:
     """``search.backward_dijkstra`` on ``rm`` (the entry's base plus inserted nodes), reusing the base's
-    incoming-edge CSR: only the inserted edges are sorted per query. ``skip``: an inserted node whose edges are
+    incoming-edge CSR: only the inserted edges (``inserted``: ``inserted_edges(entry.base, rm)``, found here
+    without it, and the inserted nodes' own) are sorted per query. ``skip``: an inserted node whose edges are
     left out (its distance is then inf)."""
     m = entry.base.n_nodes
-    new = (rm.src >= m) | (rm.dst >= m)
+    inserted = inserted_edges(entry.base, rm) if inserted is None else inserted
+    new = np.concatenate([inserted, np.arange(int(rm.out_ptr[m]), rm.n_edges)])
     n = rm.n_nodes
     src_n, dst_n, len_n = rm.src[new], rm.dst[new], rm.length[new]
     order = np.argsort(dst_n, kind="stable")

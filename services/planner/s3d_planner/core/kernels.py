@@ -142,6 +142,41 @@ def successor_ok(dx_e: float, dy_e: float, len_e: float, g_e: float, h_e: float,
 
 
 @jit
+def alloc_slots(states: np.ndarray, n: int, out_ptr: np.ndarray, node_of: np.ndarray, tptr: np.ndarray,
+                tcost: np.ndarray, base_of: np.ndarray, kptr: np.ndarray, kcost: np.ndarray, bptr: np.ndarray,
+                bdst: np.ndarray, gslot: np.ndarray, gcost: np.ndarray, ints: np.ndarray) -> bool:
+    """Transition slots in ``tcost`` for those of ``states[:n]`` new to the table (``tptr`` −1), one per out edge
+    of the state's node, NaN, then prefilled from the kept costs (``astar_step``'s arguments of those names);
+    ``ints[6]``: slots used, ``ints[7]``: kept costs reused. False once ``tcost`` has no room for the next state
+    (those before it keep their slots)."""
+    for b in range(n):
+        s = states[b]
+        if tptr[s] >= 0:
+            continue
+        node = node_of[s]
+        deg = out_ptr[node + 1] - out_ptr[node]
+        if ints[6] + deg > len(tcost):
+            return False
+        off = ints[6]
+        tptr[s] = off
+        ints[6] += deg
+        for k in range(deg):
+            tcost[off + k] = np.nan
+        sb = base_of[s]
+        if sb >= 0 and kptr[sb] >= 0:
+            bnode = bdst[sb]
+            for k in range(bptr[bnode + 1] - bptr[bnode]):
+                v = kcost[kptr[sb] + k]
+                tcost[off + k] = v
+                if not np.isnan(v):
+                    ints[7] += 1
+        if sb >= 0 and gslot[node] >= 0 and not np.isnan(gcost[sb]):
+            tcost[off + gslot[node]] = gcost[sb]
+            ints[7] += 1
+    return True
+
+
+@jit
 def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndarray, length: np.ndarray,
                heading_of: np.ndarray, node_of: np.ndarray, h: np.ndarray, goal_ok: np.ndarray,
                g: np.ndarray, expanded_g: np.ndarray, parent: np.ndarray, step: np.ndarray,
@@ -163,7 +198,7 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
     per kept state (one slot per out edge of its node in the kept roadmap's CSR ``bptr``, ``bdst``), which
     prefill a new state's first slots; ``gslot`` (M,): the slot of each node's edge to the goal among its out
     edges, or −1, and ``gcost``: the kept cost of each kept state's transition along it (NaN: none), which
-    prefills that slot. ``cand_g``, ``cand_p``, ``cand_c``, ``touch``: (E+1,) scratch (``cand_g`` all
+    prefills that slot (``alloc_slots``). ``cand_g``, ``cand_p``, ``cand_c``, ``touch``: (E+1,) scratch (``cand_g`` all
     +inf between calls); ``miss_*``: room for every transition of one batch.
     """
     weight, lb, cos_turn = params[0], params[1], params[2]
@@ -187,30 +222,9 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
                 return DONE
         nb = ints[1]
         ints[2] = 1  # until relaxed, a return resumes this batch
-        for b in range(nb):  # transition slots for states new to the table, prefilled from the kept costs
-            s = batch_buf[b]
-            if tptr[s] >= 0:
-                continue
-            node = node_of[s]
-            deg = out_ptr[node + 1] - out_ptr[node]
-            if ints[6] + deg > len(tcost):
-                return NEED_SLOTS
-            off = ints[6]
-            tptr[s] = off
-            ints[6] += deg
-            for k in range(deg):
-                tcost[off + k] = np.nan
-            sb = base_of[s]
-            if sb >= 0 and kptr[sb] >= 0:
-                bnode = bdst[sb]
-                for k in range(bptr[bnode + 1] - bptr[bnode]):
-                    v = kcost[kptr[sb] + k]
-                    tcost[off + k] = v
-                    if not np.isnan(v):
-                        ints[7] += 1
-            if sb >= 0 and gslot[node] >= 0 and not np.isnan(gcost[sb]):
-                tcost[off + gslot[node]] = gcost[sb]
-                ints[7] += 1
+        if not alloc_slots(batch_buf, nb, out_ptr, node_of, tptr, tcost, base_of, kptr, kcost, bptr, bdst, gslot,
+                           gcost, ints):
+            return NEED_SLOTS
         # successors: allowed by the turn and patch rules, not pruned by the lower bound
         n_miss = 0
         n_push = 0

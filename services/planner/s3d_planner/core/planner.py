@@ -13,13 +13,13 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
-from s3d_planner.core.cache import MapCache, RoadmapEntry, model_fingerprint, roadmap_key
+from s3d_planner.core.cache import MapCache, RoadmapEntry, inserted_edges, model_fingerprint, roadmap_key
 from s3d_planner.core.diagnose import why_no_path
 from s3d_planner.core.evaluate import CostEvaluator
 from s3d_planner.core.roadmap import Roadmap, RoadmapTooLarge, insert_nodes
@@ -145,7 +145,8 @@ def _plan_on(entry: RoadmapEntry, rm_hit: bool, cache: MapCache, terrain: Terrai
     rm, base_of = insert_nodes(entry.base, terrain, endpoints, cap, baseline)
     start, goal = rm.n_nodes - 2, rm.n_nodes - 1
     lb = objective_lower_bound(model, q.objective)
-    h, h_hit = entry.heuristic(rm, goal, lb, (q.start[:2], q.goal, lb))
+    inserted = inserted_edges(entry.base, rm)
+    h, h_hit = entry.heuristic(rm, goal, lb, (q.start[:2], q.goal, lb), inserted)
     (cache.hits if h_hit else cache.misses)["heuristic"] += 1
     t_nodegen = time.perf_counter() - t0 - t_sampling
     check("node generation")
@@ -157,11 +158,15 @@ def _plan_on(entry: RoadmapEntry, rm_hit: bool, cache: MapCache, terrain: Terrai
     evaluator = CostEvaluator(terrain, rm, model, q.objective, q.success_threshold, q.heading_bins, start, sh,
                               store=None, n_base=entry.base.n_nodes, check=check)
     evaluator.store = entry.context_store(fp, evaluator.which, q.heading_bins) if model.needs_patches else None
-    table = entry.table(rm, start, base_of, (fp, q.objective, q.success_threshold, q.heading_bins),
-                        cache.under_budget)
+    tkey = (fp, q.objective, q.success_threshold, q.heading_bins)
+    table = entry.table(rm, start, goal, base_of, inserted, tkey, cache.under_budget)
+    rkey = tkey + (tuple(rm.xy[goal]), q.goal_heading)  # the routes to this goal (``RoadmapEntry.routes``)
+    routes = {"routes": entry.routes_to(rm, goal, rkey)} if search is _search else {}
     t0 = time.perf_counter()
-    res = search(rm, start, sh, goal, h, lb, evaluator, q, deadline, table, cancel)
+    res = search(rm, start, sh, goal, h, lb, evaluator, q, deadline, table, cancel, **routes)
     t_search_total = time.perf_counter() - t0
+    if search is _search:
+        entry.remember_route(rm, rkey, base_of, res.states[1:], res.step_costs)
     cache.trim()
 
     # report all three predicted costs of the chosen transitions
@@ -178,7 +183,8 @@ def _plan_on(entry: RoadmapEntry, rm_hit: bool, cache: MapCache, terrain: Terrai
         **_counts(terrain, cap, rm, res, evaluator, entry.n_cross, q.heading_bins),
         "unknown_cells": unknown_cells,
         "cache": {"roadmap": "hit" if rm_hit else "miss", "heuristic": "hit" if h_hit else "miss",
-                  "transitions_reused": res.stats.reused, "bytes": cache.nbytes},
+                  "transitions_reused": res.stats.reused, "routes": len(routes.get("routes", ())),
+                  "bytes": cache.nbytes},
     }
     return PlanResult(waypoints=waypoints, energy_j=costs["energy_j"], time_s=costs["time_s"],
                       success_p=costs["success_p"], objective_cost=res.total_cost, stats=stats)
@@ -226,11 +232,12 @@ def objective_lower_bound(model: EdgeCostModel, objective: str) -> float:
 
 def _search(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarray, lb: float,
             evaluator: CostEvaluator, q: PlanQuery, deadline: float, table: TransitionTable,
-            cancel: threading.Event | None) -> SearchResult:
-    """``astar`` for ``q`` with its errors as ``PlanError`` (timeout 504, cancelled 499, no_valid_path 422)."""
+            cancel: threading.Event | None, routes: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> SearchResult:
+    """``astar`` for ``q`` with its errors as ``PlanError`` (timeout 504, cancelled 499, no_valid_path 422);
+    ``routes``: known routes to the goal, which bound the optimum (``astar``)."""
     try:
         return astar(rm, start, start_heading, goal, h, q.heuristic_weight, evaluator, goal_heading=q.goal_heading,
-                     deadline=deadline, lb_per_m=lb, table=table, cancel=cancel)
+                     deadline=deadline, lb_per_m=lb, table=table, cancel=cancel, routes=routes)
     except SearchTimeout:
         raise PlanError("timeout", f"planning exceeded its time budget of {q.time_budget_s:.3g} s",
                         status=504) from None

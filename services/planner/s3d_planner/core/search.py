@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -122,20 +122,30 @@ class TransitionTable:
         """(base_of, kptr, kcost, bptr, bdst, gslot, gcost) for the kernel."""
         return self.base_of, self.kptr, self.kcost, self.bptr, self.bdst, self.gslot, self.gcost
 
-    def grow(self, used: int) -> None:
-        grown = np.empty(2 * len(self.cost) + 4096)
-        grown[:used] = self.cost[:used]
-        self.cost = grown
+    def grow(self, used: int, need: int | None = None) -> None:
+        """Room for at least ``need`` slots (default: one more than now), the first ``used`` kept."""
+        self.cost = grown(self.cost, used, len(self.cost) + 1 if need is None else need)
 
     def store(self, states: np.ndarray, es: np.ndarray, cost: np.ndarray) -> None:
         """Record evaluated transitions ``states`` → ``es`` costing ``cost`` (+inf: dropped)."""
         self.cost[self.ptr[states] + es - self.rm.out_ptr[self.node_of[states]]] = cost
 
 
+def grown(buf: np.ndarray, used: int, need: int) -> np.ndarray:
+    """``buf`` if it holds ``need`` entries, else a buffer of at least ``need`` and twice (+ 4096) its length
+    with its first ``used`` entries copied."""
+    if need <= len(buf):
+        return buf
+    out = np.empty(max(need, 2 * len(buf) + 4096), buf.dtype)
+    out[:used] = buf[:used]
+    return out
+
+
 def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarray, weight: float,
           evaluate: Evaluator, goal_heading: float | None = None, deadline: float | None = None,
           batch: int = 16, lb_per_m: float = 0.0, table: TransitionTable | None = None,
-          cancel: threading.Event | None = None, h_state: np.ndarray | None = None) -> SearchResult:
+          cancel: threading.Event | None = None, h_state: np.ndarray | None = None,
+          routes: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> SearchResult:
     """Weighted A* from the virtual start state, expanding up to ``batch`` lowest-f states per step.
 
     Batched expansion keeps A*'s guarantee: a state is re-opened whenever a cheaper g reaches it, a goal state
@@ -147,6 +157,17 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     reuses them across plans). An ``evaluate`` with a ``set_open`` method is handed a view of the open list
     (states, f) so it can prefetch. ``h_state`` (E + 1,): a per-state heuristic used instead of ``h`` at each
     state's node (``h[node_of]``); it must be admissible too.
+
+    ``routes``: known ways to the goal, each (states (n,) ending in a goal state, the cost to go from each (n,)),
+    e.g. what earlier plans to the same goal took after their start (``core.cache``). With ``weight`` ≤ 1 the
+    cheapest way from the virtual start into one of them (two transitions, which the start batch costs anyway)
+    is an upper bound of the optimum, and the search starts with it, a hair above, as its incumbent cost: the
+    transitions that could not beat it are then never evaluated. A state whose f is below the optimum is
+    expanded either way, in the same order (the heap's order is total); what the bound cuts are states and
+    transitions with f above the optimum, which the search without it only pops to fill a batch (before an
+    incumbent is known, a batch takes ``batch`` states whatever their f) and which cannot change the plan: the
+    same plan (tested). A bound that was wrong after all (no plan under it) reruns the search without it on the same
+    table.
     """
     n_states = rm.n_edges + 1
     start_state = rm.n_edges
@@ -177,6 +198,9 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
         evaluate.set_open(lambda: (hs[:ints[0]], hf[:ints[0]]))
     stats = SearchStats()
     _start_batch(rm, start, start_state, heading_of, node_of, params, table, ints, evaluate, stats)
+    bound = route_bound(rm, start, start_state, table, routes, arrays[-1]) if weight <= 1.0 else np.inf
+    if np.isfinite(bound):
+        best[0] = bound + 1e-9 * abs(bound) + 1e-12
     while True:
         if deadline is not None and time.perf_counter() > deadline:
             raise SearchTimeout
@@ -202,6 +226,14 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
             hs = np.concatenate([hs, np.empty(len(hs), np.int64)])
     stats.expansions = int(ints[4])
     stats.reused = int(ints[7])
+    if best[1] < 0 and np.isfinite(bound):  # the bound was below the optimum (a stale route): search without it
+        again = astar(rm, start, start_heading, goal, h, weight, evaluate, goal_heading, deadline, batch, lb_per_m,
+                      table, cancel, h_state)
+        again.stats.transitions += stats.transitions
+        again.stats.cost_eval_s += stats.cost_eval_s
+        again.stats.expansions += stats.expansions
+        again.stats.reused += stats.reused
+        return again
     if best[1] < 0:
         raise NoPath
     return _unwind(int(best[1]), start_state, parent, step, stats)
@@ -222,14 +254,9 @@ def _start_batch(rm: Roadmap, start: int, start_state: int, heading_of: np.ndarr
     states = states[table.ptr[states] < 0]
     if not len(states):
         return
-    deg = rm.out_ptr[node_of[states] + 1] - rm.out_ptr[node_of[states]]
-    used = int(ints[6])
-    while used + int(deg.sum()) > len(table.cost):
-        table.grow(used)
-    table.ptr[states] = used + np.cumsum(deg) - deg
-    table.cost[used:used + int(deg.sum())] = np.nan
-    ints[6] = used + int(deg.sum())
-    room = int(deg.sum())
+    room = int(np.sum(rm.out_ptr[node_of[states] + 1] - rm.out_ptr[node_of[states]]))
+    table.grow(int(ints[6]), int(ints[6]) + room)
+    kernels.alloc_slots(states, len(states), rm.out_ptr, node_of, table.ptr, table.cost, *table.kept(), ints)
     s_, e_, d_ = np.zeros(room, np.int64), np.zeros(room, np.int64), np.zeros(room)
     n = kernels.allowed_successors(states, rm.out_ptr, rm.dx, rm.dy, rm.length, heading_of, node_of, params, s_,
                                    e_, d_)
@@ -241,6 +268,35 @@ def _start_batch(rm: Roadmap, start: int, start_state: int, heading_of: np.ndarr
     stats.cost_eval_s += time.perf_counter() - t0
     stats.transitions += n
     table.store(s_, e_, np.where(keep, cost, np.inf))
+
+
+def route_bound(rm: Roadmap, start: int, start_state: int, table: TransitionTable,
+                routes: Sequence[tuple[np.ndarray, np.ndarray]], goal_ok: np.ndarray) -> float:
+    """The cheapest cost from the virtual start to the goal through one of ``routes`` (see ``astar``): the
+    start's transition into its edge start → n, that edge's transition into a route state leaving n, and the
+    route's cost to go from it, all read from ``table`` (the start batch filled them; NaN: not allowed). inf if
+    none connects."""
+    lo, hi = int(rm.out_ptr[start]), int(rm.out_ptr[start + 1])
+    p0 = int(table.ptr[start_state])
+    best = np.inf
+    if hi == lo or p0 < 0:
+        return best
+    run = rm.dst[lo:hi]  # sorted: edges are in (src, dst) order
+    for states, to_go in routes:
+        if not len(states) or not goal_ok[states[-1]]:
+            continue
+        node = rm.src[states]
+        k = np.minimum(np.searchsorted(run, node), hi - lo - 1)
+        p1 = table.ptr[lo + k]
+        ok = (run[k] == node) & (p1 >= 0)
+        if not ok.any():
+            continue
+        k, p1, states, node, to_go = k[ok], p1[ok], states[ok], node[ok], to_go[ok]
+        total = table.cost[p0 + k] + table.cost[p1 + states - rm.out_ptr[node]] + to_go
+        total = total[~np.isnan(total)]
+        if len(total):
+            best = min(best, float(total.min()))
+    return best
 
 
 def _unwind(best_state: int, start_state: int, parent: np.ndarray, step: np.ndarray,
