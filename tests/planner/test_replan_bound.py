@@ -57,7 +57,7 @@ def test_bounded_replans_equal_fresh_plans_and_cost_fewer_transitions(model_name
         with_routes.append(warm)
     assert with_routes[0].stats["cache"]["routes"] == 0
     assert all(r.stats["cache"]["routes"] >= 1 for r in with_routes[1:])
-    monkeypatch.setattr(RoadmapEntry, "routes_to", lambda self, rm, goal, key: [])
+    monkeypatch.setattr(RoadmapEntry, "routes_to", lambda *a: [])
     without = [plan(m, cap, model, query(s), cache=unbounded) for s in starts]
     for a, b in zip(with_routes, without, strict=True):
         same(a, b)
@@ -78,7 +78,7 @@ def test_a_wrong_route_is_dropped_and_the_plan_is_the_same(cap, analytical):
         entry.routes[key] = [(b, x, 0.01 * t) for b, x, t in routes]
     s = moves(m, cap, 1)[0]
     warm = plan(m, cap, analytical, query(s), cache=cache)
-    assert warm.stats["cache"]["routes"] == 1
+    assert warm.stats["cache"]["routes"] >= 1
     same(warm, plan(m, cap, analytical, query(s)))
 
 
@@ -88,7 +88,7 @@ def test_routes_are_kept_per_model_objective_and_goal(cap, analytical):
     a, b = random_provisional(0), random_provisional(1)  # same info(), different weights
     s0, s1 = (0.6, 0.6, 0.3), moves(m, cap, 1)[0]
     plan(m, cap, a, query(s0), cache=cache)
-    assert plan(m, cap, a, query(s1), cache=cache).stats["cache"]["routes"] == 1
+    assert plan(m, cap, a, query(s1), cache=cache).stats["cache"]["routes"] >= 1
     r = plan(m, cap, b, query(s1), cache=cache)  # another model never reads a's routes
     assert r.stats["cache"]["routes"] == 0
     same(r, plan(m, cap, b, query(s1)))
@@ -118,6 +118,40 @@ def test_the_search_with_a_route_expands_the_same_states():
     assert bounded_ev.rows < plain_ev.rows
     low = astar(rm, 8, 0.0, goal, h, 1.0, Counting(rm, 0.0), lb_per_m=1.0, routes=[(states, 0.1 * to_go)])
     assert low.states == plain.states and low.total_cost == plain.total_cost
-    # a route that does not end in a goal state is ignored
+    # before the start batch filled the table, no route connects to the start
     assert search.route_bound(rm, 8, rm.n_edges, search.TransitionTable(rm, np.append(rm.dst, 8)),
-                              [(states[:-1], to_go[:-1])], search.goal_states(rm, goal)) == np.inf
+                              [(states, to_go)]) == np.inf
+
+
+def test_known_costs_to_go_follow_the_kept_transitions_back_from_the_routes(cap, analytical, monkeypatch):
+    """``routes_to``'s last entry: states up to ``ROUTE_STEPS`` kept transitions before a route state, each with
+    a cost it reaches the goal at: a kept transition's cost plus the known cost of the state it leads to (checked
+    here link by link); the kernel's Python body gives the same."""
+    from s3d_planner.core import kernels
+    from s3d_planner.core.roadmap import insert_nodes
+
+    m = clutter(1)
+    cache = MapCache()
+    for s in [(0.6, 0.6, 0.3)] + moves(m, cap, 2):
+        plan(m, cap, analytical, query(s), cache=cache)
+    (entry,) = cache._entries.values()
+    (key,) = entry.routes
+    base = entry.base
+    rm, base_of = insert_nodes(base, m, np.array([moves(m, cap, 3)[2][:2], GOAL]), cap)
+    got = entry.routes_to(rm, rm.n_nodes - 1, key)
+    monkeypatch.setattr(kernels, "kept_to_go", kernels.kept_to_go.py_func)
+    again = entry.routes_to(rm, rm.n_nodes - 1, key)
+    assert all(np.array_equal(a, b) for x, y in zip(got, again, strict=True) for a, b in zip(x, y, strict=True))
+    assert len(got) == len(entry.routes[key]) + 1
+    known = np.full(base.n_edges, np.inf)
+    for b_states, _, to_go in entry.routes[key]:
+        np.minimum.at(known, b_states, to_go[:-1])
+    states, to_go = got[-1]
+    b = base_of[states]
+    assert len(b) > 0 and (b >= 0).all() and (to_go < known[b]).all()
+    known[b] = to_go
+    kept = entry.transitions[key[:-2]]
+    for s, t in zip(b, to_go, strict=True):  # a witness: s's kept transition into a state whose cost is known
+        v = base.dst[s]
+        slots = kept.cost[kept.ptr[s]:kept.ptr[s] + base.out_ptr[v + 1] - base.out_ptr[v]]
+        assert np.any(slots + known[base.out_ptr[v]:base.out_ptr[v + 1]] <= t)

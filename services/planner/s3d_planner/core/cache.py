@@ -56,6 +56,8 @@ MAX_HEURISTICS = 8
 MAX_GOALS = 4
 #: Routes kept per transitions' key, goal and goal heading (the ends of the last plans there).
 MAX_ROUTES = 8
+#: Kept transitions followed back from the routes' states for more known costs to the goal (``routes_to``).
+ROUTE_STEPS = 2
 
 
 def model_fingerprint(model: EdgeCostModel) -> str:
@@ -89,6 +91,9 @@ class CachedTransitions:
         self.cost = np.empty(0)
         self.used = 0
         self.max_deg = int(np.diff(base.out_ptr).max()) if base.n_nodes else 0
+        #: the last search table's slot buffer, which the next one on this entry starts from (plans on an entry
+        #: run one at a time): a fresh one grew by doubling, and page-faulted, in every plan
+        self.scratch = np.empty(0)
 
     def reserve(self, extra: int, may_grow: Callable[[], bool]) -> bool:
         """Room for ``extra`` more slots (``search.grown``: doubling), if it is there or ``may_grow()`` allows
@@ -103,7 +108,7 @@ class CachedTransitions:
 
     @property
     def nbytes(self) -> int:
-        return int(self.ptr.nbytes + self.cost.nbytes)
+        return int(self.ptr.nbytes + self.cost.nbytes + self.scratch.nbytes)
 
 
 class _Table(TransitionTable):
@@ -112,11 +117,18 @@ class _Table(TransitionTable):
     def __init__(self, rm: Roadmap, node_of: np.ndarray, base_of: np.ndarray, kept: CachedTransitions,
                  may_grow: Callable[[], bool], goal_cost: np.ndarray, into_goal: np.ndarray) -> None:
         super().__init__(rm, node_of)
+        if len(kept.scratch) > len(self.cost):
+            self.cost = kept.scratch
+        kept.scratch = self.cost
         self.base_of, self.keep, self.may_grow = np.append(base_of, -1), kept, may_grow
         self.bptr, self.bdst = kept.base.out_ptr, kept.base.dst  # int64 (Roadmap), read by the kernel only
         nodes = rm.src[into_goal]  # the sample nodes' edges to the goal (``inserted_edges``)
         self.gslot[nodes] = into_goal - rm.out_ptr[nodes]
         self.gcost = goal_cost
+
+    def grow(self, used: int, need: int | None = None) -> None:
+        super().grow(used, need)
+        self.keep.scratch = self.cost
 
     def kept(self) -> tuple[np.ndarray, ...]:
         return self.base_of, self.keep.ptr, self.keep.cost if len(self.keep.cost) else np.zeros(1), \
@@ -166,6 +178,8 @@ class RoadmapEntry:
     goal_costs: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
     goal_h: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
     routes: OrderedDict[tuple, list[tuple[np.ndarray, int, np.ndarray]]] = field(default_factory=OrderedDict)
+    #: the base's in-edge ids per node, in ``in_ptr``'s order (computed on first use)
+    in_edge: np.ndarray | None = None
 
     @property
     def nbytes(self) -> int:
@@ -175,7 +189,8 @@ class RoadmapEntry:
                    + sum(h.nbytes for h in self.heuristics.values())
                    + sum(c.nbytes for c in self.goal_costs.values())
                    + sum(h.nbytes for h in self.goal_h.values())
-                   + sum(b.nbytes + t.nbytes for r in self.routes.values() for b, _, t in r))
+                   + sum(b.nbytes + t.nbytes for r in self.routes.values() for b, _, t in r)
+                   + (self.in_edge.nbytes if self.in_edge is not None else 0))
 
     def context_store(self, fp: str, which: tuple[str, ...], heading_bins: int) -> ContextStore | None:
         if heading_bins <= 0:
@@ -203,18 +218,33 @@ class RoadmapEntry:
                       inserted[rm.dst[inserted] == goal])
 
     def routes_to(self, rm: Roadmap, goal: int, key: tuple) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The kept routes of ``key`` (``remember_route``) as ``search.astar`` takes them: (states of ``rm``,
-        cost to go from each); a route whose edge into the goal ``rm`` lacks is left out."""
+        """What is known of the ways to ``goal`` under ``key`` (transitions' key, goal position, goal heading), as
+        ``search.astar``'s ``routes`` takes it, (states of ``rm``, a cost at which each reaches the goal): the kept
+        routes (``remember_route``; one whose edge into the goal ``rm`` lacks is left out), then the states up to
+        ``ROUTE_STEPS`` kept transitions before their states."""
         out = []
+        base = self.base
+        seeds = np.full(base.n_edges, np.inf)
         for b_states, x, to_go in self.routes.get(key, ()):
-            src = self.base.src[b_states]
-            states = b_states + (rm.out_ptr[src] - self.base.out_ptr[src])  # inserted edges close each run
             lo, hi = int(rm.out_ptr[x]), int(rm.out_ptr[x + 1])
             j = lo + int(np.searchsorted(rm.dst[lo:hi], goal))
             if j < hi and rm.dst[j] == goal:
+                src = base.src[b_states]
+                states = b_states + (rm.out_ptr[src] - base.out_ptr[src])  # inserted edges close each run
                 out.append((np.append(states, j), to_go))
-        if out:
-            self.routes.move_to_end(key)
+                np.minimum.at(seeds, b_states, to_go[:-1])
+        kept = self.transitions.get(key[:-2])
+        if not out or kept is None:
+            return out
+        self.routes.move_to_end(key)
+        to_go = seeds.copy()
+        if self.in_edge is None:
+            self.in_edge = in_edges(base)[2]
+        kernels.kept_to_go(np.flatnonzero(np.isfinite(seeds)), self.in_ptr, self.in_edge, base.src, base.out_ptr,
+                           kept.ptr, kept.cost if len(kept.cost) else np.zeros(1), ROUTE_STEPS, to_go)
+        more = np.flatnonzero(to_go < seeds)
+        src = base.src[more]
+        out.append((more + (rm.out_ptr[src] - base.out_ptr[src]), to_go[more]))
         return out
 
     def remember_route(self, rm: Roadmap, key: tuple, base_of: np.ndarray, states: list[int],

@@ -138,6 +138,8 @@ class CostEvaluator:
         self.encode_s = 0.0
         self.encoded = 0
         self._pad_buf = np.zeros((0, 0), np.float32)
+        self._feat_buf = np.zeros((0, 4), np.float32)
+        self._obst_buf = np.zeros((0, rm.obstacles.shape[1]), rm.obstacles.dtype)
         self._open: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
 
     def set_open(self, view: Callable[[], tuple[np.ndarray, np.ndarray]]) -> None:
@@ -194,26 +196,30 @@ class CostEvaluator:
         if not self.model.needs_patches:
             return NO_CONTEXT
         keys = self.edge_key[states]
-        missing = np.unique(keys[self.row[keys] < 0])
-        if len(missing) and self.store is not None:
-            base = missing[missing < self.n_base_keys]
-            rows = self.store.row[base]
-            hit = rows >= 0
-            if hit.any():
-                self._append(base[hit], self.store.ctx[rows[hit]])
-            missing = missing[self.row[missing] < 0]
-        if len(missing):
-            extra = self._prefetch(-len(missing) % ENCODE_BATCH)  # fill the last padded chunk
-            self._encode(np.unique(np.concatenate([missing, extra])).astype(np.int64))
+        rows = self.row[keys]
+        absent = rows < 0
+        if absent.any():  # (most calls find every context already here)
+            missing = np.unique(keys[absent])
+            if self.store is not None:
+                base = missing[missing < self.n_base_keys]
+                stored = self.store.row[base]
+                hit = stored >= 0
+                if hit.any():
+                    self._append(base[hit], self.store.ctx[stored[hit]])
+                missing = missing[self.row[missing] < 0]
+            if len(missing):
+                extra = self._prefetch(-len(missing) % ENCODE_BATCH)  # fill the last padded chunk
+                self._encode(np.unique(np.concatenate([missing, extra])).astype(np.int64))
+            rows = self.row[keys]
         if pad_to is None or pad_to == len(keys):
-            return self.ctx[self.row[keys]]
+            return self.ctx[rows]
         # one buffer reused across calls (its rows are read before the next call): a fresh (pad_to, C) array each
         # call page-faulted; ``mode="clip"`` (rows are in range) lets ``take`` write ``out`` unbuffered
         buf = self._pad_buf
         if buf.shape[0] < pad_to or buf.shape[1] != self.ctx.shape[1]:
             buf = self._pad_buf = np.empty((max(pad_to, 2 * buf.shape[0]), self.ctx.shape[1]), np.float32)
         out = buf[:pad_to]
-        np.take(self.ctx, self.row[keys], axis=0, out=out[:len(keys)], mode="clip")
+        np.take(self.ctx, rows, axis=0, out=out[:len(keys)], mode="clip")
         out[len(keys):] = 0.0
         return out
 
@@ -242,9 +248,24 @@ class CostEvaluator:
         """The model's ``which`` outputs (each (n,)) for the transitions leaving ``states`` (n,) along edges ``es``
         (n,) with turns ``delta`` (n,) rad; checks the deadline first."""
         self.check()
-        feats = edge_features(self.rm.length[es], delta)
-        ctx = self.contexts(states, len(es) + (-len(es) % CHUNK))  # gathered straight into the padded rows
-        return transition_fixed(self.model, ctx, feats, self.rm.obstacles[es], self.which)
+        if not self.model.needs_patches:
+            return transition_fixed(self.model, NO_CONTEXT, edge_features(self.rm.length[es], delta),
+                                    self.rm.obstacles[es], self.which)
+        n = len(es)
+        pad = n + (-n % CHUNK)
+        # ``transition_fixed``'s padded rows, written into buffers reused across calls (as the contexts are)
+        if len(self._feat_buf) < pad:
+            size = max(pad, 2 * len(self._feat_buf))
+            self._feat_buf = np.zeros((size, 4), np.float32)
+            self._obst_buf = np.zeros((size, self.rm.obstacles.shape[1]), self.rm.obstacles.dtype)
+        feats, obst = self._feat_buf[:pad], self._obst_buf[:pad]
+        edge_features_into(feats, self.rm.length[es], delta)
+        feats[n:] = 0.0
+        np.take(self.rm.obstacles, es, axis=0, out=obst[:n], mode="clip")
+        obst[n:] = 0.0
+        ctx = self.contexts(states, pad)  # gathered straight into the padded rows
+        o = self.model.transition_costs(ctx, feats, obst, self.which)
+        return {k: v[:n] for k, v in o.items()}
 
     def __call__(self, states: np.ndarray, es: np.ndarray, delta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(objective cost (n,), kept by the success threshold (n,)) of the transitions (``outputs``' arguments)."""
@@ -254,6 +275,16 @@ class CostEvaluator:
             keep = o["success_p"] >= self.threshold
         cost = -np.log(o["success_p"]) if self.out == "success_p" else o[self.out]
         return cost, keep
+
+
+def edge_features_into(out: np.ndarray, d: np.ndarray, delta: np.ndarray) -> None:
+    """``costs.base.edge_features(d, delta)`` written into the first ``len(d)`` rows of ``out`` ((≥ n, 4)
+    float32): the same casts and ufunc calls, so the same floats."""
+    n = len(d)
+    out[:n, 0] = d
+    out[:n, 1] = delta
+    np.sin(delta, out=out[:n, 2], casting="same_kind")
+    np.cos(delta, out=out[:n, 3], casting="same_kind")
 
 
 def fast_patches(terrain: TerrainMap, x: np.ndarray, y: np.ndarray, heading: np.ndarray) -> np.ndarray:

@@ -8,8 +8,9 @@ tests run them too, so both forms are exercised and compared).
 The A* step works on flat arrays (see ``search.astar`` for the driver): it pops a batch of open states, computes
 their allowed, not-pruned successors, and looks every transition's cost up in the per-query transition table
 ``tcost`` (NaN = not evaluated yet). If any is missing it returns ``NEED_COSTS`` with the missing transitions,
-the driver evaluates them in one batch and calls again with the same batch (``resume``); otherwise it relaxes
-them and pushes, and continues with the next batch, up to ``max_batches`` batches per call.
+the driver evaluates them in one batch and calls again with the same batch (``resume``), which relaxes the
+successors the first call listed without scanning them again; otherwise it relaxes them and pushes, and continues
+with the next batch, up to ``max_batches`` batches per call.
 """
 
 from __future__ import annotations
@@ -182,13 +183,16 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
                g: np.ndarray, expanded_g: np.ndarray, parent: np.ndarray, step: np.ndarray,
                hf: np.ndarray, hs: np.ndarray, ints: np.ndarray, best: np.ndarray,
                tptr: np.ndarray, tcost: np.ndarray, base_of: np.ndarray, kptr: np.ndarray, kcost: np.ndarray,
-               bptr: np.ndarray, bdst: np.ndarray, gslot: np.ndarray, gcost: np.ndarray, batch_buf: np.ndarray,
-               miss_s: np.ndarray, miss_e: np.ndarray, miss_d: np.ndarray, cand_g: np.ndarray,
-               cand_p: np.ndarray, cand_c: np.ndarray, touch: np.ndarray, params: np.ndarray, max_batches: int) -> int:
+               bptr: np.ndarray, bdst: np.ndarray, gslot: np.ndarray, gcost: np.ndarray, to_go: np.ndarray,
+               batch_buf: np.ndarray,
+               miss_s: np.ndarray, miss_e: np.ndarray, miss_d: np.ndarray, pass_b: np.ndarray, pass_e: np.ndarray,
+               cand_g: np.ndarray, cand_p: np.ndarray, cand_c: np.ndarray, touch: np.ndarray, params: np.ndarray,
+               max_batches: int) -> int:
     """Run A* batches until done, ``max_batches`` ran, or the driver must act; the status code.
 
     ``ints``: [heap size, batch size held in ``batch_buf``, resume flag, missing count, expansions, pushes,
-    slots used in ``tcost``, transition costs reused from the kept ones].
+    slots used in ``tcost``, transition costs reused from the kept ones, the held batch's successor count in
+    ``pass_b``/``pass_e`` (−1: not scanned yet)].
     ``h`` (E+1,): the heuristic per state (``search.astar``: the node heuristic at each state's node, or a
     sharper admissible one). ``best``: [incumbent cost, incumbent state]. ``params``: [weight, lb per metre,
     cos(max turn), patch back, patch front, patch half width, batch]. ``tptr[s]``: offset of state s's
@@ -198,8 +202,11 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
     per kept state (one slot per out edge of its node in the kept roadmap's CSR ``bptr``, ``bdst``), which
     prefill a new state's first slots; ``gslot`` (M,): the slot of each node's edge to the goal among its out
     edges, or −1, and ``gcost``: the kept cost of each kept state's transition along it (NaN: none), which
-    prefills that slot (``alloc_slots``). ``cand_g``, ``cand_p``, ``cand_c``, ``touch``: (E+1,) scratch (``cand_g`` all
-    +inf between calls); ``miss_*``: room for every transition of one batch.
+    prefills that slot (``alloc_slots``). ``to_go`` (E+1,): a known cost from each state on to the goal (+inf:
+    none; ``search.astar``'s ``routes``, only with weight ≤ 1): a state reached at g lowers the incumbent cost
+    ``best[0]`` to g + to_go (a hair above) without an incumbent state, a bound that prunes and changes no plan.
+    ``cand_g``, ``cand_p``, ``cand_c``, ``touch``: (E+1,) scratch (``cand_g`` all +inf between calls);
+    ``miss_*``, ``pass_*``: room for every transition of one batch.
     """
     weight, lb, cos_turn = params[0], params[1], params[2]
     back, front, half_w = params[3], params[4], params[5]
@@ -222,59 +229,58 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
                 return DONE
         nb = ints[1]
         ints[2] = 1  # until relaxed, a return resumes this batch
-        if not alloc_slots(batch_buf, nb, out_ptr, node_of, tptr, tcost, base_of, kptr, kcost, bptr, bdst, gslot,
-                           gcost, ints):
-            return NEED_SLOTS
-        # successors: allowed by the turn and patch rules, not pruned by the lower bound
-        n_miss = 0
-        n_push = 0
-        for b in range(nb):
-            s = batch_buf[b]
-            node = node_of[s]
-            c = np.cos(heading_of[s])
-            sn = np.sin(heading_of[s])
-            gs = g[s]
-            for e in range(out_ptr[node], out_ptr[node + 1]):
-                if not successor_ok(dx[e], dy[e], length[e], g[e], h[e], c, sn, gs, best[0], weight, lb,
-                                    cos_turn, back, front, half_w):
-                    continue
-                v = tcost[tptr[s] + e - out_ptr[node]]
-                if np.isnan(v):
-                    miss_s[n_miss] = s
-                    miss_e[n_miss] = e
-                    miss_d[n_miss] = np.arctan2(dy[e] * c - dx[e] * sn, dx[e] * c + dy[e] * sn)
-                    n_miss += 1
-                else:
-                    n_push += 1
-        if n_miss > 0:
-            ints[3] = n_miss
-            return NEED_COSTS
-        if ints[0] + n_push >= len(hf):
+        if ints[8] < 0:  # not scanned yet: slots, then the successors
+            if not alloc_slots(batch_buf, nb, out_ptr, node_of, tptr, tcost, base_of, kptr, kcost, bptr, bdst,
+                               gslot, gcost, ints):
+                return NEED_SLOTS
+            # successors: allowed by the turn and patch rules, not pruned by the lower bound; kept in
+            # ``pass_b``/``pass_e`` (batch index, edge) for the relax below, which nothing before it changes
+            n_miss = 0
+            n_pass = 0
+            for b in range(nb):
+                s = batch_buf[b]
+                node = node_of[s]
+                c = np.cos(heading_of[s])
+                sn = np.sin(heading_of[s])
+                gs = g[s]
+                for e in range(out_ptr[node], out_ptr[node + 1]):
+                    if not successor_ok(dx[e], dy[e], length[e], g[e], h[e], c, sn, gs, best[0], weight, lb,
+                                        cos_turn, back, front, half_w):
+                        continue
+                    pass_b[n_pass] = b
+                    pass_e[n_pass] = e
+                    n_pass += 1
+                    if np.isnan(tcost[tptr[s] + e - out_ptr[node]]):
+                        miss_s[n_miss] = s
+                        miss_e[n_miss] = e
+                        miss_d[n_miss] = np.arctan2(dy[e] * c - dx[e] * sn, dx[e] * c + dy[e] * sn)
+                        n_miss += 1
+            ints[8] = n_pass
+            if n_miss > 0:
+                ints[3] = n_miss
+                return NEED_COSTS  # the driver stores every missing cost: the resume relaxes at once
+        n_pass = ints[8]
+        if ints[0] + n_pass >= len(hf):
             return NEED_HEAP
         # relax: the cheapest way into each successor among this batch's transitions (first one on ties)
         n_touch = 0
-        for b in range(nb):
-            s = batch_buf[b]
+        for i in range(n_pass):
+            s = batch_buf[pass_b[i]]
+            e = pass_e[i]
             node = node_of[s]
-            c = np.cos(heading_of[s])
-            sn = np.sin(heading_of[s])
-            gs = g[s]
-            for e in range(out_ptr[node], out_ptr[node + 1]):
-                if not successor_ok(dx[e], dy[e], length[e], g[e], h[e], c, sn, gs, best[0], weight, lb,
-                                    cos_turn, back, front, half_w):
-                    continue
-                cost = tcost[tptr[s] + e - out_ptr[node]]
-                gn = gs + cost
-                if gn < cand_g[e]:
-                    if cand_g[e] == np.inf:
-                        touch[n_touch] = e
-                        n_touch += 1
-                    cand_g[e] = gn
-                    cand_p[e] = s
-                    cand_c[e] = cost
+            cost = tcost[tptr[s] + e - out_ptr[node]]
+            gn = g[s] + cost
+            if gn < cand_g[e]:
+                if cand_g[e] == np.inf:
+                    touch[n_touch] = e
+                    n_touch += 1
+                cand_g[e] = gn
+                cand_p[e] = s
+                cand_c[e] = cost
         touched = np.sort(touch[:n_touch])
         best_new = np.inf
         best_new_state = -1
+        bound_new = np.inf
         for i in range(n_touch):
             e = touched[i]
             gn = cand_g[e]
@@ -284,6 +290,11 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
             g[e] = gn
             parent[e] = cand_p[e]
             step[e] = cand_c[e]
+            if to_go[e] < np.inf:  # a known way on to the goal from e: g + its cost bounds the optimum
+                ub = gn + to_go[e]
+                ub += 1e-9 * abs(ub) + 1e-12
+                if ub < bound_new:
+                    bound_new = ub
             if goal_ok[e]:
                 if gn < best_new:
                     best_new = gn
@@ -296,8 +307,46 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
         if best_new < best[0]:
             best[0] = best_new
             best[1] = best_new_state
+        if bound_new < best[0]:  # a bound, not an incumbent: best[1] stays
+            best[0] = bound_new
         ints[2] = 0
+        ints[8] = -1
     return CONTINUE
+
+
+@jit
+def kept_to_go(seeds: np.ndarray, in_ptr: np.ndarray, in_edge: np.ndarray, bsrc: np.ndarray, bptr: np.ndarray,
+               kptr: np.ndarray, kcost: np.ndarray, depth: int, to_go: np.ndarray) -> None:
+    """Lower ``to_go`` (a known cost from each base state on to the goal, +inf: none) over the kept transition
+    costs (``kptr``/``kcost``, see ``astar_step``), ``depth`` steps back from the states ``seeds``: a state s
+    whose kept transition into a state r costs c can reach the goal at c + to_go[r]. ``in_ptr``/``in_edge``:
+    the base roadmap's incoming edges per node; ``bsrc``, ``bptr``: its edges' sources and CSR offsets."""
+    front = seeds.copy()
+    nxt = np.empty(len(to_go), np.int64)
+    mark = np.zeros(len(to_go), np.bool_)
+    for _ in range(depth):
+        n = 0
+        for r in front:
+            u = bsrc[r]
+            slot = r - bptr[u]
+            for k in range(in_ptr[u], in_ptr[u + 1]):
+                s = in_edge[k]
+                p = kptr[s]
+                if p < 0:
+                    continue
+                c = kcost[p + slot]
+                if not c < np.inf:  # NaN (not evaluated) or +inf (dropped)
+                    continue
+                v = c + to_go[r]
+                if v < to_go[s]:
+                    to_go[s] = v
+                    if not mark[s]:
+                        mark[s] = True
+                        nxt[n] = s
+                        n += 1
+        front = nxt[:n].copy()
+        for i in range(n):
+            mark[front[i]] = False
 
 
 @jit

@@ -158,16 +158,17 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     (states, f) so it can prefetch. ``h_state`` (E + 1,): a per-state heuristic used instead of ``h`` at each
     state's node (``h[node_of]``); it must be admissible too.
 
-    ``routes``: known ways to the goal, each (states (n,) ending in a goal state, the cost to go from each (n,)),
-    e.g. what earlier plans to the same goal took after their start (``core.cache``). With ``weight`` ≤ 1 the
-    cheapest way from the virtual start into one of them (two transitions, which the start batch costs anyway)
-    is an upper bound of the optimum, and the search starts with it, a hair above, as its incumbent cost: the
-    transitions that could not beat it are then never evaluated. A state whose f is below the optimum is
-    expanded either way, in the same order (the heap's order is total); what the bound cuts are states and
-    transitions with f above the optimum, which the search without it only pops to fill a batch (before an
-    incumbent is known, a batch takes ``batch`` states whatever their f) and which cannot change the plan: the
-    same plan (tested). A bound that was wrong after all (no plan under it) reruns the search without it on the same
-    table.
+    ``routes``: what is known of the ways to the goal, each (states (n,), a cost at which each can reach the goal
+    (n,)), e.g. the ends of earlier plans to the same goal and the kept transitions into them (``core.cache``).
+    With ``weight`` ≤ 1 the cheapest way from the virtual start into one of them (two transitions, which the
+    start batch costs anyway) is an upper bound of the optimum, and the search starts with it, a hair above, as
+    its incumbent cost; each state it reaches at g with a known cost c lowers that bound to g + c (the kernel's
+    ``to_go``). The transitions that could not beat the bound are then never evaluated. A state whose f is below
+    the optimum is expanded either way, in the same order (the heap's order is total); what the bound cuts are
+    states and transitions with f above the optimum, which the search without it only pops to fill a batch
+    (before an incumbent is known, a batch takes ``batch`` states whatever their f) and which cannot change the
+    plan: the same plan (tested). A bound that was wrong after all (no plan under it) reruns the search without
+    it on the same table.
     """
     n_states = rm.n_edges + 1
     start_state = rm.n_edges
@@ -181,7 +182,8 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     step = np.zeros(n_states)
     hf = np.empty(max(1024, n_states // 4))
     hs = np.empty(len(hf), np.int64)
-    ints = np.zeros(8, np.int64)
+    ints = np.zeros(9, np.int64)
+    ints[8] = -1  # (no batch scanned)
     hst = np.asarray(h, np.float64)[node_of] if h_state is None else np.asarray(h_state, np.float64)
     ints[0] = kernels.heap_push(hf, hs, 0, weight * float(hst[start_state]), start_state)
     best = np.array([np.inf, -1.0])
@@ -189,6 +191,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     deg = np.diff(rm.out_ptr)
     room = batch * max(int(deg.max()) if len(deg) else 1, 1)
     miss_s, miss_e, miss_d = np.zeros(room, np.int64), np.zeros(room, np.int64), np.zeros(room)
+    pass_b, pass_e = np.zeros(room, np.int64), np.zeros(room, np.int64)
     cand_g, cand_p, cand_c, touch = np.full(n_states, np.inf), np.zeros(n_states, np.int64), np.zeros(n_states), \
         np.zeros(n_states, np.int64)
     params = patch_params(weight, lb_per_m, batch)
@@ -198,7 +201,13 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
         evaluate.set_open(lambda: (hs[:ints[0]], hf[:ints[0]]))
     stats = SearchStats()
     _start_batch(rm, start, start_state, heading_of, node_of, params, table, ints, evaluate, stats)
-    bound = route_bound(rm, start, start_state, table, routes, arrays[-1]) if weight <= 1.0 else np.inf
+    to_go = np.full(n_states, np.inf)
+    bound = np.inf
+    routes = [r for r in routes if len(r[0])] if weight <= 1.0 else []
+    if routes:
+        bound = route_bound(rm, start, start_state, table, routes)
+        for states, cost in routes:
+            np.minimum.at(to_go, states, cost)
     if np.isfinite(bound):
         best[0] = bound + 1e-9 * abs(bound) + 1e-12
     while True:
@@ -207,8 +216,8 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
         if cancel is not None and cancel.is_set():
             raise SearchCancelled
         status = kernels.astar_step(*arrays, g, expanded_g, parent, step, hf, hs, ints, best, table.ptr, table.cost,
-                                    *table.kept(), buf, miss_s, miss_e, miss_d, cand_g, cand_p, cand_c, touch,
-                                    params, 32)
+                                    *table.kept(), to_go, buf, miss_s, miss_e, miss_d, pass_b, pass_e, cand_g, cand_p,
+                                    cand_c, touch, params, 32)
         if status == kernels.DONE:
             break
         if status == kernels.NEED_SLOTS:
@@ -226,7 +235,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
             hs = np.concatenate([hs, np.empty(len(hs), np.int64)])
     stats.expansions = int(ints[4])
     stats.reused = int(ints[7])
-    if best[1] < 0 and np.isfinite(bound):  # the bound was below the optimum (a stale route): search without it
+    if best[1] < 0 and routes:  # a bound was below the optimum (a stale route): search without it
         again = astar(rm, start, start_heading, goal, h, weight, evaluate, goal_heading, deadline, batch, lb_per_m,
                       table, cancel, h_state)
         again.stats.transitions += stats.transitions
@@ -271,11 +280,11 @@ def _start_batch(rm: Roadmap, start: int, start_state: int, heading_of: np.ndarr
 
 
 def route_bound(rm: Roadmap, start: int, start_state: int, table: TransitionTable,
-                routes: Sequence[tuple[np.ndarray, np.ndarray]], goal_ok: np.ndarray) -> float:
-    """The cheapest cost from the virtual start to the goal through one of ``routes`` (see ``astar``): the
-    start's transition into its edge start → n, that edge's transition into a route state leaving n, and the
-    route's cost to go from it, all read from ``table`` (the start batch filled them; NaN: not allowed). inf if
-    none connects."""
+                routes: Sequence[tuple[np.ndarray, np.ndarray]]) -> float:
+    """The cheapest cost from the virtual start to the goal through a state of ``routes`` (see ``astar``): the
+    start's transition into its edge start → n, that edge's transition into a route state leaving n (both read
+    from ``table``: the start batch filled them; NaN: not allowed), and the route's cost on from that state. inf
+    if none connects."""
     lo, hi = int(rm.out_ptr[start]), int(rm.out_ptr[start + 1])
     p0 = int(table.ptr[start_state])
     best = np.inf
@@ -283,7 +292,7 @@ def route_bound(rm: Roadmap, start: int, start_state: int, table: TransitionTabl
         return best
     run = rm.dst[lo:hi]  # sorted: edges are in (src, dst) order
     for states, to_go in routes:
-        if not len(states) or not goal_ok[states[-1]]:
+        if not len(states):
             continue
         node = rm.src[states]
         k = np.minimum(np.searchsorted(run, node), hi - lo - 1)
