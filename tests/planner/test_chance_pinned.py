@@ -1,0 +1,341 @@
+"""chance.py pinned with literal expectations (issue 18): the constrained search on a hand-drawn roadmap whose
+only two plans are known (a cheap risky route and a dear safe one), at budgets on either side of and exactly at
+each plan's −log p, with the objective's upper bound, the −log p bound ``h_risk``, forbidden transitions, the
+``check()`` cadence, the label limit, the open-list view and the successor cache; ``model_costs``' threshold; and
+``plan_chance``'s validation, report and errors."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+from s3d_planner.core import chance
+from s3d_planner.core.chance import (
+    ChanceInfeasible,
+    LabelLimit,
+    budget_of,
+    constrained_search,
+    infeasible,
+    model_costs,
+    neg_log_success,
+    plan_chance,
+)
+from s3d_planner.core.planner import PlanError, PlanQuery, PlanResult, plan
+from s3d_planner.core.roadmap import build_roadmap
+from s3d_planner.core.search import goal_states
+from s3d_shared.capability import PROVISIONAL
+from s3d_shared.maps import BUILTIN_TASKS, MapCanvas, builtin_maps
+
+# ---- a hand-drawn roadmap ----------------------------------------------------------------------------------------
+#: P (2, 2) on the straight line from the start S (0.4, 2) to the goal G (3.6, 2), Q (2, 2.5) beside it. The turn
+#: limit (120°) and the patch (Fig 3.8) allow exactly two plans from S facing +x: S→P→G and S→Q→G (every detour
+#: through the other of P, Q ends with G outside the patch, 1.6 m to the side; every plan back through S turns
+#: back); the brute force below confirms it.
+P, Q, S, G = 0, 1, 2, 3
+RM = build_roadmap(MapCanvas(4.0, 4.0).build("flat4"), np.array([(2.0, 2.0), (2.0, 2.5), (0.4, 2.0), (3.6, 2.0)]),
+                   PROVISIONAL)
+#: (objective, −log p) by (from node, to node): via P 10 in all with −log p 1.0, via Q 20 with 0.2; every other
+#: edge 100 and 5.
+COST = {(S, P): (5.0, 0.5), (P, G): (5.0, 0.5), (S, Q): (10.0, 0.1), (Q, G): (10.0, 0.1), (P, Q): (1.0, 0.0),
+        (Q, P): (1.0, 0.0)}
+GOAL_OK = goal_states(RM, G, None)
+H0 = np.zeros(RM.n_nodes)
+
+
+def edge(a: int, b: int) -> int:
+    return int(np.flatnonzero((RM.src == a) & (RM.dst == b))[0])
+
+
+VIA_P = [-1, edge(S, P), edge(P, G)]
+VIA_Q = [-1, edge(S, Q), edge(Q, G)]
+
+
+class Costs:
+    """The ``COST`` table as an ``Evaluator2``; ``forbid``: (from, to) pairs kept False. Records each call's states."""
+
+    def __init__(self, forbid: tuple[tuple[int, int], ...] = ()) -> None:
+        self.forbid, self.calls = set(forbid), []
+
+    def __call__(self, states, es, delta):
+        self.calls.append(np.asarray(states).tolist())
+        pairs = [(int(RM.src[e]), int(RM.dst[e])) for e in es]
+        return (np.array([COST.get(p, (100.0, 5.0)) for p in pairs], float).reshape(-1, 2),
+                np.array([p not in self.forbid for p in pairs], bool))
+
+
+def search(budget: float, costs: Costs | None = None, **kw):
+    return constrained_search(RM, S, 0.0, GOAL_OK, kw.pop("h_obj", H0), kw.pop("h_risk", None), costs or Costs(),
+                              budget, **kw)
+
+
+def test_the_hand_drawn_roadmap_has_exactly_the_two_plans():
+    from .bruteforce import simple_plans
+
+    def step(s, e):
+        return np.array(COST.get((int(RM.src[e]), int(RM.dst[e])), (100.0, 5.0)))
+
+    plans = simple_plans(RM, S, 0.0, G, step, 2)
+    assert sorted(map(tuple, plans.tolist())) == [(10.0, 1.0), (20.0, pytest.approx(0.2))]
+
+
+@pytest.mark.parametrize("budget, states, cost, risk", [
+    (math.inf, VIA_P, 10.0, 1.0),
+    (1.0, VIA_P, 10.0, 1.0),      # exactly the risky plan's −log p: within the budget
+    (0.999, VIA_Q, 20.0, 0.2),
+    (0.2, VIA_Q, 20.0, 0.2),      # exactly the safe plan's
+])
+def test_the_least_objective_plan_within_the_budget(budget, states, cost, risk):
+    res = search(budget)
+    assert res.states == states
+    assert res.cost == cost and res.risk == pytest.approx(risk)
+    half = [5.0, 0.5] if states == VIA_P else [10.0, 0.1]
+    assert res.steps.tolist() == [half, pytest.approx(half)]  # (objective, −log p) per transition
+    assert res.stats.expansions >= 1 and res.stats.labels >= 3 and res.stats.transitions >= 2
+
+
+def test_no_plan_below_the_safest_plans_risk_or_the_objectives_upper_bound():
+    assert search(0.19) is None
+    assert search(0.5, upper=20.0).states == VIA_Q  # f = 20 is not above the upper bound 20
+    assert search(0.5, upper=19.99) is None
+    assert search(math.inf, upper=10.0).states == VIA_P
+    assert search(math.inf, h_obj=np.full(RM.n_nodes, np.inf)) is None  # the goal unreachable by h
+
+
+def test_the_risk_bound_prunes_labels_that_cannot_meet_the_budget():
+    h = np.zeros(RM.n_nodes)
+    h[Q] = 0.4  # at Q: 0.1 paid + 0.4 still to pay = 0.5, exactly the budget: kept
+    assert search(0.5, h_risk=h).states == VIA_Q
+    h[Q] = 0.45  # 0.55: pruned, and the risky route is over the budget anyway
+    assert search(0.5, h_risk=h) is None
+    h = np.zeros(RM.n_nodes)
+    h[S] = 0.6  # the start itself cannot meet 0.5
+    assert search(0.5, h_risk=h) is None
+    h[S] = 0.5
+    assert search(0.5, h_risk=h).states == VIA_Q
+
+
+def test_forbidden_transitions_are_never_taken():
+    assert search(math.inf, Costs(forbid=((P, G),))).states == VIA_Q
+    assert search(math.inf, Costs(forbid=((P, G), (Q, G)))) is None
+
+
+@pytest.mark.parametrize("weight", [0.0, 2.0])
+def test_the_weight_keeps_the_answer_when_h_is_zero(weight):
+    assert search(0.5, weight=weight).states == VIA_Q
+    assert search(math.inf, weight=weight).states == VIA_P
+
+
+def test_a_heuristic_times_the_weight_orders_the_labels():
+    """h = 15 at P (over-estimating its 5 still to pay) and 0 elsewhere: with weight 1 the search pops the Q label
+    (f = 10 + 10) before P's (5 + 15) and the first goal label is Q's route; weight 0 ignores h."""
+    h = np.zeros(RM.n_nodes)
+    h[P] = 15.0
+    assert search(math.inf, h_obj=h).states == VIA_Q
+    assert search(math.inf, h_obj=h, weight=0.0).states == VIA_P
+    h[P] = 7.0  # f = 12 < 20 at weight 1, 19 < 20 at weight 2, 26 > 20 at weight 3
+    assert search(math.inf, h_obj=h, weight=2.0).states == VIA_P
+    assert search(math.inf, h_obj=h, weight=3.0).states == VIA_Q
+
+
+def test_check_is_called_on_the_first_expansion_and_every_64th_after_it():
+    calls = []
+    res = search(math.inf, check=lambda: calls.append(1))
+    assert res.stats.expansions < 64 and len(calls) == 1
+
+    class Stop(Exception):
+        pass
+
+    def stop():
+        raise Stop
+
+    costs = Costs()
+    with pytest.raises(Stop):
+        search(math.inf, costs, check=stop)
+    assert costs.calls == []  # checked before the first expansion costs anything
+    # a 6 x 6 grid of nodes 0.6 m apart: many more than 64 expansions
+    xy = np.array([(0.4 + 0.6 * i, 0.4 + 0.6 * j) for i in range(6) for j in range(6)])
+    rm = build_roadmap(MapCanvas(4.0, 4.0).build("flat4"), xy, PROVISIONAL)
+    calls = []
+
+    def ones(states, es, delta):
+        return np.stack([rm.length[es], np.full(len(es), 0.01)], 1), np.ones(len(es), bool)
+
+    res = constrained_search(rm, 0, 3.0, goal_states(rm, 35, None), np.zeros(rm.n_nodes), None, ones, math.inf,
+                             check=lambda: calls.append(1))
+    assert res is not None and res.stats.expansions > 128  # (450 here: 8 checks, where every 65th would be 7)
+    assert len(calls) == (res.stats.expansions - 1) // 64 + 1  # on expansions 1, 65, 129, ...
+
+
+def test_the_label_limit_is_checked_with_the_deadline():
+    assert search(math.inf, max_labels=1).states == VIA_P  # 1 label (the start's) when first checked: not past it
+    with pytest.raises(LabelLimit):
+        search(math.inf, max_labels=0)
+
+
+def test_the_open_list_view_and_each_states_successors_costed_once():
+    seen = []
+
+    def on_open(view):
+        states, f = view()
+        seen.append((states.tolist(), f.tolist(), states.dtype, f.dtype))
+
+    h = np.full(RM.n_nodes, 3.0)
+    costs = Costs()
+    succ = [None] * (RM.n_edges + 1)
+    res = search(math.inf, costs, h_obj=h, on_open=on_open, succ=succ)
+    assert res.states == VIA_P
+    assert seen == [([RM.n_edges], [3.0], np.int64, np.float64)]  # the start label, f = h(S)
+    per_call = [sorted(set(call)) for call in costs.calls]  # (a call's states: one per transition)
+    flat = [s for call in per_call for s in call]
+    assert len(flat) == len(set(flat)) >= 3  # every state's transitions are costed in one call only
+    again = Costs()
+    assert search(math.inf, again, succ=succ).states == VIA_P
+    assert again.calls == []  # the shared successor cache answered
+
+
+# ---- model_costs -------------------------------------------------------------------------------------------------
+
+
+class FakeEvaluator:
+    def __init__(self, out: str, p) -> None:
+        self.out, self.p = out, np.asarray(p, float)
+
+    def outputs(self, states, es, delta):
+        return {"success_p": self.p, "energy_j": 10.0 * np.arange(1, len(self.p) + 1)}
+
+
+def test_model_costs_are_the_objective_and_minus_log_p_kept_by_the_threshold():
+    ev = model_costs(FakeEvaluator("energy_j", [0.5, 0.4, 1.0, 0.0]), 0.5)
+    c, keep = ev(np.zeros(4, np.int64), np.arange(4), np.zeros(4))
+    assert keep.tolist() == [True, False, True, False]  # p ≥ 0.5
+    assert c[:, 0].tolist() == [10.0, 20.0, 30.0, 40.0]
+    assert c[:3, 1] == pytest.approx([math.log(2.0), -math.log(0.4), 0.0])
+    assert c[3, 1] == pytest.approx(-math.log(1e-300))  # p = 0: clipped, finite
+    c, keep = model_costs(FakeEvaluator("success_p", [0.5, 0.25]), None)(np.zeros(2), np.arange(2), np.zeros(2))
+    assert keep.tolist() == [True, True]
+    assert c.tolist() == [[pytest.approx(math.log(2.0))] * 2, [pytest.approx(math.log(4.0))] * 2]
+
+
+def test_budget_and_report_helpers():
+    assert budget_of(1.0) == -chance.BUDGET_SLACK
+    assert budget_of(math.exp(-2.0)) == pytest.approx(2.0 - 1e-9, abs=1e-15)
+    assert budget_of(-0.5) == math.inf
+    r = PlanResult(waypoints=[], energy_j=[], time_s=[], success_p=[0.5, 0.25], objective_cost=0.0)
+    assert neg_log_success(r) == pytest.approx(math.log(8.0))
+
+
+# ---- plan_chance -------------------------------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def min_energy(cap):
+    return builtin_maps(cap)["min_energy"]
+
+
+def query(**kw) -> PlanQuery:
+    s, g = BUILTIN_TASKS["min_energy"]
+    return PlanQuery(start=s, goal=g, samples=kw.pop("samples", 300), seed=kw.pop("seed", 0), **kw)
+
+
+def test_min_success_0_and_1_are_valid(min_energy, cap, analytical):
+    assert plan(min_energy, cap, analytical, query(min_success=0.0)).stats["chance"]["binding"] is False
+    with pytest.raises(ChanceInfeasible):  # valid, and impossible
+        plan(min_energy, cap, analytical, query(min_success=1.0))
+
+
+@pytest.mark.parametrize("ms", [-0.1, 1.5, math.nan])
+def test_min_success_outside_0_1_is_a_validation_error(min_energy, cap, analytical, ms):
+    with pytest.raises(PlanError) as e:
+        plan(min_energy, cap, analytical, query(min_success=ms))
+    assert (e.value.code, e.value.status) == ("validation_error", 422)
+    assert e.value.detail == f"min_success must lie in [0, 1], got {ms!r}"
+
+
+def test_a_binding_min_success_reports_its_steps_and_counts(min_energy, cap, analytical):
+    plain = plan(min_energy, cap, analytical, query(objective="energy"))
+    likely = plan(min_energy, cap, analytical, query(objective="success"))
+    p0, p1 = float(np.prod(plain.success_p)), float(np.prod(likely.success_p))
+    target = 0.5 * (p0 + p1)
+    res = plan(min_energy, cap, analytical, query(objective="energy", min_success=target, heuristic_weight=2.0))
+    c = res.stats["chance"]
+    assert set(c) == {"min_success", "binding", "steps", "predicted_success", "best_success", "labels",
+                      "expansions", "weight"}
+    assert c["min_success"] == target and c["binding"] is True and c["steps"] == ["plan", "constrained"]
+    assert c["predicted_success"] == pytest.approx(float(np.prod(res.success_p))) and c["predicted_success"] >= target
+    assert c["best_success"] is None and c["weight"] == 2.0
+    assert c["labels"] >= c["expansions"] >= 1
+    assert res.stats["total_s"] >= res.stats["search_s"]
+    # the success threshold is passed on: none of the plan's edges below it
+    thr = min(res.success_p) + 1e-6
+    res2 = plan(min_energy, cap, analytical, query(objective="energy", min_success=target, success_threshold=thr))
+    assert min(res2.success_p) >= thr and float(np.prod(res2.success_p)) >= target
+
+
+def test_the_infeasible_answer_names_the_most_likely_plan(min_energy, cap, analytical):
+    likely = plan(min_energy, cap, analytical, query(objective="success"))
+    best = float(np.prod(likely.success_p))
+    ms = min(1.0, best + 0.5 * (1.0 - best))
+    want = (f"no plan is predicted to succeed with min_success {ms:g}: the most likely plan "
+            f"({len(likely.success_p)} edges) is predicted to succeed with p = {best:.4g}")
+    for objective in ("energy", "success"):
+        with pytest.raises(ChanceInfeasible) as e:
+            plan(min_energy, cap, analytical, query(objective=objective, min_success=ms))
+        assert (e.value.code, e.value.status) == ("no_valid_path", 422)
+        assert e.value.detail == want
+        assert e.value.extra == {"best_success": pytest.approx(best, rel=1e-9), "min_success": ms}
+
+
+def test_a_feasible_success_objective_is_the_plain_plan(min_energy, cap, analytical):
+    likely = plan(min_energy, cap, analytical, query(objective="success"))
+    res = plan(min_energy, cap, analytical, query(objective="success", min_success=0.5 * np.prod(likely.success_p)))
+    assert res.waypoints == likely.waypoints
+    assert res.stats["chance"]["steps"] == ["plan"] and res.stats["chance"]["binding"] is False
+
+
+def test_infeasible_without_the_most_likely_plan_when_time_runs_out():
+    def late(q):
+        assert q.objective == "success" and q.heuristic_weight == 1.0 and q.min_success is None
+        raise PlanError("timeout", "late", status=504)
+
+    steps = ["plan", "constrained"]
+    with pytest.raises(ChanceInfeasible) as e:
+        infeasible(late, query(objective="time", heuristic_weight=2.0), 0.9, steps)
+    assert e.value.extra == {"best_success": None, "min_success": 0.9}
+    assert e.value.detail == ("no plan is predicted to succeed with min_success 0.9; the most likely plan was not "
+                              "found within the time budget (a larger time_budget_s states it)")
+    assert steps == ["plan", "constrained"]
+
+    def broken(q):
+        raise PlanError("internal_error", "boom", status=500)
+
+    with pytest.raises(PlanError) as e:
+        infeasible(broken, query(), 0.9, steps)
+    assert e.value.code == "internal_error"
+
+
+def test_the_label_limit_is_front_too_large(min_energy, cap, analytical, monkeypatch):
+    plain = plan(min_energy, cap, analytical, query(objective="energy"))
+    likely = plan(min_energy, cap, analytical, query(objective="success"))
+    target = 0.5 * (float(np.prod(plain.success_p)) + float(np.prod(likely.success_p)))
+
+    def too_many(*a, **kw):
+        raise LabelLimit
+
+    monkeypatch.setattr(chance, "constrained_search", too_many)
+    with pytest.raises(PlanError) as e:
+        plan(min_energy, cap, analytical, query(objective="energy", min_success=target))
+    assert (e.value.code, e.value.status) == ("front_too_large", 422)
+    assert e.value.detail == (f"the min_success search passed {chance.MAX_LABELS} labels: use fewer samples, a "
+                              "looser min_success or heuristic_weight > 1")
+
+
+def test_the_deadline_given_caps_every_step(min_energy, cap, analytical):
+    with pytest.raises(PlanError) as e:
+        plan_chance(min_energy, cap, analytical, query(min_success=0.5), deadline=time.perf_counter() - 1.0)
+    assert e.value.code == "timeout"
+    with pytest.raises(PlanError) as e:
+        plan_chance(min_energy, cap, analytical, query(min_success=0.5, time_budget_s=1e-9))
+    assert e.value.code == "timeout"
