@@ -34,16 +34,16 @@ from typing import Any
 
 import numpy as np
 
+from s3d_planner.core import kernels
 from s3d_planner.core.evaluate import context_keys
 from s3d_planner.core.planner import PlanError, PlanQuery, PlanResult, check_query, planning_terrain
 from s3d_planner.core.roadmap import Roadmap, RoadmapTooLarge, build_roadmap
 from s3d_planner.core.sampling import free_mask, sample_nodes
-from s3d_planner.core.search import SearchTimeout, backward_dijkstra, goal_states
+from s3d_planner.core.search import SearchTimeout, backward_dijkstra, goal_states, patch_params
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, edge_features, neg_log_p
 from s3d_shared.geometry import wrap_angle
 from s3d_shared.patch import extract_patches
-from s3d_shared.rules import MAX_TURN_RAD, in_patch
 from s3d_shared.terrain import TerrainMap
 
 #: Most labels one search may create (≈ 100 B each in Python lists): past it, ``LabelLimit`` (the service's
@@ -55,6 +55,10 @@ EVAL_BATCH = 32
 
 #: The objectives, in the search's lexicographic order: energy (J), time (s), −log success.
 OBJECTIVES = ("energy_j", "time_s", "neg_log_success")
+
+#: The transition rule's parameters for ``kernels.allowed_successors`` (A*'s turn limit and patch; the weight,
+#: lower bound and batch size in them are not read there).
+_RULE = patch_params(1.0, 0.0, EVAL_BATCH)
 
 #: ``evaluate(src_states, edge_ids, delta) -> (costs (n, 3), keep (n,))``: the three objective costs of each
 #: candidate transition (energy J, time s, −log success, all ≥ 0) and whether it is allowed at all.
@@ -83,18 +87,6 @@ class ParetoSearchResult:
     costs: np.ndarray
     steps: list[np.ndarray]
     stats: ParetoStats = field(default_factory=ParetoStats)
-
-
-def _successors(rm: Roadmap, node: int, heading: float) -> tuple[np.ndarray, np.ndarray]:
-    """The allowed transitions from the pose (``node``, ``heading``): (edge ids, turn δ rad). The rule of
-    ``search.astar``: |δ| ≤ MAX_TURN_RAD and the successor inside the patch at the pose."""
-    es = np.arange(rm.out_ptr[node], rm.out_ptr[node + 1])
-    c, sn = np.cos(heading), np.sin(heading)
-    dx, dy = rm.dx[es], rm.dy[es]
-    fwd = dx * c + dy * sn
-    lat = dy * c - dx * sn
-    ok = (fwd >= np.cos(MAX_TURN_RAD) * rm.length[es]) & in_patch(fwd, lat)
-    return es[ok], np.arctan2(lat[ok], fwd[ok])
 
 
 class Staircase:
@@ -217,29 +209,29 @@ def pareto_search(rm: Roadmap, start: int, start_heading: float, goal_ok: np.nda
 def _evaluate_states(rm: Roadmap, states: list[int], node_of: list[int], heading_of: np.ndarray,
                      evaluate: Evaluator3, succ: list, stats: ParetoStats) -> None:
     """Fill ``succ[s]`` for each of ``states``: its allowed successors and their cost vectors, as Python lists for
-    the label loop, from one ``evaluate`` call over all their transitions."""
-    parts = [(s, *_successors(rm, node_of[s], float(heading_of[s]))) for s in states]
-    stats.states_expanded += len(states)
-    n = [len(es) for _, es, _ in parts]
-    for s, es, _ in parts:
-        if len(es) == 0:
-            succ[s] = ([], [])
-    if sum(n) == 0:
+    the label loop, from one ``evaluate`` call over all their transitions. The transitions are A*'s
+    (``kernels.allowed_successors``: |δ| ≤ MAX_TURN_RAD and the successor inside the patch at the pose), with δ
+    as A* computes it. ``node_of`` (a list or an array) and ``heading_of``: each state's node and heading."""
+    st = np.asarray(states, np.int64)
+    stats.states_expanded += len(st)
+    for s in states:
+        succ[s] = ([], [])
+    nodes = np.array([node_of[s] for s in states], np.int64)  # the kernel reads the batch's own poses
+    room = int((rm.out_ptr[nodes + 1] - rm.out_ptr[nodes]).sum())
+    at, es, delta = np.zeros(room, np.int64), np.zeros(room, np.int64), np.zeros(room)
+    k = kernels.allowed_successors(np.arange(len(st)), rm.out_ptr, rm.dx, rm.dy, rm.length, heading_of[st], nodes,
+                                   _RULE, at, es, delta)
+    if k == 0:
         return
-    src = np.repeat(np.array([s for s, _, _ in parts], np.int64), n)
-    es = np.concatenate([e for _, e, _ in parts])
-    delta = np.concatenate([d for _, _, d in parts])
+    src, es, delta = st[at[:k]], es[:k], delta[:k]
     t0 = time.perf_counter()
     cost, keep = evaluate(src, es, delta)
     stats.cost_eval_s += time.perf_counter() - t0
-    stats.transitions += len(es)
-    cost = np.asarray(cost, float)
-    lo = 0
-    for (s, _, _), k in zip(parts, n):
-        if k:
-            kk = keep[lo:lo + k]
-            succ[s] = (es[lo:lo + k][kk].tolist(), [tuple(r) for r in cost[lo:lo + k][kk].tolist()])
-        lo += k
+    stats.transitions += k
+    cost = np.asarray(cost, float)[keep].tolist()
+    for s, e, c in zip(src[keep].tolist(), es[keep].tolist(), cost):  # each state's transitions in edge order
+        succ[s][0].append(e)
+        succ[s][1].append(tuple(c))
 
 
 def pareto_filter(costs: np.ndarray) -> np.ndarray:
