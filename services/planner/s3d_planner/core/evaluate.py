@@ -132,9 +132,11 @@ class CostEvaluator:
         self.store = store if heading_bins > 0 else None
         self.n_base_keys = n_base * heading_bins
         self.edge_key, self.key_node, self.key_heading = context_keys(rm, start, start_heading, heading_bins)
+        #: per key, its row in ``ctx`` (the plan's own contexts), or for a base key with a store, in the store's
+        #: ``ctx`` (read there, not copied); −1 until the plan reads it
         self.row = np.full(len(self.key_node), -1, np.int64)
         self.ctx = np.zeros((0, 0), np.float32)
-        self.n_ctx = 0
+        self._n_own = 0
         self.encode_s = 0.0
         self.encoded = 0
         self._pad_buf = np.zeros((0, 0), np.float32)
@@ -146,16 +148,23 @@ class CostEvaluator:
         """The search's open list, (states, f), for prefetching."""
         self._open = view
 
+    @property
+    def n_ctx(self) -> int:
+        """The contexts this plan has read (encoded, or found in the store)."""
+        return int(np.count_nonzero(self.row >= 0))
+
     def _append(self, keys: np.ndarray, new: np.ndarray) -> None:
-        need = self.n_ctx + len(keys)
+        if not len(keys):
+            return
+        need = self._n_own + len(keys)
         if need > len(self.ctx):
             grown = np.zeros((max(need, 2 * len(self.ctx), 1024), new.shape[1]), np.float32)
-            if self.n_ctx:
-                grown[:self.n_ctx] = self.ctx[:self.n_ctx]
+            if self._n_own:
+                grown[:self._n_own] = self.ctx[:self._n_own]
             self.ctx = grown
-        self.ctx[self.n_ctx:need] = new
-        self.row[keys] = np.arange(self.n_ctx, need)
-        self.n_ctx = need
+        self.ctx[self._n_own:need] = new
+        self.row[keys] = np.arange(self._n_own, need)
+        self._n_own = need
 
     def _encode(self, keys: np.ndarray) -> None:
         t0 = time.perf_counter()
@@ -166,11 +175,14 @@ class CostEvaluator:
             patches = fast_patches(self.terrain, self.rm.xy[nodes, 0], self.rm.xy[nodes, 1],
                                       self.key_heading[part])
             new = encode_fixed(self.model, patches, self.which)
-            self._append(part, new)
             self.encoded += len(part)
-            if self.store is not None:
-                base = part < self.n_base_keys
-                self.store.add(part[base], new[base])
+            if self.store is None:
+                self._append(part, new)
+                continue
+            base = part < self.n_base_keys
+            self.store.add(part[base], new[base])  # read from the store from now on
+            self.row[part[base]] = self.store.row[part[base]]
+            self._append(part[~base], new[~base])
         self.encode_s += time.perf_counter() - t0
 
     def _prefetch(self, take: int) -> np.ndarray:
@@ -199,28 +211,41 @@ class CostEvaluator:
         rows = self.row[keys]
         absent = rows < 0
         if absent.any():  # (most calls find every context already here)
-            missing = np.unique(keys[absent])
-            if self.store is not None:
+            missing = keys[absent]
+            if self.store is not None:  # the store's contexts are read where they are
                 base = missing[missing < self.n_base_keys]
-                stored = self.store.row[base]
-                hit = stored >= 0
-                if hit.any():
-                    self._append(base[hit], self.store.ctx[stored[hit]])
+                self.row[base] = self.store.row[base]
                 missing = missing[self.row[missing] < 0]
             if len(missing):
+                missing = np.unique(missing)
                 extra = self._prefetch(-len(missing) % ENCODE_BATCH)  # fill the last padded chunk
                 self._encode(np.unique(np.concatenate([missing, extra])).astype(np.int64))
             rows = self.row[keys]
-        if pad_to is None or pad_to == len(keys):
-            return self.ctx[rows]
-        # one buffer reused across calls (its rows are read before the next call): a fresh (pad_to, C) array each
-        # call page-faulted; ``mode="clip"`` (rows are in range) lets ``take`` write ``out`` unbuffered
-        buf = self._pad_buf
-        if buf.shape[0] < pad_to or buf.shape[1] != self.ctx.shape[1]:
-            buf = self._pad_buf = np.empty((max(pad_to, 2 * buf.shape[0]), self.ctx.shape[1]), np.float32)
-        out = buf[:pad_to]
-        np.take(self.ctx, rows, axis=0, out=out[:len(keys)], mode="clip")
-        out[len(keys):] = 0.0
+        stored = None
+        if self.store is not None and self.store.n:
+            stored = keys < self.n_base_keys
+            if stored.all():
+                stored = True
+        width = self.store.ctx.shape[1] if stored is not None else self.ctx.shape[1]
+        n = len(keys)
+        if pad_to is None or pad_to == n:
+            out = np.empty((n, width), np.float32)
+        else:
+            # one buffer reused across calls (its rows are read before the next call): a fresh (pad_to, C) array
+            # each call page-faulted
+            buf = self._pad_buf
+            if buf.shape[0] < pad_to or buf.shape[1] != width:
+                buf = self._pad_buf = np.empty((max(pad_to, 2 * buf.shape[0]), width), np.float32)
+            out = buf[:pad_to]
+            out[n:] = 0.0
+        # ``mode="clip"`` (rows are in range) lets ``take`` write ``out`` unbuffered
+        if stored is None:
+            np.take(self.ctx, rows, axis=0, out=out[:n], mode="clip")
+        elif stored is True:
+            np.take(self.store.ctx, rows, axis=0, out=out[:n], mode="clip")
+        else:
+            out[:n][stored] = self.store.ctx[rows[stored]]
+            out[:n][~stored] = self.ctx[rows[~stored]]
         return out
 
     def report(self, states: list[int]) -> dict[str, list[float]]:
