@@ -23,6 +23,8 @@ from __future__ import annotations
 from dataclasses import dataclass, replace
 from typing import Any
 
+import numpy as np
+
 from .env.go1_env import EnvConfig
 from .env.randomization import DRRanges
 from .env.terrains import TerrainConfig
@@ -170,7 +172,10 @@ def _stage5(num_envs: int) -> StageConfig:
     env = replace(
         base.env,
         # 8 levels: 17 columns × 10 levels would exceed TerrainMap's 1M-cell limit
-        terrain=replace(base.env.terrain, columns=STAGE5_COLUMNS, n_levels=8, seed=5),
+        # oblique run-ups (from 62 M steps): the 60 M checkpoint fell on 31 of 40 multi-level course runs where
+        # plans take a platform's edge at ~20°, which the stage-IV policy climbed 38/40; square-on tasks never asked it
+        terrain=replace(base.env.terrain, columns=STAGE5_COLUMNS, n_levels=8, seed=5,
+                        oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0))),
         dr=STAGE5_DR,
     )
     # PPO: 3 epochs × 2 minibatches instead of 5 × 4 (the update was ~2/3 of the iteration time on one core)

@@ -74,6 +74,11 @@ STAIR_X0_M = 1.4
 STAIR_TREAD_M = (0.45, 0.25)  # tread at level 0 → at the top level
 SLOPE_RAMP_M = 1.5
 HURDLE_THICK_M = (0.08, 0.2)
+#: kinds whose obstacle spans the tile across x, so a run-up may cross it at an angle (``TerrainConfig.oblique_*``)
+OBLIQUE_KINDS = frozenset({"block_up", "block_down", "block", "gap", "hurdle", "hurdle_var", "rough_block"})
+#: the y band (m, tile frame) an oblique task's start and waypoints stay in: clear of the distractor bands
+#: (y < 0.6 m, y > 2.4 m) with 0.15 m to spare
+OBLIQUE_BAND_M = (0.75, 2.25)
 
 
 @dataclass(frozen=True)
@@ -101,6 +106,11 @@ class TerrainConfig:
     #: obstacle tiles: the first waypoint lies a random ``plan_offset_m`` past the obstacle's far edge (where a
     #: planner's node lands), not at a fixed spot; None keeps the fixed spots of stage I.
     plan_offset_m: tuple[float, float] | None = None
+    #: obstacle tiles of ``OBLIQUE_KINDS``: probability that the run-up crosses the obstacle at an angle, as plans
+    #: on real maps do (a platform's edge taken at 20-30°), not square on; the angle is drawn within
+    #: ±``oblique_max_rad`` and narrowed so the start and every waypoint stay in the corridor ``OBLIQUE_BAND_M``.
+    oblique_prob: float = 0.0
+    oblique_max_rad: float = 0.0
 
 
 @dataclass
@@ -217,14 +227,34 @@ class CurriculumTerrain:
                        (5.3, Y_CENTRE + rng.uniform(-0.6, 0.6))]
             else:
                 raise ValueError(kind)
+            w = np.array(pts)
+            if (kind in OBLIQUE_KINDS and self.cfg.oblique_prob > 0.0
+                    and rng.random() < self.cfg.oblique_prob):
+                yc, a = _oblique(w, sx, self.cfg.oblique_max_rad, rng)
+                y0 += a
             start[i] = (sx, yc)
             yaw[i] = y0
-            w = np.array(pts)
             wps[i, : len(pts)] = w
             wps[i, len(pts):] = w[-1]
             count[i] = len(pts)
         o = self.tile_origin(level, col)
         return start + o, yaw, wps + o[:, None, :], count, headings
+
+
+def _oblique(w: np.ndarray, sx: float, max_rad: float, rng: np.random.Generator) -> tuple[float, float]:
+    """Tilt an obstacle task (start x ``sx``, waypoints ``w`` (K, 2), tile frame, m) in place so that the run-up
+    from the start to waypoint 0 crosses the obstacle at an angle a drawn within ±``max_rad`` (narrowed to what
+    ``OBLIQUE_BAND_M`` holds); later waypoints keep their lateral offsets from waypoint 0, clipped to the band.
+    Returns (start y (m), a (rad)): the robot's yaw is turned by a too, so it faces its run-up."""
+    lo, hi = OBLIQUE_BAND_M
+    dx = float(w[0, 0] - sx)
+    a = float(np.clip(rng.uniform(-max_rad, max_rad), -np.arctan((hi - lo) / dx), np.arctan((hi - lo) / dx)))
+    dy = np.tan(a) * dx
+    ys = rng.uniform(lo - min(dy, 0.0), hi - max(dy, 0.0))
+    rel = w[1:, 1] - w[0, 1]
+    w[0, 1] = ys + dy
+    w[1:, 1] = np.clip(w[0, 1] + rel, lo, hi)
+    return float(ys), a
 
 
 def _flat_task(

@@ -1,0 +1,51 @@
+"""Oblique run-ups on obstacle tiles (``TerrainConfig.oblique_*``): plans on real maps take a platform's edge at an
+angle, so stage-5 tasks must too. Expected values are the spec's: angles within ±30°, the run-up from the start to
+waypoint 0 at that angle, the robot's yaw turned with it, everything inside the 0.75–2.25 m corridor that keeps
+clear of the distractor bands (y < 0.6 m, y > 2.4 m)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from s3d_trainer.env.terrains import TILE_X_M, TILE_Y_M, TerrainConfig, build_curriculum
+
+COLS = ("block_up", "block_down", "block", "gap", "hurdle")
+MAX = np.deg2rad(30.0)
+
+
+def _tasks(prob: float, n: int = 400, seed: int = 3):
+    ct = build_curriculum(TerrainConfig(columns=COLS, n_levels=2, seed=0, distractors=True, plan_offset_m=(0.3, 1.2),
+                                        oblique_prob=prob, oblique_max_rad=MAX if prob else 0.0))
+    rng = np.random.default_rng(seed)
+    level = rng.integers(0, 2, n)
+    col = rng.integers(0, len(COLS), n)
+    start, yaw, wps, count, _ = ct.sample_tasks(level, col, np.random.default_rng(seed))
+    o = np.stack([col * TILE_X_M, level * TILE_Y_M], axis=-1)
+    return start - o, yaw, wps - o[:, None, :], count
+
+
+def test_square_on_without_oblique():
+    start, yaw, wps, _ = _tasks(0.0)
+    run_up = np.degrees(np.arctan2(wps[:, 0, 1] - start[:, 1], wps[:, 0, 0] - start[:, 0]))
+    assert np.abs(run_up).max() < 12.0  # ±0.3 m corridor and ±0.25 m jitter over ≥ 2.3 m
+    assert np.abs(yaw).max() <= 0.3 + 1e-12
+
+
+def test_oblique_run_ups_cross_at_an_angle_inside_the_corridor():
+    start, yaw, wps, count = _tasks(1.0)
+    run_up = np.arctan2(wps[:, 0, 1] - start[:, 1], wps[:, 0, 0] - start[:, 0])
+    assert np.abs(run_up).max() <= MAX + 1e-9
+    assert np.mean(np.abs(run_up) > np.deg2rad(15.0)) > 0.3  # it really is oblique, both ways
+    assert (run_up > np.deg2rad(10.0)).any() and (run_up < -np.deg2rad(10.0)).any()
+    assert np.abs(yaw - run_up).max() <= 0.3 + 1e-9  # the robot faces its run-up (±0.3 rad as square on)
+    k = np.arange(wps.shape[1])[None, :] < count[:, None]
+    ys = np.concatenate([start[:, 1], wps[:, :, 1][k]])
+    assert ys.min() >= 0.75 - 1e-9 and ys.max() <= 2.25 + 1e-9
+
+
+@pytest.mark.parametrize("prob", [0.0, 0.5])
+def test_start_x_and_waypoint_x_unchanged(prob):
+    start, _, wps, _ = _tasks(prob)
+    assert ((start[:, 0] >= 0.8) & (start[:, 0] <= 1.2)).all()
+    assert (wps[:, 0, 0] > 2.5).all()  # the first waypoint is on or past the obstacle, as square-on tasks
