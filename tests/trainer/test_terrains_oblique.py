@@ -49,3 +49,16 @@ def test_start_x_and_waypoint_x_unchanged(prob):
     start, _, wps, _ = _tasks(prob)
     assert ((start[:, 0] >= 0.8) & (start[:, 0] <= 1.2)).all()
     assert (wps[:, 0, 0] > 2.5).all()  # the first waypoint is on or past the obstacle, as square-on tasks
+
+
+def test_long_run_ups_at_the_band_limit_stay_inside():
+    """A run-up so long that ±30° would leave the corridor is narrowed to its diagonal, never out of it (it once
+    raised: tan(arctan(x)) overshot the band by an ulp)."""
+    from s3d_trainer.env.terrains import _oblique
+
+    rng = np.random.default_rng(0)
+    for _ in range(2000):
+        w = np.array([[5.0, 1.5], [5.6, 1.4]])
+        ys, a = _oblique(w, 1.0, MAX, rng)
+        assert 0.75 - 1e-9 <= ys <= 2.25 + 1e-9 and (w[:, 1] >= 0.75 - 1e-9).all() and (w[:, 1] <= 2.25 + 1e-9).all()
+        assert abs(np.arctan2(w[0, 1] - ys, 4.0)) <= abs(a) + 1e-9

@@ -249,8 +249,8 @@ def _oblique(w: np.ndarray, sx: float, max_rad: float, rng: np.random.Generator)
     lo, hi = OBLIQUE_BAND_M
     dx = float(w[0, 0] - sx)
     a = float(np.clip(rng.uniform(-max_rad, max_rad), -np.arctan((hi - lo) / dx), np.arctan((hi - lo) / dx)))
-    dy = np.tan(a) * dx
-    ys = rng.uniform(lo - min(dy, 0.0), hi - max(dy, 0.0))
+    dy = float(np.clip(np.tan(a) * dx, lo - hi, hi - lo))  # (tan ∘ arctan may overshoot the band by an ulp)
+    ys = rng.uniform(lo - min(dy, 0.0), max(hi - max(dy, 0.0), lo - min(dy, 0.0)))
     rel = w[1:, 1] - w[0, 1]
     w[0, 1] = ys + dy
     w[1:, 1] = np.clip(w[0, 1] + rel, lo, hi)
