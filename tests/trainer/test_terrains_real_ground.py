@@ -128,6 +128,11 @@ def test_real_ground_eval_cells_match_their_spec():
     t, plan = E.real_cell_map_and_plan("hurdle_t0.1_m", 0.3)
     row = t.heights[t.shape[0] // 2]
     assert np.isclose(row.max(), 0.3) and np.isclose((row > 0).sum() * t.resolution, 0.1)
+    t, plan = E.real_cell_map_and_plan("climb_oblique_m", 0.4)  # a 0.4 m step taken 25° off square on
+    assert np.allclose(np.degrees(plan[1:, 2]), 25.0) and np.isclose(t.heights.max(), 0.4)
+    xs = (np.arange(t.shape[1]) + 0.5) * t.resolution
+    assert np.allclose(t.heights[:, xs > 3.0], 0.4) and np.allclose(t.heights[:, xs < 3.0], 0.0)
+    assert (plan[:, 1] > 0.3).all() and (plan[:, 1] < 4.0 - 0.3).all()  # on the map, clear of its sides
 
 
 def test_real_ground_eval_quick_writes_the_limits(tmp_path):

@@ -11,8 +11,9 @@ Real-ground cells (issue 11, ``REAL_SIZES``; ``--cells real``): slope up / down 
 down (riser m; 5 risers, 0.30 m treads), rough ground (amplitude m; uniform ±a on 0.1 m cells plus stones to
 1.45·a, 8 m of waypoints with ±45° turns), hurdles of 0.1 and 0.2 m thickness (height m), friction (flat with a
 90° turn; every geom's friction scaled), push recovery (m/s; a 5 m straight walk with two sideways kicks of that
-speed, applied as a 20 ms horizontal gravity pulse on the executor's scene). Their limits (``REAL_LIMITS``) are
-written into the report beside the old ones.
+speed, applied as a 20 ms horizontal gravity pulse on the executor's scene), and a step up of height m taken at
+``OBLIQUE_DEG`` from square on, as plans on multi-level maps take a platform's edge. Their limits (``REAL_LIMITS``)
+are written into the report beside the old ones.
 
 ``models/capability.json`` keeps the four top-level keys the planner reads (``s3d_shared.capability``):
 ``max_climb_up_m``, ``max_climb_down_m``, ``max_gap_m``, ``max_hurdle_m`` = the largest tested size such that it and
@@ -75,6 +76,7 @@ REAL_SIZES: dict[str, list[float]] = {
     "hurdle_t0.2_m": [0.1, 0.2, 0.25, 0.3, 0.35, 0.4],
     "friction": [1.0, 0.6, 0.4, 0.3, 0.2, 0.15],  # run from easy to hard
     "push_mps": [0.5, 1.0, 1.5, 2.0, 2.5, 3.0],
+    "climb_oblique_m": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
 }
 QUICK_REAL_SIZES: dict[str, list[float]] = {
     "slope_up_deg": [20.0], "stairs_up_m": [0.15], "rough_m": [0.05], "hurdle_t0.1_m": [0.3], "friction": [0.4],
@@ -85,13 +87,15 @@ REAL_LIMITS: dict[str, str] = {
     "max_slope_up_deg": "slope_up_deg", "max_slope_down_deg": "slope_down_deg",
     "max_stair_riser_up_m": "stairs_up_m", "max_stair_riser_down_m": "stairs_down_m",
     "max_roughness_m": "rough_m", "max_hurdle_t0.1_m": "hurdle_t0.1_m", "max_hurdle_t0.2_m": "hurdle_t0.2_m",
-    "min_friction": "friction", "max_push_mps": "push_mps",
+    "min_friction": "friction", "max_push_mps": "push_mps", "max_climb_oblique_m": "climb_oblique_m",
 }
 STAIR_TREAD_M = 0.30
 STAIR_RISERS = 5
 SLOPE_RAMP_M = 2.0
 PUSH_TIMES_S = (1.5, 3.5)
 PUSH_PULSE_S = 0.02
+#: the oblique climb's crossing angle from square on (deg)
+OBLIQUE_DEG = 25.0
 
 
 def _plan(pts: list[tuple[float, float]]) -> np.ndarray:
@@ -148,6 +152,10 @@ def real_cell_map_and_plan(kind: str, size: float, seed: int = 0) -> tuple[Terra
     elif kind == "push_mps":
         can = MapCanvas(7.0, 4.0)
         pts = [(1.0, 2.0), (3.5, 2.0), (6.0, 2.0)]
+    elif kind == "climb_oblique_m":  # a step up at x = 3 m across the map, run-up and on at OBLIQUE_DEG
+        can = MapCanvas(6.0, 4.0).rect(3.0, 6.0, 0.0, 4.0, size)
+        t = np.tan(np.deg2rad(OBLIQUE_DEG))
+        pts = [(1.0, 1.0), (4.2, 1.0 + 3.2 * t), (5.4, 1.0 + 4.4 * t)]
     else:
         raise ValueError(kind)
     return can.build(f"eval_{kind}_{size:g}"), _plan(pts)
