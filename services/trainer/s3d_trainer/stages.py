@@ -54,10 +54,12 @@ BASE_WEIGHTS: dict[str, float] = {
 STAGE1_COLUMNS = ("flat", "flat", "block_up", "block_up", "block_down", "block", "gap", "gap", "hurdle")
 STAGE2_COLUMNS = ("flat", "block_up", "block_down", "gap", "hurdle", "wall", "wall", "block_edge", "gap_edge")
 STAGE4_COLUMNS = ("flat", "flat", "flat", "block_up", "block_down", "block", "gap", "hurdle", "wall", "block_edge")
-#: 8 old-kind columns (47 % of the robots; two gap columns, no wall: segment 2 lost 0.9 m gaps, 1.00 -> 0.68, and
-#: walls are taught by block_edge and the turns of flat/rough tiles) and 9 real-ground columns
+#: 9 old-kind columns (two gap columns: segment 2 lost 0.9 m gaps, 1.00 -> 0.68) and 8 real-ground columns. A wall
+#: column replaced the second slope column at 63.6 M steps: block_edge and the turns did not teach walls after all
+#: (a 1 m box 0.4 m beside a clutter course's edge made the 60 M checkpoint fall 8 of 10 runs, stage IV 0; capped at
+#: 0.3 m, 10 of 10 passed), and slopes were solved (20-25° up and down 1.00 at 50-200 trials).
 STAGE5_COLUMNS = ("flat", "block_up", "block_down", "block", "gap", "hurdle", "gap", "block_edge",
-                  "rough", "rough", "slope", "slope", "stairs", "stairs", "hurdle_var", "hurdle_var", "rough_block")
+                  "rough", "rough", "slope", "wall", "stairs", "stairs", "hurdle_var", "hurdle_var", "rough_block")
 #: stage V's domain randomisation: the ranges (each named once, in DRRanges) and their ramp
 STAGE5_DR = DRRanges()
 
