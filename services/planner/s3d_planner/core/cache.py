@@ -41,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from s3d_planner.core import kernels
-from s3d_planner.core.evaluate import ContextStore
+from s3d_planner.core.evaluate import ContextStore, edge_key_of
 from s3d_planner.core.roadmap import Roadmap, build_roadmap
 from s3d_planner.core.search import TransitionTable, grown, in_edges
 from s3d_shared.capability import CapabilitySpec
@@ -180,6 +180,8 @@ class RoadmapEntry:
     routes: OrderedDict[tuple, list[tuple[np.ndarray, int, np.ndarray]]] = field(default_factory=OrderedDict)
     #: the base's in-edge ids per node, in ``in_ptr``'s order (computed on first use)
     in_edge: np.ndarray | None = None
+    #: the base edges' context keys per heading bins (``edge_keys``)
+    base_keys: dict[int, np.ndarray] = field(default_factory=dict)
 
     @property
     def nbytes(self) -> int:
@@ -190,7 +192,14 @@ class RoadmapEntry:
                    + sum(c.nbytes for c in self.goal_costs.values())
                    + sum(h.nbytes for h in self.goal_h.values())
                    + sum(b.nbytes + t.nbytes for r in self.routes.values() for b, _, t in r)
-                   + (self.in_edge.nbytes if self.in_edge is not None else 0))
+                   + (self.in_edge.nbytes if self.in_edge is not None else 0)
+                   + sum(k.nbytes for k in self.base_keys.values()))
+
+    def edge_keys(self, heading_bins: int) -> np.ndarray:
+        """The base edges' context keys for ``heading_bins`` (``evaluate.edge_key_of``), kept."""
+        if heading_bins not in self.base_keys:
+            self.base_keys[heading_bins] = edge_key_of(self.base.dst, self.base.heading, heading_bins)
+        return self.base_keys[heading_bins]
 
     def context_store(self, fp: str, which: tuple[str, ...], heading_bins: int) -> ContextStore | None:
         if heading_bins <= 0:

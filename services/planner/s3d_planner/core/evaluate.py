@@ -96,19 +96,42 @@ class ContextStore:
         self.n = need
 
 
-def context_keys(rm: Roadmap, start: int, start_heading: float,
-                 heading_bins: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def context_keys(rm: Roadmap, start: int, start_heading: float, heading_bins: int,
+                 base: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Which patch context each search state's transitions read: (edge_key (E + 1,) the context of each state,
     the virtual start last; key_node (K,); key_heading (K,) rad). With ``heading_bins`` > 0 a context is a (node,
     heading bin) pair, K = M · bins, bin b centred on −π + b · 2π / bins (a state takes its nearest); with 0 every
-    state has its own context at its exact heading, K = E + 1."""
+    state has its own context at its exact heading, K = E + 1.
+
+    ``base`` (bins > 0): ``rm`` is a base roadmap with nodes inserted (``roadmap.insert_nodes``), given as (the
+    base's edge keys (``edge_key_of``), the inserted edges from base nodes (``cache.inserted_edges``), the base's
+    ``out_ptr``): the base edges' keys are then copied in blocks (``kernels.merge_insert``) and only the inserted
+    edges' computed, the same keys."""
     if heading_bins > 0:
-        ebin = np.floor((rm.heading + np.pi) / (2 * np.pi) * heading_bins + 0.5).astype(np.int64) % heading_bins
         sbin = int(np.floor((start_heading + np.pi) / (2 * np.pi) * heading_bins + 0.5)) % heading_bins
         keys = np.arange(rm.n_nodes * heading_bins)
-        return (np.append(rm.dst * heading_bins + ebin, start * heading_bins + sbin), keys // heading_bins,
-                -np.pi + (keys % heading_bins) * (2 * np.pi / heading_bins))
+        if base is None:
+            edge_key = np.append(edge_key_of(rm.dst, rm.heading, heading_bins), start * heading_bins + sbin)
+        else:
+            base_key, inserted, base_ptr = base
+            m = len(base_ptr) - 1
+            tail = np.arange(int(rm.out_ptr[m]), rm.n_edges)
+            edge_key = np.empty((rm.n_edges + 1, 1), np.int64)
+            kernels.merge_insert(base_key[:, None], edge_key_of(rm.dst[inserted], rm.heading[inserted],
+                                                                heading_bins)[:, None],
+                                 edge_key_of(rm.dst[tail], rm.heading[tail], heading_bins)[:, None],
+                                 base_ptr[rm.src[inserted] + 1], edge_key[:-1])
+            edge_key = edge_key[:, 0]
+            edge_key[-1] = start * heading_bins + sbin
+        return edge_key, keys // heading_bins, -np.pi + (keys % heading_bins) * (2 * np.pi / heading_bins)
     return np.arange(rm.n_edges + 1), np.append(rm.dst, start), np.append(rm.heading, start_heading)
+
+
+def edge_key_of(dst: np.ndarray, heading: np.ndarray, heading_bins: int) -> np.ndarray:
+    """The context key of edge states (``context_keys``): the end node · bins + the nearest heading bin."""
+    ebin = np.floor((heading + np.pi) / (2 * np.pi) * heading_bins + 0.5).astype(np.int64) % heading_bins
+    return dst * heading_bins + ebin
 
 
 class CostEvaluator:
@@ -116,13 +139,15 @@ class CostEvaluator:
 
     Patch contexts are keyed by (node, heading bin) — or by state with ``heading_bins = 0`` — in flat arrays:
     ``row[key]`` (−1 until encoded). ``store`` (optional) holds the contexts of the first ``n_base`` nodes across
-    plans. ``check()`` raises ``Deadline`` once the plan's deadline passed or it was cancelled.
+    plans. ``check()`` raises ``Deadline`` once the plan's deadline passed or it was cancelled. ``base_keys``:
+    ``context_keys``' ``base`` (the keys of a cached roadmap's edges, which ``rm`` inserts nodes into).
     """
 
     def __init__(self, terrain: TerrainMap, rm: Roadmap, model: EdgeCostModel, objective: str,
                  threshold: float | None, heading_bins: int, start: int, start_heading: float,
                  store: ContextStore | None = None, n_base: int = 0,
-                 check: Callable[[], None] | None = None) -> None:
+                 check: Callable[[], None] | None = None,
+                 base_keys: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None) -> None:
         self.terrain, self.rm, self.model = terrain, rm, model
         self.out = OBJECTIVE_OUTPUT[objective]
         self.threshold = threshold
@@ -131,7 +156,8 @@ class CostEvaluator:
         self.check = check or (lambda: None)
         self.store = store if heading_bins > 0 else None
         self.n_base_keys = n_base * heading_bins
-        self.edge_key, self.key_node, self.key_heading = context_keys(rm, start, start_heading, heading_bins)
+        self.edge_key, self.key_node, self.key_heading = context_keys(rm, start, start_heading, heading_bins,
+                                                                      base_keys if heading_bins > 0 else None)
         #: per key, its row in ``ctx`` (the plan's own contexts), or for a base key with a store, in the store's
         #: ``ctx`` (read there, not copied); −1 until the plan reads it
         self.row = np.full(len(self.key_node), -1, np.int64)
@@ -143,6 +169,8 @@ class CostEvaluator:
         self._feat_buf = np.zeros((0, 4), np.float32)
         self._obst_buf = np.zeros((0, rm.obstacles.shape[1]), rm.obstacles.dtype)
         self._open: Callable[[], tuple[np.ndarray, np.ndarray]] | None = None
+        self._seen = np.zeros(0, np.bool_)  # ``_prefetch``'s scratch
+        self._fresh_k, self._fresh_f = np.zeros(0, np.int64), np.zeros(0)
 
     def set_open(self, view: Callable[[], tuple[np.ndarray, np.ndarray]]) -> None:
         """The search's open list, (states, f), for prefetching."""
@@ -190,17 +218,17 @@ class CostEvaluator:
         if self._open is None or take <= 0:
             return np.zeros(0, np.int64)
         states, f = self._open()
-        keys = self.edge_key[states]
-        fresh = self.row[keys] < 0
-        keys, f = keys[fresh], f[fresh]
-        if self.store is not None:
-            stored = keys < self.n_base_keys
-            stored[stored] = self.store.row[keys[stored]] >= 0
-            keys, f = keys[~stored], f[~stored]
-        keys, first = np.unique(keys, return_index=True)
-        if len(keys) > take:
-            keys = keys[np.argpartition(f[first], take - 1)[:take]]
-        return keys
+        if len(self._seen) != len(self.row):
+            self._seen = np.zeros(len(self.row), np.bool_)
+        if len(self._fresh_k) < len(states):
+            self._fresh_k, self._fresh_f = np.empty(2 * len(states), np.int64), np.empty(2 * len(states))
+        store_row, n_store = (self.store.row, self.n_base_keys) if self.store is not None else (self.row, 0)
+        n = kernels.fresh_keys(np.asarray(states, np.int64), np.asarray(f, np.float64), self.edge_key, self.row,
+                               store_row, n_store, self._seen, self._fresh_k, self._fresh_f)
+        keys, f = self._fresh_k[:n], self._fresh_f[:n]  # each key once, with the f of its first state
+        if n > take:
+            keys = keys[np.argpartition(f, take - 1)[:take]]
+        return keys.copy()
 
     def contexts(self, states: np.ndarray, pad_to: int | None = None) -> np.ndarray:
         """(n, C) patch contexts of the robot poses of ``states`` (from the store, else encoding a batch); with

@@ -178,6 +178,51 @@ def alloc_slots(states: np.ndarray, n: int, out_ptr: np.ndarray, node_of: np.nda
 
 
 @jit
+def _lookahead(look: int, out_ptr: np.ndarray, dx: np.ndarray, dy: np.ndarray, length: np.ndarray,
+               heading_of: np.ndarray, node_of: np.ndarray, h: np.ndarray, g: np.ndarray, expanded_g: np.ndarray,
+               hf: np.ndarray, hs: np.ndarray, ints: np.ndarray, best: np.ndarray, tptr: np.ndarray,
+               tcost: np.ndarray, base_of: np.ndarray, kptr: np.ndarray, kcost: np.ndarray, bptr: np.ndarray,
+               bdst: np.ndarray, gslot: np.ndarray, gcost: np.ndarray, miss_s: np.ndarray, miss_e: np.ndarray,
+               miss_d: np.ndarray, n_miss: int, params: np.ndarray) -> int:
+    """``astar_step``'s lookahead: the missing transitions of up to ``look`` open states (live heap entries
+    among the first ``4 · look``: the heap's top levels, the lowest f) that pass the same tests as a batch's
+    would now, appended to ``miss_*`` after ``n_miss``; their slots marked −inf until the driver stores their
+    costs (so a state met twice lists them once). The costs are the same whenever they are evaluated, so this
+    changes which calls evaluate a transition, never a result. The new missing count."""
+    weight, lb, cos_turn = params[0], params[1], params[2]
+    back, front, half_w = params[3], params[4], params[5]
+    taken = 0
+    top = min(ints[0], 4 * look)
+    for i in range(top):
+        if taken >= look:
+            break
+        s = hs[i]
+        f = hf[i]
+        if f >= best[0] or g[s] >= expanded_g[s] or f > g[s] + weight * h[s] + 1e-9:
+            continue  # stale, or past the incumbent
+        if tptr[s] < 0 and not alloc_slots(hs[i:i + 1], 1, out_ptr, node_of, tptr, tcost, base_of, kptr, kcost,
+                                           bptr, bdst, gslot, gcost, ints):
+            break  # the table is full: no lookahead this time
+        taken += 1
+        node = node_of[s]
+        c = np.cos(heading_of[s])
+        sn = np.sin(heading_of[s])
+        gs = g[s]
+        for e in range(out_ptr[node], out_ptr[node + 1]):
+            if not successor_ok(dx[e], dy[e], length[e], g[e], h[e], c, sn, gs, best[0], weight, lb, cos_turn,
+                                back, front, half_w):
+                continue
+            slot = tptr[s] + e - out_ptr[node]
+            if np.isnan(tcost[slot]):
+                miss_s[n_miss] = s
+                miss_e[n_miss] = e
+                miss_d[n_miss] = np.arctan2(dy[e] * c - dx[e] * sn, dx[e] * c + dy[e] * sn)
+                n_miss += 1
+                tcost[slot] = -np.inf
+    return n_miss
+
+
+@jit
 def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndarray, length: np.ndarray,
                heading_of: np.ndarray, node_of: np.ndarray, h: np.ndarray, goal_ok: np.ndarray,
                g: np.ndarray, expanded_g: np.ndarray, parent: np.ndarray, step: np.ndarray,
@@ -195,7 +240,8 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
     ``pass_b``/``pass_e`` (−1: not scanned yet)].
     ``h`` (E+1,): the heuristic per state (``search.astar``: the node heuristic at each state's node, or a
     sharper admissible one). ``best``: [incumbent cost, incumbent state]. ``params``: [weight, lb per metre,
-    cos(max turn), patch back, patch front, patch half width, batch]. ``tptr[s]``: offset of state s's
+    cos(max turn), patch back, patch front, patch half width, batch, lookahead (open states whose missing
+    transitions a ``NEED_COSTS`` lists too, ``_lookahead``; 0: none)]. ``tptr[s]``: offset of state s's
     transitions (one per out edge of its node, in CSR order) in ``tcost``, −1 until allocated here
     (``NEED_SLOTS``: ``tcost`` is full, grow it).
     ``base_of`` (E+1,): a state's edge id in a kept (cached) roadmap or −1; ``kptr``/``kcost``: the kept costs
@@ -257,6 +303,11 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
                         n_miss += 1
             ints[8] = n_pass
             if n_miss > 0:
+                look = int(params[7])
+                if look > 0:  # and those of the next open states, which the next batches are likely to expand
+                    n_miss = _lookahead(look, out_ptr, dx, dy, length, heading_of, node_of, h, g, expanded_g, hf,
+                                        hs, ints, best, tptr, tcost, base_of, kptr, kcost, bptr, bdst, gslot, gcost,
+                                        miss_s, miss_e, miss_d, n_miss, params)
                 ints[3] = n_miss
                 return NEED_COSTS  # the driver stores every missing cost: the resume relaxes at once
         n_pass = ints[8]
@@ -347,6 +398,26 @@ def kept_to_go(seeds: np.ndarray, in_ptr: np.ndarray, in_edge: np.ndarray, bsrc:
         front = nxt[:n].copy()
         for i in range(n):
             mark[front[i]] = False
+
+
+@jit
+def fresh_keys(states: np.ndarray, f: np.ndarray, edge_key: np.ndarray, row: np.ndarray, store_row: np.ndarray,
+               n_store: int, seen: np.ndarray, out_k: np.ndarray, out_f: np.ndarray) -> int:
+    """The context keys of ``states`` (``edge_key``) not read yet (``row`` −1) nor stored (a key below
+    ``n_store`` with ``store_row`` ≥ 0), each once, with the ``f`` of its first state, in ``out_k``/``out_f``;
+    their number. ``seen`` (keys,): all False, and so again on return."""
+    n = 0
+    for i in range(len(states)):
+        k = edge_key[states[i]]
+        if row[k] >= 0 or seen[k] or (k < n_store and store_row[k] >= 0):
+            continue
+        seen[k] = True
+        out_k[n] = k
+        out_f[n] = f[i]
+        n += 1
+    for i in range(n):
+        seen[out_k[i]] = False
+    return n
 
 
 @jit

@@ -31,6 +31,9 @@ from s3d_shared.geometry import wrap_angle
 from s3d_shared.semantics import why_not_standable
 from s3d_shared.terrain import TerrainMap
 
+#: Open states whose missing transitions each evaluation of the search adds (``search.astar``'s ``lookahead``).
+LOOKAHEAD = 16
+
 #: The search step of ``plan``: (roadmap, start, start heading, goal, h, lb, evaluator, query, deadline, table,
 #: cancel) -> ``SearchResult``, raising ``PlanError``; ``_search`` (A*) unless ``plan`` is given another.
 SearchFn = Callable[..., SearchResult]
@@ -155,8 +158,9 @@ def _plan_on(entry: RoadmapEntry, rm_hit: bool, cache: MapCache, terrain: Terrai
 
     sh = float(wrap_angle(q.start[2]))
     fp = model_fingerprint(model)
+    base_keys = (entry.edge_keys(q.heading_bins), inserted, entry.base.out_ptr) if q.heading_bins > 0 else None
     evaluator = CostEvaluator(terrain, rm, model, q.objective, q.success_threshold, q.heading_bins, start, sh,
-                              store=None, n_base=entry.base.n_nodes, check=check)
+                              store=None, n_base=entry.base.n_nodes, check=check, base_keys=base_keys)
     evaluator.store = entry.context_store(fp, evaluator.which, q.heading_bins) if model.needs_patches else None
     tkey = (fp, q.objective, q.success_threshold, q.heading_bins)
     table = entry.table(rm, start, goal, base_of, inserted, tkey, cache.under_budget)
@@ -237,7 +241,7 @@ def _search(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndar
     ``routes``: known routes to the goal, which bound the optimum (``astar``)."""
     try:
         return astar(rm, start, start_heading, goal, h, q.heuristic_weight, evaluator, goal_heading=q.goal_heading,
-                     deadline=deadline, lb_per_m=lb, table=table, cancel=cancel, routes=routes)
+                     deadline=deadline, lb_per_m=lb, table=table, cancel=cancel, routes=routes, lookahead=LOOKAHEAD)
     except SearchTimeout:
         raise PlanError("timeout", f"planning exceeded its time budget of {q.time_budget_s:.3g} s",
                         status=504) from None

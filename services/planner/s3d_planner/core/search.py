@@ -92,11 +92,11 @@ def goal_states(rm: Roadmap, goal: int, goal_heading: float | None = None) -> np
     return np.append(ok, False)
 
 
-def patch_params(weight: float, lb_per_m: float, batch: int) -> np.ndarray:
+def patch_params(weight: float, lb_per_m: float, batch: int, lookahead: int = 0) -> np.ndarray:
     """The kernel's ``params``: the rulebook's turn limit and patch (``in_patch``: forward in [−back, front),
-    |left| < half width), the weight, the lower bound and the batch size."""
+    |left| < half width), the weight, the lower bound, the batch size and the lookahead (``astar``)."""
     return np.array([weight, lb_per_m, np.cos(MAX_TURN_RAD), PATCH_BACK_M, PATCH_LENGTH_M - PATCH_BACK_M,
-                     PATCH_WIDTH_M / 2, batch])
+                     PATCH_WIDTH_M / 2, batch, lookahead])
 
 
 __all__ = ["in_patch"]  # the rule the kernel's inlined patch test implements (tests compare them)
@@ -145,7 +145,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
           evaluate: Evaluator, goal_heading: float | None = None, deadline: float | None = None,
           batch: int = 16, lb_per_m: float = 0.0, table: TransitionTable | None = None,
           cancel: threading.Event | None = None, h_state: np.ndarray | None = None,
-          routes: Sequence[tuple[np.ndarray, np.ndarray]] = ()) -> SearchResult:
+          routes: Sequence[tuple[np.ndarray, np.ndarray]] = (), lookahead: int = 0) -> SearchResult:
     """Weighted A* from the virtual start state, expanding up to ``batch`` lowest-f states per step.
 
     Batched expansion keeps A*'s guarantee: a state is re-opened whenever a cheaper g reaches it, a goal state
@@ -156,7 +156,9 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     never evaluated, which changes no result. ``table``: where transition costs are kept (a cache's subclass
     reuses them across plans). An ``evaluate`` with a ``set_open`` method is handed a view of the open list
     (states, f) so it can prefetch. ``h_state`` (E + 1,): a per-state heuristic used instead of ``h`` at each
-    state's node (``h[node_of]``); it must be admissible too.
+    state's node (``h[node_of]``); it must be admissible too. ``lookahead``: with a batch's missing transitions,
+    evaluate those of up to this many of the next open states too (the kernel's ``_lookahead``): fewer, larger
+    evaluations, the same plan.
 
     ``routes``: what is known of the ways to the goal, each (states (n,), a cost at which each can reach the goal
     (n,)), e.g. the ends of earlier plans to the same goal and the kept transitions into them (``core.cache``).
@@ -179,7 +181,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     g[start_state] = 0.0
     expanded_g = np.full(n_states, np.inf)
     parent = np.full(n_states, -2, np.int64)
-    step = np.zeros(n_states)
+    step = np.empty(n_states)  # (read only where parent is set)
     hf = np.empty(max(1024, n_states // 4))
     hs = np.empty(len(hf), np.int64)
     ints = np.zeros(9, np.int64)
@@ -189,12 +191,13 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     best = np.array([np.inf, -1.0])
     buf = np.zeros(batch, np.int64)
     deg = np.diff(rm.out_ptr)
-    room = batch * max(int(deg.max()) if len(deg) else 1, 1)
+    room = (batch + lookahead) * max(int(deg.max()) if len(deg) else 1, 1)
     miss_s, miss_e, miss_d = np.zeros(room, np.int64), np.zeros(room, np.int64), np.zeros(room)
     pass_b, pass_e = np.zeros(room, np.int64), np.zeros(room, np.int64)
-    cand_g, cand_p, cand_c, touch = np.full(n_states, np.inf), np.zeros(n_states, np.int64), np.zeros(n_states), \
-        np.zeros(n_states, np.int64)
-    params = patch_params(weight, lb_per_m, batch)
+    # scratch: cand_g is +inf between kernel calls, the others are read only where it was just set
+    cand_g, cand_p, cand_c, touch = np.full(n_states, np.inf), np.empty(n_states, np.int64), np.empty(n_states), \
+        np.empty(n_states, np.int64)
+    params = patch_params(weight, lb_per_m, batch, lookahead)
     arrays = (rm.out_ptr, rm.dst, rm.dx, rm.dy, rm.length, heading_of, node_of,
               hst, goal_states(rm, goal, goal_heading))
     if hasattr(evaluate, "set_open"):
@@ -237,7 +240,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     stats.reused = int(ints[7])
     if best[1] < 0 and routes:  # a bound was below the optimum (a stale route): search without it
         again = astar(rm, start, start_heading, goal, h, weight, evaluate, goal_heading, deadline, batch, lb_per_m,
-                      table, cancel, h_state)
+                      table, cancel, h_state, lookahead=lookahead)
         again.stats.transitions += stats.transitions
         again.stats.cost_eval_s += stats.cost_eval_s
         again.stats.expansions += stats.expansions
