@@ -7,22 +7,27 @@ each plan's −log p, with the objective's upper bound, the −log p bound ``h_r
 from __future__ import annotations
 
 import math
+import threading
 import time
 
 import numpy as np
 import pytest
 
 from s3d_planner.core import chance
+from s3d_planner.core.cache import MapCache
 from s3d_planner.core.chance import (
     ChanceInfeasible,
     LabelLimit,
+    NoFeasible,
     budget_of,
+    chance_search,
     constrained_search,
     infeasible,
     model_costs,
     neg_log_success,
     plan_chance,
 )
+from s3d_planner.core.pareto import EVAL_BATCH
 from s3d_planner.core.planner import PlanError, PlanQuery, PlanResult, plan
 from s3d_planner.core.roadmap import build_roadmap
 from s3d_planner.core.search import goal_states
@@ -37,9 +42,9 @@ from s3d_shared.maps import BUILTIN_TASKS, MapCanvas, builtin_maps
 P, Q, S, G = 0, 1, 2, 3
 RM = build_roadmap(MapCanvas(4.0, 4.0).build("flat4"), np.array([(2.0, 2.0), (2.0, 2.5), (0.4, 2.0), (3.6, 2.0)]),
                    PROVISIONAL)
-#: (objective, −log p) by (from node, to node): via P 10 in all with −log p 1.0, via Q 20 with 0.2; every other
-#: edge 100 and 5.
-COST = {(S, P): (5.0, 0.5), (P, G): (5.0, 0.5), (S, Q): (10.0, 0.1), (Q, G): (10.0, 0.1), (P, Q): (1.0, 0.0),
+#: (objective, −log p) by (from node, to node), binary fractions so the sums are exact: via P 4 + 6 = 10 with −log p
+#: 0.25 + 0.75 = 1, via Q 9 + 11 = 20 with 0.0625 + 0.125 = 0.1875; every other edge 100 and 5.
+COST = {(S, P): (4.0, 0.25), (P, G): (6.0, 0.75), (S, Q): (9.0, 0.0625), (Q, G): (11.0, 0.125), (P, Q): (1.0, 0.0),
         (Q, P): (1.0, 0.0)}
 GOAL_OK = goal_states(RM, G, None)
 H0 = np.zeros(RM.n_nodes)
@@ -78,26 +83,26 @@ def test_the_hand_drawn_roadmap_has_exactly_the_two_plans():
         return np.array(COST.get((int(RM.src[e]), int(RM.dst[e])), (100.0, 5.0)))
 
     plans = simple_plans(RM, S, 0.0, G, step, 2)
-    assert sorted(map(tuple, plans.tolist())) == [(10.0, 1.0), (20.0, pytest.approx(0.2))]
+    assert sorted(map(tuple, plans.tolist())) == [(10.0, 1.0), (20.0, 0.1875)]
 
 
 @pytest.mark.parametrize("budget, states, cost, risk", [
     (math.inf, VIA_P, 10.0, 1.0),
-    (1.0, VIA_P, 10.0, 1.0),      # exactly the risky plan's −log p: within the budget
-    (0.999, VIA_Q, 20.0, 0.2),
-    (0.2, VIA_Q, 20.0, 0.2),      # exactly the safe plan's
+    (1.0, VIA_P, 10.0, 1.0),          # exactly the risky plan's −log p: within the budget
+    (0.999, VIA_Q, 20.0, 0.1875),
+    (0.1875, VIA_Q, 20.0, 0.1875),    # exactly the safe plan's
 ])
 def test_the_least_objective_plan_within_the_budget(budget, states, cost, risk):
     res = search(budget)
     assert res.states == states
-    assert res.cost == cost and res.risk == pytest.approx(risk)
-    half = [5.0, 0.5] if states == VIA_P else [10.0, 0.1]
-    assert res.steps.tolist() == [half, pytest.approx(half)]  # (objective, −log p) per transition
+    assert res.cost == cost and res.risk == risk
+    steps = [[4.0, 0.25], [6.0, 0.75]] if states == VIA_P else [[9.0, 0.0625], [11.0, 0.125]]
+    assert res.steps.tolist() == steps  # (objective, −log p) per transition, in order
     assert res.stats.expansions >= 1 and res.stats.labels >= 3 and res.stats.transitions >= 2
 
 
 def test_no_plan_below_the_safest_plans_risk_or_the_objectives_upper_bound():
-    assert search(0.19) is None
+    assert search(0.18) is None
     assert search(0.5, upper=20.0).states == VIA_Q  # f = 20 is not above the upper bound 20
     assert search(0.5, upper=19.99) is None
     assert search(math.inf, upper=10.0).states == VIA_P
@@ -106,9 +111,9 @@ def test_no_plan_below_the_safest_plans_risk_or_the_objectives_upper_bound():
 
 def test_the_risk_bound_prunes_labels_that_cannot_meet_the_budget():
     h = np.zeros(RM.n_nodes)
-    h[Q] = 0.4  # at Q: 0.1 paid + 0.4 still to pay = 0.5, exactly the budget: kept
+    h[Q] = 0.4375  # at Q: 0.0625 paid + 0.4375 still to pay = 0.5, exactly the budget: kept
     assert search(0.5, h_risk=h).states == VIA_Q
-    h[Q] = 0.45  # 0.55: pruned, and the risky route is over the budget anyway
+    h[Q] = 0.45  # 0.5125: pruned, and the risky route is over the budget anyway
     assert search(0.5, h_risk=h) is None
     h = np.zeros(RM.n_nodes)
     h[S] = 0.6  # the start itself cannot meet 0.5
@@ -129,15 +134,29 @@ def test_the_weight_keeps_the_answer_when_h_is_zero(weight):
 
 
 def test_a_heuristic_times_the_weight_orders_the_labels():
-    """h = 15 at P (over-estimating its 5 still to pay) and 0 elsewhere: with weight 1 the search pops the Q label
-    (f = 10 + 10) before P's (5 + 15) and the first goal label is Q's route; weight 0 ignores h."""
+    """h = 17 at P (over-estimating its 6 still to pay) and 0 elsewhere: with weight 1 the search pops Q's goal
+    label (f = 20) before P's (4 + 17) and returns Q's route; weight 0 ignores h."""
     h = np.zeros(RM.n_nodes)
-    h[P] = 15.0
+    h[P] = 17.0
     assert search(math.inf, h_obj=h).states == VIA_Q
     assert search(math.inf, h_obj=h, weight=0.0).states == VIA_P
-    h[P] = 7.0  # f = 12 < 20 at weight 1, 19 < 20 at weight 2, 26 > 20 at weight 3
+    h[P] = 7.0  # f = 11 < 20 at weight 1, 18 < 20 at weight 2, 25 > 20 at weight 3
     assert search(math.inf, h_obj=h, weight=2.0).states == VIA_P
     assert search(math.inf, h_obj=h, weight=3.0).states == VIA_Q
+    h[P] = 9.0  # 13 at weight 1, 22 at weight 2
+    assert search(math.inf, h_obj=h).states == VIA_P
+    assert search(math.inf, h_obj=h, weight=2.0).states == VIA_Q
+
+
+def test_a_successor_over_the_bound_skips_only_itself():
+    """S's successors in edge order: S→P first. Pruning it (f above the upper bound, or h = inf) must still
+    consider S→Q."""
+    h = np.zeros(RM.n_nodes)
+    h[P] = 100.0
+    assert search(math.inf, h_obj=h, upper=30.0).states == VIA_Q
+    h[P] = np.inf
+    assert search(math.inf, h_obj=h).states == VIA_Q
+    assert search(0.5).states == VIA_Q  # S→P's 0.25 + P→G's 0.75 over the budget, S→Q's route within it
 
 
 def test_check_is_called_on_the_first_expansion_and_every_64th_after_it():
@@ -339,3 +358,106 @@ def test_the_deadline_given_caps_every_step(min_energy, cap, analytical):
     with pytest.raises(PlanError) as e:
         plan_chance(min_energy, cap, analytical, query(min_success=0.5, time_budget_s=1e-9))
     assert e.value.code == "timeout"
+
+
+def test_successors_are_costed_once_per_state_in_batches_and_never_for_goal_states():
+    xy = np.array([(0.4 + 0.6 * i, 0.4 + 0.6 * j) for i in range(6) for j in range(6)])
+    rm = build_roadmap(MapCanvas(4.0, 4.0).build("flat4"), xy, PROVISIONAL)
+    calls = []
+
+    def costs(states, es, delta):
+        calls.append(list(zip(np.asarray(states).tolist(), np.asarray(es).tolist())))
+        return np.stack([rm.length[es], np.full(len(es), 0.01)], 1), np.ones(len(es), bool)
+
+    goal_ok = goal_states(rm, 35, None)
+    res = constrained_search(rm, 0, 3.0, goal_ok, np.zeros(rm.n_nodes), None, costs, math.inf)
+    assert res is not None and rm.dst[res.states[-1]] == 35
+    pairs = [p for c in calls for p in c]
+    assert len(pairs) == len(set(pairs))  # each transition costed once
+    per_call = [{s for s, _ in c} for c in calls]
+    assert sum(map(len, per_call)) == len(set().union(*per_call))  # each state in one call
+    assert not any(goal_ok[s] for c in per_call for s in c)  # a goal label ends its plan: nothing to cost
+    assert max(map(len, per_call)) == EVAL_BATCH  # batches of up to EVAL_BATCH states, and full ones happen
+    assert res.stats.transitions == len(pairs)
+
+
+def plan_through(search_fn):
+    """``plan`` on the flat one-edge query (``Q``) with ``search_fn`` as its search step, and the SearchResult."""
+    got = {}
+
+    def spy(*a, **kw):
+        got["res"] = search_fn(*a, **kw)
+        return got["res"]
+
+    return spy, got
+
+
+def test_the_chance_search_step_returns_the_plan_its_costs_and_counts(cap, analytical):
+    from .test_plan_pinned import FLAT, Q
+
+    info: dict = {}
+    spy, got = plan_through(chance_search(math.inf, None, 1.0, info))
+    r = plan(FLAT, cap, analytical, PlanQuery(**Q, success_threshold=0.0), search=spy)
+    res = got["res"]
+    assert r.waypoints == [(1.0, 2.0, 0.0), (3.0, 2.0, 0.0)] and r.objective_cost == pytest.approx(120.0)
+    assert len(res.states) == 2 and res.states[0] == -1
+    assert res.step_costs == [pytest.approx(120.0)] and res.total_cost == pytest.approx(120.0)  # energy, not −log p
+    assert set(info) == {"labels", "expansions", "transitions"}
+    assert info["expansions"] == res.stats.expansions == r.stats["expansions"] >= 1
+    assert info["transitions"] == res.stats.transitions == r.stats["transitions_evaluated"] >= 1
+    assert info["labels"] >= 2 and res.stats.cost_eval_s > 0.0 and r.stats["cost_evaluation_s"] == res.stats.cost_eval_s
+    # the goal heading holds: facing +y at (3, 2) takes a detour
+    spy, got = plan_through(chance_search(math.inf, None, 1.0, {}))
+    q = PlanQuery(**{**Q, "samples": 100}, success_threshold=0.0, goal_heading=math.pi / 2)
+    r = plan(FLAT, cap, analytical, q, search=spy)
+    assert abs(r.waypoints[-1][2] - math.pi / 2) <= math.radians(15.0) + 1e-9 and len(r.waypoints) > 2
+
+
+def test_the_chance_search_step_passes_its_threshold_and_budget(cap, analytical):
+    from .test_plan_pinned import FLAT, Q
+
+    q = PlanQuery(**Q, success_threshold=0.0)
+    with pytest.raises(NoFeasible) as e:  # every analytical p is below 1: a threshold of 1 drops every transition
+        plan(FLAT, cap, analytical, q, search=chance_search(math.inf, 1.0, 1.0, {}))
+    assert (e.value.code, e.value.detail) == ("no_valid_path", "no plan meets min_success")
+    with pytest.raises(NoFeasible):  # no plan has −log p 0
+        plan(FLAT, cap, analytical, q, search=chance_search(0.0, None, 1.0, {}))
+    assert plan(FLAT, cap, analytical, q, search=chance_search(0.5, 0.5, 1.0, {})).objective_cost == \
+        pytest.approx(120.0)
+    nf = NoFeasible("why")
+    assert (nf.code, nf.detail, nf.status, str(nf)) == ("no_valid_path", "why", 422, "why")
+
+
+def test_infeasible_names_the_most_likely_plan_and_records_the_step():
+    def likely(q):
+        assert q.objective == "success" and q.heuristic_weight == 1.0
+        return PlanResult(waypoints=[], energy_j=[], time_s=[], success_p=[0.5, 0.5, 0.8], objective_cost=0.0)
+
+    steps = ["plan", "constrained"]
+    with pytest.raises(ChanceInfeasible) as e:
+        infeasible(likely, query(objective="energy"), 0.9, steps)
+    assert steps == ["plan", "constrained", "most_likely"]
+    assert e.value.extra == {"best_success": pytest.approx(0.2), "min_success": 0.9}
+    assert e.value.detail == ("no plan is predicted to succeed with min_success 0.9: the most likely plan (3 edges) "
+                              "is predicted to succeed with p = 0.2")
+
+
+def test_the_steps_share_one_cache_and_honour_cancel(min_energy, cap, analytical):
+    plain = plan(min_energy, cap, analytical, query(objective="energy"))
+    likely = plan(min_energy, cap, analytical, query(objective="success"))
+    target = 0.5 * (float(np.prod(plain.success_p)) + float(np.prod(likely.success_p)))
+    t0 = time.perf_counter()
+    res = plan(min_energy, cap, analytical, query(objective="energy", min_success=target))
+    wall = time.perf_counter() - t0
+    assert res.stats["chance"]["steps"] == ["plan", "constrained"]
+    assert res.stats["cache"]["roadmap"] == "hit"  # the constrained step plans on the first step's roadmap
+    assert res.stats["search_s"] <= res.stats["total_s"] <= wall  # the whole of plan_chance, both steps
+    cache = MapCache()
+    res = plan(min_energy, cap, analytical, query(objective="energy", min_success=target), cache=cache)
+    assert res.stats["cache"]["roadmap"] == "hit"
+    assert (cache.misses["roadmap"], cache.hits["roadmap"]) == (1, 1)  # the caller's cache, shared by the steps
+    ev = threading.Event()
+    ev.set()
+    with pytest.raises(PlanError) as e:
+        plan(min_energy, cap, analytical, query(objective="energy", min_success=target), cancel=ev)
+    assert (e.value.code, e.value.status) == ("cancelled", 499)

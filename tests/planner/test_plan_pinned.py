@@ -420,9 +420,40 @@ def test_the_evaluator_costs_and_thresholds_transitions_through_the_model():
         assert k.tolist() == [keep] * len(es)
         ctx0 = float(fast_patches(t, rm.xy[start, 0], rm.xy[start, 1], 0.0).sum())
         assert cost == pytest.approx(10.0 * rm.length[es] + ctx0, rel=1e-6)
+        assert rec.transitions[-1][4] == (("energy_j",) if thr is None else ("energy_j", "success_p"))
     ev = CostEvaluator(t, rm, rec, "success", None, 0, start, 0.0)
     cost, k = ev(states, es, np.zeros(len(es)))
     assert cost == pytest.approx([math.log(2.0)] * len(es)) and k.all()
+    assert rec.transitions[-1][4] == ("success_p",)
+    ev = CostEvaluator(t, rm, rec, "time", 0.2, 0, start, 0.0)
+    ev(states, es, np.zeros(len(es)))
+    assert rec.transitions[-1][4] == ("success_p", "time_s")
+
+
+def test_the_evaluator_checks_its_deadline_and_stores_nothing_without_heading_bins():
+    t, base, rm = grid_roadmap(3)
+    start = rm.n_nodes - 2
+
+    class Stop(Exception):
+        pass
+
+    def stop():
+        raise Stop
+
+    ev = CostEvaluator(t, rm, Recorder(), "energy", None, 8, start, 0.0, check=stop)
+    with pytest.raises(Stop):
+        ev(np.array([rm.n_edges]), np.array([0]), np.zeros(1))
+    with pytest.raises(Stop):
+        ev.contexts(np.array([0]))  # before each encoding batch
+    store = ContextStore(base.n_nodes * 8)
+    ev = CostEvaluator(t, rm, Recorder(), "energy", None, 0, start, 0.0, store=store, n_base=base.n_nodes)
+    assert (ev.row == -1).all() and len(ev.row) == rm.n_edges + 1
+    ev.contexts(np.arange(10))
+    assert ev.encoded == 10 and store.n == 0  # exact headings (0 bins): nothing kept across plans
+    ev = CostEvaluator(t, rm, Recorder(), "energy", None, 8, start, 0.0, store=store, n_base=base.n_nodes)
+    assert (ev.row == -1).all() and len(ev.row) == rm.n_nodes * 8
+    ev.contexts(np.arange(10))
+    assert store.n == len({int(k) for k in ev.edge_key[:10] if k < base.n_nodes * 8}) > 0
 
 
 def test_compiled_patches_read_a_map_with_an_offset_origin():

@@ -72,6 +72,16 @@ def test_pairs_exactly_0_5_m_and_2_5_m_apart_are_candidates_and_the_test_is_floa
     assert edges(rm) == LENGTH_EDGES
 
 
+def test_the_float32_length_test_holds_along_y_too():
+    # 5.5 + 2e-7 is 5.5 in float32: 2.5 m apart in float32, 2.5000002 m in float64 (squared: 6.250001, which
+    # float32 keeps apart from 6.25)
+    xy = np.array([(3.0, 3.0), (3.0, 5.5 + 2e-7)])
+    iu, ju = candidate_pairs(xy)
+    assert iu.tolist() == [0] and ju.tolist() == [1]
+    rm, base_of = insert_nodes(build_roadmap(FLAT6, xy[:1], PROVISIONAL), FLAT6, xy[1:], PROVISIONAL)
+    assert edges(rm) == [(0, 1), (1, 0)] and base_of.tolist() == [-1, -1]
+
+
 def test_two_nodes_one_metre_apart_are_one_pair_and_one_node_is_none():
     iu, ju = candidate_pairs(np.array([(0.5, 1.0), (1.5, 1.0)]))
     assert iu.tolist() == [0] and ju.tolist() == [1]
