@@ -241,9 +241,9 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
     ``h`` (E+1,): the heuristic per state (``search.astar``: the node heuristic at each state's node, or a
     sharper admissible one). ``best``: [incumbent cost, incumbent state]. ``params``: [weight, lb per metre,
     cos(max turn), patch back, patch front, patch half width, batch, lookahead (open states whose missing
-    transitions a ``NEED_COSTS`` lists too, ``_lookahead``; 0: none)]. ``tptr[s]``: offset of state s's
-    transitions (one per out edge of its node, in CSR order) in ``tcost``, −1 until allocated here
-    (``NEED_SLOTS``: ``tcost`` is full, grow it).
+    transitions a ``NEED_COSTS`` of fewer than 4 × that many lists too, ``_lookahead``; 0: none)].
+    ``tptr[s]``: offset of state s's transitions (one per out edge of its node, in CSR order) in ``tcost``, −1
+    until allocated here (``NEED_SLOTS``: ``tcost`` is full, grow it).
     ``base_of`` (E+1,): a state's edge id in a kept (cached) roadmap or −1; ``kptr``/``kcost``: the kept costs
     per kept state (one slot per out edge of its node in the kept roadmap's CSR ``bptr``, ``bdst``), which
     prefill a new state's first slots; ``gslot`` (M,): the slot of each node's edge to the goal among its out
@@ -304,7 +304,7 @@ def astar_step(out_ptr: np.ndarray, dst: np.ndarray, dx: np.ndarray, dy: np.ndar
             ints[8] = n_pass
             if n_miss > 0:
                 look = int(params[7])
-                if look > 0:  # and those of the next open states, which the next batches are likely to expand
+                if 0 < n_miss < 4 * look:  # a small evaluation: add the next open states' missing transitions
                     n_miss = _lookahead(look, out_ptr, dx, dy, length, heading_of, node_of, h, g, expanded_g, hf,
                                         hs, ints, best, tptr, tcost, base_of, kptr, kcost, bptr, bdst, gslot, gcost,
                                         miss_s, miss_e, miss_d, n_miss, params)

@@ -31,7 +31,9 @@ from s3d_shared.geometry import wrap_angle
 from s3d_shared.semantics import why_not_standable
 from s3d_shared.terrain import TerrainMap
 
-#: Open states whose missing transitions each evaluation of the search adds (``search.astar``'s ``lookahead``).
+#: Open states whose missing transitions a small evaluation of the search adds (``search.astar``'s ``lookahead``;
+#: measured by hand, interleaved: 4 % less CPU for the 50 m replans, within noise at 10 m, where evaluations are
+#: large; unconditionally it cost the 10 m replans 6 %).
 LOOKAHEAD = 16
 
 #: The search step of ``plan``: (roadmap, start, start heading, goal, h, lb, evaluator, query, deadline, table,

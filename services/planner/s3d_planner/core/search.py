@@ -157,8 +157,8 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     reuses them across plans). An ``evaluate`` with a ``set_open`` method is handed a view of the open list
     (states, f) so it can prefetch. ``h_state`` (E + 1,): a per-state heuristic used instead of ``h`` at each
     state's node (``h[node_of]``); it must be admissible too. ``lookahead``: with a batch's missing transitions,
-    evaluate those of up to this many of the next open states too (the kernel's ``_lookahead``): fewer, larger
-    evaluations, the same plan.
+    when they are fewer than 4 × this, evaluate those of up to this many of the next open states too (the
+    kernel's ``_lookahead``): fewer, larger evaluations, the same plan.
 
     ``routes``: what is known of the ways to the goal, each (states (n,), a cost at which each can reach the goal
     (n,)), e.g. the ends of earlier plans to the same goal and the kept transitions into them (``core.cache``).
