@@ -130,6 +130,19 @@ def test_hand_graph_goal_heading_and_unreachable():
     assert none.paths == [] and none.steps == [] and none.costs.shape == (0, 3)
 
 
+def test_no_label_where_the_goal_is_unreachable():
+    """h = inf at a node says the goal cannot be reached from it: no label is created there, and the other
+    successors of the same expansion still are (P marked unreachable: S→P is skipped, the plan via Q found)."""
+    rm, start, goal = hand_graph()
+    h = H.copy()
+    h[P] = np.inf
+    ev = Table(TABLE)
+    res = pareto_search(rm, start, 0.0, goal_states(rm, goal), h, ev)
+    assert res.paths == [[-1, SQ, QG]] and res.costs.tolist() == [[12.0, 8.0, pytest.approx(0.2)]]
+    assert res.stats.labels == 3  # the start, S→Q, Q→G (Q→P ends at P too)
+    assert ev.calls == [[(START, SP), (START, SQ)], [(SQ, QP), (SQ, QG)]]
+
+
 #: For ε = 0.1 with h = 0: A (10, 10, .5) as before; B = S→Q→G (10.5, 9.95, .55) is not dominated by A (less
 #: time) but ε-dominated (10.5 ≤ 11, 10 ≤ 10.945, .5 ≤ .65). Dead ends expensive.
 EPS_POP = {(START, SP): (5, 5, 0.25), (SP, PG): (5, 5, 0.25), (START, SQ): (4, 5, 0.3), (SQ, QG): (6.5, 4.95, 0.25),
