@@ -157,7 +157,7 @@ def run_group(group: str, children: int) -> dict:
     r = {"group": group, "modules": modules, "tests": tests, "mutants": len(res), "run": done,
          "killed": killed, "survived": len(survivors), "score": killed / done if done else float("nan"),
          "minutes": (time.monotonic() - t0) / 60, "diffs": diffs,
-         "error": None if res else log_text[-2000:]}
+         "error": None if res and done else log_text[-2000:]}  # no mutant run: mutmut failed before (stats)
     (OUT / f"{group}.json").write_text(json.dumps(r, indent=1))
     print(f"[mutate] {group}: {killed}/{done} killed ({100 * r['score']:.1f} %), {len(survivors)} survived, "
           f"{r['minutes']:.1f} min", flush=True)

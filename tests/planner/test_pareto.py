@@ -165,7 +165,8 @@ def _map():
 def test_front_extremes_are_the_single_objective_optima(model, cap, request):
     m = request.getfixturevalue(model)
     terrain = _map()
-    q = dict(start=(0.5, 2.5, 0.0), goal=(4.5, 2.5), samples=120, seed=1, heading_bins=0)
+    # a generous budget: under `make mutate` this may be the first test of a fresh copy (numba compiles there)
+    q = dict(start=(0.5, 2.5, 0.0), goal=(4.5, 2.5), samples=120, seed=1, heading_bins=0, time_budget_s=600.0)
     res = plan_pareto(terrain, cap, m, PlanQuery(**q), max_plans=50)
     totals = np.array([[p.totals["energy_j"], p.totals["time_s"], -np.log(p.totals["success_p"])]
                        for p in res.plans])
