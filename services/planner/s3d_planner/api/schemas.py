@@ -179,7 +179,8 @@ class PlanStats(BaseModel):
     unknown_cells: int = Field(0, description="cells of the map with no height (planned per the request's unknown)")
     contexts_used: int | None = Field(None, description="patch contexts the search read (encoded or cached)")
     cache: dict[str, Any] | None = Field(None, description="what the map's caches gave this plan: roadmap and "
-                                         "heuristic hit or miss, transitions reused, the caches' bytes")
+                                         "heuristic hit or miss, transitions reused, routes (earlier plans to this "
+                                         "goal that bounded the search), the caches' bytes")
     labels: int | None = Field(None, description="objective pareto: labels (cost vectors at states) generated")
     front_size: int | None = Field(None, description="objective pareto: plans on the front found (before "
                                    "max_plans)")
