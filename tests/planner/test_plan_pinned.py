@@ -12,7 +12,7 @@ import time
 import numpy as np
 import pytest
 
-from s3d_planner.core.cache import MapCache, inserted_edges
+from s3d_planner.core.cache import MapCache, inserted_edges, model_fingerprint
 from s3d_planner.core.evaluate import (
     NO_CONTEXT,
     ContextStore,
@@ -34,6 +34,7 @@ from s3d_planner.core.planner import (
 )
 from s3d_planner.core.roadmap import build_roadmap, insert_nodes
 from s3d_shared.capability import PROVISIONAL
+from s3d_shared.costs.analytical import AnalyticalCostModel, provisional_spec
 from s3d_shared.costs.base import OUTPUTS
 from s3d_shared.maps import MapCanvas
 from s3d_shared.patch import extract_patches
@@ -205,7 +206,8 @@ def test_plan_result_totals():
 
 class Recorder:
     """A cost model that records what it is given: a patch's context is (sum of its heights, the batch's size);
-    a transition's energy is 10 × its length plus its context's first column, its success 0.5."""
+    a transition's energy is 10 × its length plus its context's first column plus 100 × |its turn|, its success
+    0.5."""
 
     needs_patches = True
     lb_energy_per_m, lb_time_per_m = 10.0, 1.0
@@ -226,7 +228,8 @@ class Recorder:
                                  None if obstacles is None else (obstacles.shape, obstacles.dtype), which))
         c0 = ctx[:, 0] if ctx is not None and ctx.shape[1] and len(ctx) == len(feats) else 0.0
         n = len(feats)
-        return {"energy_j": 10.0 * feats[:, 0] + c0, "time_s": np.ones(n), "success_p": np.full(n, 0.5)}
+        return {"energy_j": 10.0 * feats[:, 0] + c0 + 100.0 * np.abs(feats[:, 1]), "time_s": np.ones(n),
+                "success_p": np.full(n, 0.5)}
 
 
 def test_encode_fixed_encodes_zero_padded_chunks_of_64_and_keeps_the_rows_asked_for():
@@ -250,7 +253,7 @@ def test_transition_fixed_pads_rows_to_64_for_patch_models_only_and_returns_n():
     o = transition_fixed(rec, ctx, feats, obst, ("energy_j", "success_p"))
     assert rec.transitions[-1] == ((128, 2), (128, 4), np.float32, ((128, 4), np.float32),
                                    ("energy_j", "success_p"))
-    assert o["energy_j"] == pytest.approx(10.0 * feats[:, 0] + ctx[:, 0])  # padded by zero rows, cut back to 70
+    assert o["energy_j"] == pytest.approx(10.0 * feats[:, 0] + ctx[:, 0] + 100.0 * feats[:, 1])  # cut back to 70
     assert {k: len(v) for k, v in o.items()} == {"energy_j": 70, "time_s": 70, "success_p": 70}
     transition_fixed(rec, ctx[:1], feats[:1], obst[:1], ("energy_j",))  # one row: its context is not padded
     assert rec.transitions[-1][:2] == ((1, 2), (64, 4))
@@ -504,3 +507,45 @@ def test_inserted_edges_are_the_sample_nodes_edges_into_the_query_nodes():
     far, _ = insert_nodes(base, t, np.array([(0.5, 0.6), (50.0, 50.0)]), PROVISIONAL)  # the second: no edge
     assert inserted_edges(base, far).tolist() == np.flatnonzero((far.src < m) & (far.dst >= m)).tolist()
     assert not (far.dst == m + 1).any()
+
+
+def test_a_models_fingerprint_hashes_its_info_and_is_memoised_on_it(cap):
+    a = AnalyticalCostModel(provisional_spec(cap))
+    spec = provisional_spec(cap)
+    spec["energy_j"]["coef"]["d"] = 61.0
+    b = AnalyticalCostModel(spec)  # no nets: only its info tells it apart
+    fa, fb = model_fingerprint(a), model_fingerprint(b)
+    assert fa != fb and len(fa) == 16
+    assert model_fingerprint(AnalyticalCostModel(provisional_spec(cap))) == fa
+    assert a._s3d_fingerprint == fa
+    a._s3d_fingerprint = "memo"
+    assert model_fingerprint(a) == "memo"
+    # one cache, two models: each plan is costed by its own model
+    cache = MapCache()
+    ra = plan(FLAT, cap, AnalyticalCostModel(provisional_spec(cap)), PlanQuery(**Q), cache=cache)
+    rb = plan(FLAT, cap, b, PlanQuery(**Q), cache=cache)
+    assert ra.objective_cost == pytest.approx(120.0) and rb.objective_cost == pytest.approx(122.0)
+
+
+def test_the_report_costs_the_path_the_search_costed():
+    """The Recorder's energy reads the context (the patch's height sum): the report re-encodes each transition's
+    patch at its source pose, so its energies are the search's."""
+    t = MapCanvas(5.0, 5.0).rect(2.0, 3.0, 0.0, 5.0, 0.1).rect(3.5, 4.0, 3.0, 5.0, 0.05).build("steps")
+    xy = np.array([(0.5, 0.6), (1.5, 1.9), (2.5, 3.1), (3.6, 4.2), (4.4, 1.3), (1.2, 3.7)])
+    base = build_roadmap(t, xy, PROVISIONAL)
+    rm, _ = insert_nodes(base, t, np.array([(0.4, 2.5), (4.6, 4.6)]), PROVISIONAL)
+    start = rm.n_nodes - 2
+    last = rm.n_edges - 1  # a path through the last edge, whose heading the next turn reads
+    into = int(np.flatnonzero(rm.dst == rm.src[last])[0])
+    out = int(rm.out_ptr[rm.dst[last]])
+    assert rm.out_ptr[rm.dst[last] + 1] > out
+    for bins in (0, 8):
+        ev = CostEvaluator(t, rm, Recorder(), "energy", None, bins, start, 0.3)
+        path = [rm.n_edges, int(np.flatnonzero(rm.src == start)[0]), into, last, out]
+        prev, nxt = np.array(path[:-1]), np.array(path[1:])
+        ph = np.where(prev == rm.n_edges, 0.3, rm.heading[np.minimum(prev, rm.n_edges - 1)])
+        delta = np.angle(np.exp(1j * (rm.heading[nxt] - ph)))
+        cost, _ = ev(prev, nxt, delta)
+        rep = ev.report(path)
+        assert rep["energy_j"] == pytest.approx(cost.tolist(), rel=1e-6)
+        assert len(set(np.round(cost, 6))) == len(cost) > 1  # distinct contexts: a wrong pose would show
