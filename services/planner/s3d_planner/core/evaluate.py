@@ -230,6 +230,23 @@ class CostEvaluator:
             keys = keys[np.argpartition(f, take - 1)[:take]]
         return keys.copy()
 
+    def _ensure(self, keys: np.ndarray, rows: np.ndarray) -> bool:
+        """Make every context of ``keys`` (their ``row`` entries ``rows``) readable: the stored ones read in
+        place, the missing ones encoded with the open list's next ones (``_prefetch``); whether any was absent."""
+        absent = rows < 0
+        if not absent.any():
+            return False
+        missing = keys[absent]
+        if self.store is not None:  # the store's contexts are read where they are
+            base = missing[missing < self.n_base_keys]
+            self.row[base] = self.store.row[base]
+            missing = missing[self.row[missing] < 0]
+        if len(missing):
+            missing = np.unique(missing)
+            extra = self._prefetch(-len(missing) % ENCODE_BATCH)  # fill the last padded chunk
+            self._encode(np.unique(np.concatenate([missing, extra])).astype(np.int64))
+        return True
+
     def contexts(self, states: np.ndarray, pad_to: int | None = None) -> np.ndarray:
         """(n, C) patch contexts of the robot poses of ``states`` (from the store, else encoding a batch); with
         ``pad_to`` (≥ n), (pad_to, C) with zero rows after the n."""
@@ -237,17 +254,7 @@ class CostEvaluator:
             return NO_CONTEXT
         keys = self.edge_key[states]
         rows = self.row[keys]
-        absent = rows < 0
-        if absent.any():  # (most calls find every context already here)
-            missing = keys[absent]
-            if self.store is not None:  # the store's contexts are read where they are
-                base = missing[missing < self.n_base_keys]
-                self.row[base] = self.store.row[base]
-                missing = missing[self.row[missing] < 0]
-            if len(missing):
-                missing = np.unique(missing)
-                extra = self._prefetch(-len(missing) % ENCODE_BATCH)  # fill the last padded chunk
-                self._encode(np.unique(np.concatenate([missing, extra])).astype(np.int64))
+        if self._ensure(keys, rows):  # (most calls find every context already here)
             rows = self.row[keys]
         stored = None
         if self.store is not None and self.store.n:
@@ -277,7 +284,9 @@ class CostEvaluator:
         return out
 
     def report(self, states: list[int]) -> dict[str, list[float]]:
-        """All three predicted costs of a path's transitions (patches re-encoded with every net)."""
+        """All three predicted costs of a path's transitions. The outputs of the search's nets (``which``) read
+        the contexts the search read (``contexts``: stored or encoded, batch-invariant, so the same rows as a
+        fresh encoding); only the other nets encode the path's patches (one net fewer per chunk)."""
         rm = self.rm
         if len(states) < 2:
             return {k: [] for k in OUTPUTS}
@@ -287,14 +296,18 @@ class CostEvaluator:
                                 rm.heading[np.minimum(prev, rm.n_edges - 1)])
         delta = wrap_angle(rm.heading[nxt] - prev_heading)
         feats = edge_features(rm.length[nxt], delta)
-        if self.model.needs_patches:
+        obst = rm.obstacles[nxt]
+        if not self.model.needs_patches:
+            o = transition_fixed(self.model, NO_CONTEXT, feats, obst, OUTPUTS)
+            return {k: [float(v) for v in o[k]] for k in OUTPUTS}
+        self._open = None  # (the search is over: no prefetch from its open list)
+        o = transition_fixed(self.model, self.contexts(prev), feats, obst, self.which)
+        others = tuple(k for k in OUTPUTS if k not in self.which)
+        if others:
             keys = self.edge_key[prev]
             nodes = self.key_node[keys]
             patches = fast_patches(self.terrain, rm.xy[nodes, 0], rm.xy[nodes, 1], self.key_heading[keys])
-            ctx = encode_fixed(self.model, patches, OUTPUTS)
-        else:
-            ctx = NO_CONTEXT
-        o = transition_fixed(self.model, ctx, feats, rm.obstacles[nxt], OUTPUTS)
+            o.update(transition_fixed(self.model, encode_fixed(self.model, patches, others), feats, obst, others))
         return {k: [float(v) for v in o[k]] for k in OUTPUTS}
 
     def outputs(self, states: np.ndarray, es: np.ndarray, delta: np.ndarray) -> dict[str, np.ndarray]:
@@ -306,17 +319,35 @@ class CostEvaluator:
                                     self.rm.obstacles[es], self.which)
         n = len(es)
         pad = n + (-n % CHUNK)
-        # ``transition_fixed``'s padded rows, written into buffers reused across calls (as the contexts are)
+        # ``transition_fixed``'s padded rows, written into buffers reused across calls (as the contexts are) by
+        # one compiled pass (``kernels.eval_inputs``: the same values as ``edge_features_into``, the obstacle
+        # rows and ``contexts``' gather, tested equal)
         if len(self._feat_buf) < pad:
             size = max(pad, 2 * len(self._feat_buf))
             self._feat_buf = np.zeros((size, 4), np.float32)
             self._obst_buf = np.zeros((size, self.rm.obstacles.shape[1]), self.rm.obstacles.dtype)
         feats, obst = self._feat_buf[:pad], self._obst_buf[:pad]
-        edge_features_into(feats, self.rm.length[es], delta)
-        feats[n:] = 0.0
-        np.take(self.rm.obstacles, es, axis=0, out=obst[:n], mode="clip")
-        obst[n:] = 0.0
-        ctx = self.contexts(states, pad)  # gathered straight into the padded rows
+        states = np.asarray(states, np.int64)
+        es, delta = np.asarray(es, np.int64), np.asarray(delta, np.float64)
+        for _ in range(2):  # (a second pass once the missing contexts are encoded)
+            store = self.store
+            stored, store_row, n_store = (store.ctx, store.row, self.n_base_keys) if store is not None else \
+                (self.ctx, self.row, 0)
+            width = max(self.ctx.shape[1], stored.shape[1])
+            buf = self._pad_buf
+            if buf.shape[0] < pad or buf.shape[1] != width:
+                buf = self._pad_buf = np.empty((max(pad, 2 * buf.shape[0]), width), np.float32)
+            ctx = buf[:pad]
+            missing = kernels.eval_inputs(states, es, delta, self.rm.length, self.rm.obstacles, self.edge_key,
+                                          self.row, store_row, n_store, self.ctx, stored, feats, obst, ctx, pad)
+            if not missing:
+                break
+            keys = self.edge_key[states]
+            self._ensure(keys, self.row[keys])  # then again, with the encoded contexts
+        else:
+            raise AssertionError("contexts still missing after encoding them")
+        np.sin(delta, out=feats[:n, 2], casting="same_kind")
+        np.cos(delta, out=feats[:n, 3], casting="same_kind")
         o = self.model.transition_costs(ctx, feats, obst, self.which)
         return {k: v[:n] for k, v in o.items()}
 

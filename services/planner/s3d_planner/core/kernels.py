@@ -502,6 +502,44 @@ def merge_insert(base: np.ndarray, ins: np.ndarray, tail: np.ndarray, pos: np.nd
 
 
 @jit
+def eval_inputs(states: np.ndarray, es: np.ndarray, delta: np.ndarray, length: np.ndarray, obstacles: np.ndarray,
+                edge_key: np.ndarray, row: np.ndarray, store_row: np.ndarray, n_store: int, own: np.ndarray,
+                stored: np.ndarray, feats: np.ndarray, obst: np.ndarray, ctx: np.ndarray, pad: int) -> int:
+    """The padded inputs of ``CostEvaluator.outputs`` in one pass: for the n transitions ``states[i]`` →
+    ``es[i]`` turning ``delta[i]``, ``feats`` rows [length[es], delta] (columns 0-1, float32 casts; the caller
+    writes sin and cos), ``obst`` rows ``obstacles[es]`` and ``ctx`` rows the context of each state's key
+    (``edge_key``): ``stored[row]`` for a key below ``n_store`` (a stored context, read in place: ``row`` takes
+    ``store_row``'s entry on first use), ``own[row]`` otherwise; rows n..pad−1 zero. Returns the number of states
+    whose context is missing (``row`` −1 and not stored), writing nothing else then."""
+    n = len(es)
+    missing = 0
+    for i in range(n):
+        k = edge_key[states[i]]
+        if row[k] < 0:
+            if k < n_store and store_row[k] >= 0:
+                row[k] = store_row[k]
+            else:
+                missing += 1
+    if missing:
+        return missing
+    for i in range(n):
+        e = es[i]
+        feats[i, 0] = length[e]
+        feats[i, 1] = delta[i]
+        obst[i, :] = obstacles[e]
+        k = edge_key[states[i]]
+        if k < n_store:
+            ctx[i, :] = stored[row[k]]
+        else:
+            ctx[i, :] = own[row[k]]
+    for i in range(n, pad):
+        feats[i, :] = 0.0
+        obst[i, :] = 0.0
+        ctx[i, :] = 0.0
+    return 0
+
+
+@jit
 def patches_nn(padded: np.ndarray, rows: int, cols: int, cx: np.ndarray, cy: np.ndarray, cs: np.ndarray,
                sn: np.ndarray, fwd: np.ndarray, left: np.ndarray, ground: np.ndarray) -> np.ndarray:
     """``s3d_shared.patch.extract_patches``'s nearest-cell lookup, the same float32 operations in one pass:
