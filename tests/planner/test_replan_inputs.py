@@ -15,6 +15,7 @@ from s3d_planner.core.evaluate import (
     CostEvaluator,
     encode_fixed,
     fast_patches,
+    nonzero_span,
     transition_fixed,
 )
 from s3d_shared.costs.base import OUTPUTS, edge_features
@@ -88,7 +89,7 @@ def test_eval_inputs_reports_missing_contexts_and_writes_nothing_then(py):
     stored = np.array([[7.0, 7.0], [8.0, 8.0]], np.float32)
     feats, obst, ctx = np.full((64, 4), 9, np.float32), np.full((64, 4), 9, np.float32), \
         np.full((64, 2), 9, np.float32)
-    args = (length, obstacles, edge_key, row, store_row, 1, own, stored, feats, obst, ctx, 64)
+    args = (length, obstacles, edge_key, row, store_row, 1, own, stored, feats, obst, ctx, 64, 0, 2)
     assert fn(np.array([0, 2, 3]), np.array([0, 1, 2]), np.zeros(3), *args) == 2
     assert (feats == 9).all() and (ctx == 9).all() and row.tolist() == [1, 0, -1, -1]  # the stored one read
     assert fn(np.array([0, 1]), np.array([2, 0]), np.array([0.5, -0.25]), *args) == 0
@@ -96,6 +97,46 @@ def test_eval_inputs_reports_missing_contexts_and_writes_nothing_then(py):
                                                                                         obstacles[0].tolist()]
     assert ctx[:2].tolist() == [[8.0, 8.0], [5.0, 5.0]]
     assert (feats[2:] == 0).all() and (obst[2:] == 0).all() and (ctx[2:] == 0).all()
+    ctx[:] = 9
+    assert fn(np.array([0, 1]), np.array([2, 0]), np.array([0.5, -0.25]), *args[:-2], 1, 2) == 0  # column 1 only
+    assert ctx[:2].tolist() == [[9.0, 8.0], [9.0, 5.0]] and (ctx[2:, 0] == 9).all() and (ctx[2:, 1] == 0).all()
+
+
+def test_the_nonzero_span_covers_every_set_bit():
+    rows = np.zeros((3, 6), np.float32)
+    assert nonzero_span(rows, (0, 0)) == (0, 0) and nonzero_span(rows[:0], (2, 3)) == (2, 3)
+    rows[1, 4] = -0.0  # a sign bit counts
+    assert nonzero_span(rows, (0, 0)) == (4, 5)
+    rows[2, 1] = 1e-45
+    assert nonzero_span(rows, (0, 0)) == (1, 5) and nonzero_span(rows, (5, 6)) == (1, 6)
+    store = ContextStore(10)
+    store.add(np.array([3]), np.array([[0, 0, 2, 0]], np.float32))
+    store.add(np.array([4]), np.array([[0, 1, 0, 0]], np.float32))
+    assert store.span == (1, 3)
+
+
+def test_outputs_equal_the_plain_ones_for_contexts_with_columns_of_every_sign(predicted):
+    """Contexts whose live columns differ per row (a store filled by another plan, -0.0 entries, all-zero
+    rows): the span-limited copy gives the plain rows."""
+    t, base, rm = grid_roadmap(6)
+    start = rm.n_nodes - 2
+    store = ContextStore(base.n_nodes * 8)
+    ev = CostEvaluator(t, rm, predicted, "energy", None, 8, start, 0.1, store=store, n_base=base.n_nodes)
+    some = np.arange(0, rm.n_edges, 2)
+    ev.outputs(some, rm.out_ptr[rm.dst[some]], np.zeros(len(some)))
+    width = store.ctx.shape[1]
+    keys = np.flatnonzero(store.row >= 0)
+    store.ctx[store.row[keys[::3]], :] = 0.0  # all-zero rows
+    store.ctx[store.row[keys[1::3]], width - 1] = -0.0
+    store.span = nonzero_span(store.ctx[:store.n], (0, 0))
+    ev2 = CostEvaluator(t, rm, predicted, "energy", None, 8, start, 0.1, store=store, n_base=base.n_nodes)
+    rng = np.random.default_rng(8)
+    for n in (5, 64, 130):
+        states = rng.integers(0, rm.n_edges + 1, n)
+        es, delta = rng.integers(0, rm.n_edges, n), rng.uniform(-1, 1, n)
+        fast = ev2.outputs(states, es, delta)
+        plain = plain_outputs(ev2, states, es, delta)
+        assert all(np.array_equal(fast[k], plain[k]) for k in fast)
 
 
 @pytest.mark.parametrize("objective,threshold", [("energy", None), ("time", 0.3), ("success", None)])

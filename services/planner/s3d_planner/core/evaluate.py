@@ -75,6 +75,8 @@ class ContextStore:
         self.row = np.full(n_keys, -1, np.int64)
         self.ctx = np.zeros((0, 0), np.float32)
         self.n = 0
+        #: the columns [lo, hi) that may be nonzero in ``ctx`` (``nonzero_span``; the others are zero bits)
+        self.span = (0, 0)
 
     @property
     def nbytes(self) -> int:
@@ -94,6 +96,19 @@ class ContextStore:
         self.ctx[self.n:need] = ctx
         self.row[keys] = np.arange(self.n, need)
         self.n = need
+        self.span = nonzero_span(ctx, self.span)
+
+
+def nonzero_span(rows: np.ndarray, span: tuple[int, int]) -> tuple[int, int]:
+    """``span`` (columns [lo, hi), empty when lo ≥ hi) widened to every column of the float32 ``rows`` with a bit
+    set (−0.0 included): outside it the rows are +0.0."""
+    if not rows.size:
+        return span
+    nz = np.flatnonzero((rows.view(np.uint32) != 0).any(axis=0))
+    if not len(nz):
+        return span
+    lo, hi = int(nz[0]), int(nz[-1]) + 1
+    return (lo, hi) if span[0] >= span[1] else (min(span[0], lo), max(span[1], hi))
 
 
 def context_keys(rm: Roadmap, start: int, start_heading: float, heading_bins: int,
@@ -163,6 +178,7 @@ class CostEvaluator:
         self.row = np.full(len(self.key_node), -1, np.int64)
         self.ctx = np.zeros((0, 0), np.float32)
         self._n_own = 0
+        self._span = (0, 0)  # ``nonzero_span`` of ``ctx``
         self.encode_s = 0.0
         self.encoded = 0
         self._pad_buf = np.zeros((0, 0), np.float32)
@@ -193,6 +209,7 @@ class CostEvaluator:
         self.ctx[self._n_own:need] = new
         self.row[keys] = np.arange(self._n_own, need)
         self._n_own = need
+        self._span = nonzero_span(new, self._span)
 
     def _encode(self, keys: np.ndarray) -> None:
         t0 = time.perf_counter()
@@ -269,8 +286,8 @@ class CostEvaluator:
             # one buffer reused across calls (its rows are read before the next call): a fresh (pad_to, C) array
             # each call page-faulted
             buf = self._pad_buf
-            if buf.shape[0] < pad_to or buf.shape[1] != width:
-                buf = self._pad_buf = np.empty((max(pad_to, 2 * buf.shape[0]), width), np.float32)
+            if buf.shape[0] < pad_to or buf.shape[1] != width:  # (zeros: see ``outputs``)
+                buf = self._pad_buf = np.zeros((max(pad_to, 2 * buf.shape[0]), width), np.float32)
             out = buf[:pad_to]
             out[n:] = 0.0
         # ``mode="clip"`` (rows are in range) lets ``take`` write ``out`` unbuffered
@@ -335,11 +352,13 @@ class CostEvaluator:
                 (self.ctx, self.row, 0)
             width = max(self.ctx.shape[1], stored.shape[1])
             buf = self._pad_buf
-            if buf.shape[0] < pad or buf.shape[1] != width:
-                buf = self._pad_buf = np.empty((max(pad, 2 * buf.shape[0]), width), np.float32)
+            if buf.shape[0] < pad or buf.shape[1] != width:  # (zeros: only the columns in the span are written)
+                buf = self._pad_buf = np.zeros((max(pad, 2 * buf.shape[0]), width), np.float32)
             ctx = buf[:pad]
+            lo, hi = self._span if store is None else _union(self._span, store.span)
             missing = kernels.eval_inputs(states, es, delta, self.rm.length, self.rm.obstacles, self.edge_key,
-                                          self.row, store_row, n_store, self.ctx, stored, feats, obst, ctx, pad)
+                                          self.row, store_row, n_store, self.ctx, stored, feats, obst, ctx, pad,
+                                          lo, hi)
             if not missing:
                 break
             keys = self.edge_key[states]
@@ -359,6 +378,15 @@ class CostEvaluator:
             keep = o["success_p"] >= self.threshold
         cost = -np.log(o["success_p"]) if self.out == "success_p" else o[self.out]
         return cost, keep
+
+
+def _union(a: tuple[int, int], b: tuple[int, int]) -> tuple[int, int]:
+    """The smallest column span holding spans ``a`` and ``b`` (``nonzero_span``'s; empty when lo ≥ hi)."""
+    if a[0] >= a[1]:
+        return b
+    if b[0] >= b[1]:
+        return a
+    return min(a[0], b[0]), max(a[1], b[1])
 
 
 def edge_features_into(out: np.ndarray, d: np.ndarray, delta: np.ndarray) -> None:

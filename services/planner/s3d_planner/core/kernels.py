@@ -504,13 +504,16 @@ def merge_insert(base: np.ndarray, ins: np.ndarray, tail: np.ndarray, pos: np.nd
 @jit
 def eval_inputs(states: np.ndarray, es: np.ndarray, delta: np.ndarray, length: np.ndarray, obstacles: np.ndarray,
                 edge_key: np.ndarray, row: np.ndarray, store_row: np.ndarray, n_store: int, own: np.ndarray,
-                stored: np.ndarray, feats: np.ndarray, obst: np.ndarray, ctx: np.ndarray, pad: int) -> int:
+                stored: np.ndarray, feats: np.ndarray, obst: np.ndarray, ctx: np.ndarray, pad: int, lo: int,
+                hi: int) -> int:
     """The padded inputs of ``CostEvaluator.outputs`` in one pass: for the n transitions ``states[i]`` →
     ``es[i]`` turning ``delta[i]``, ``feats`` rows [length[es], delta] (columns 0-1, float32 casts; the caller
     writes sin and cos), ``obst`` rows ``obstacles[es]`` and ``ctx`` rows the context of each state's key
     (``edge_key``): ``stored[row]`` for a key below ``n_store`` (a stored context, read in place: ``row`` takes
-    ``store_row``'s entry on first use), ``own[row]`` otherwise; rows n..pad−1 zero. Returns the number of states
-    whose context is missing (``row`` −1 and not stored), writing nothing else then."""
+    ``store_row``'s entry on first use), ``own[row]`` otherwise; rows n..pad−1 zero. Of ``ctx`` only columns
+    [``lo``, ``hi``) are written: the caller's span of columns that may be nonzero in ``own`` and ``stored`` (the
+    others are zero there and in ``ctx``). Returns the number of states whose context is missing (``row`` −1 and
+    not stored), writing nothing else then."""
     n = len(es)
     missing = 0
     for i in range(n):
@@ -529,13 +532,13 @@ def eval_inputs(states: np.ndarray, es: np.ndarray, delta: np.ndarray, length: n
         obst[i, :] = obstacles[e]
         k = edge_key[states[i]]
         if k < n_store:
-            ctx[i, :] = stored[row[k]]
+            ctx[i, lo:hi] = stored[row[k], lo:hi]
         else:
-            ctx[i, :] = own[row[k]]
+            ctx[i, lo:hi] = own[row[k], lo:hi]
     for i in range(n, pad):
         feats[i, :] = 0.0
         obst[i, :] = 0.0
-        ctx[i, :] = 0.0
+        ctx[i, lo:hi] = 0.0
     return 0
 
 
