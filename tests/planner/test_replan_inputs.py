@@ -148,3 +148,15 @@ def test_the_report_reading_the_search_contexts_equals_the_plain_report(predicte
             states = [rm.n_edges] + rng.integers(0, rm.n_edges, n - 1).tolist()
             assert ev.report(states) == plain_report(ev, states)
     assert not math.isnan(sum(ev.report([rm.n_edges, 0, 1])["energy_j"]))
+
+
+def test_a_built_entry_keeps_the_in_edge_order_its_first_replan_sorted_for(cap, analytical):
+    from s3d_planner.core.cache import MapCache
+    from s3d_planner.core.planner import PlanQuery, plan
+    from s3d_planner.core.search import in_edges
+    from tests.helpers import clutter
+
+    cache = MapCache()
+    plan(clutter(2), cap, analytical, PlanQuery(start=(0.6, 0.6, 0.0), goal=(7.4, 7.4), samples=150), cache=cache)
+    (entry,) = cache._entries.values()
+    assert entry.in_edge is not None and np.array_equal(entry.in_edge, in_edges(entry.base)[2])

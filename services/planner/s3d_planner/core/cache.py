@@ -178,7 +178,8 @@ class RoadmapEntry:
     goal_costs: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
     goal_h: OrderedDict[tuple, np.ndarray] = field(default_factory=OrderedDict)
     routes: OrderedDict[tuple, list[tuple[np.ndarray, int, np.ndarray]]] = field(default_factory=OrderedDict)
-    #: the base's in-edge ids per node, in ``in_ptr``'s order (computed on first use)
+    #: the base's in-edge ids per node, in ``in_ptr``'s order (``in_edges``' third array: kept from the build, or
+    #: computed on first use)
     in_edge: np.ndarray | None = None
     #: the base edges' context keys per heading bins (``edge_keys``)
     base_keys: dict[int, np.ndarray] = field(default_factory=dict)
@@ -405,7 +406,7 @@ class MapCache:
         base = build_roadmap(terrain, samples, cap, baseline=baseline, check=check)
         in_ptr, in_src, order = in_edges(base)
         e = RoadmapEntry(key, samples, n_cross, base, in_ptr, in_src, base.length[order],
-                         time.perf_counter() - t0)
+                         time.perf_counter() - t0, in_edge=order)  # (a replan's ``routes_to`` sorted them again)
         with self._lock:
             self.misses["roadmap"] += 1
             e = self._entries.setdefault(key, e)
