@@ -6,6 +6,7 @@ the deadline and cancel check, and of a search that no transition survives."""
 from __future__ import annotations
 
 import math
+import re
 import threading
 import time
 
@@ -549,3 +550,13 @@ def test_the_report_costs_the_path_the_search_costed():
         rep = ev.report(path)
         assert rep["energy_j"] == pytest.approx(cost.tolist(), rel=1e-6)
         assert len(set(np.round(cost, 6))) == len(cost) > 1  # distinct contexts: a wrong pose would show
+
+
+def test_a_roadmap_over_the_pair_limit_is_roadmap_too_large(cap, analytical, monkeypatch):
+    from s3d_planner.core import roadmap
+
+    monkeypatch.setattr(roadmap, "MAX_CANDIDATE_PAIRS", 10)
+    with pytest.raises(PlanError) as e:
+        plan(FLAT, cap, analytical, PlanQuery(**Q))
+    assert (e.value.code, e.value.status) == ("roadmap_too_large", 422)
+    assert re.fullmatch(r"\d+ node pairs within 2\.5 m \(limit 10\): use fewer samples for this map", e.value.detail)
