@@ -55,7 +55,7 @@ STAGE1_COLUMNS = ("flat", "flat", "block_up", "block_up", "block_down", "block",
 STAGE2_COLUMNS = ("flat", "block_up", "block_down", "gap", "hurdle", "wall", "wall", "block_edge", "gap_edge")
 STAGE4_COLUMNS = ("flat", "flat", "flat", "block_up", "block_down", "block", "gap", "hurdle", "wall", "block_edge")
 #: 9 old-kind columns (two gap columns: segment 2 lost 0.9 m gaps, 1.00 -> 0.68) and 8 real-ground columns. A wall
-#: column replaced the second slope column at 63.6 M steps: block_edge and the turns did not teach walls after all
+#: column replaced the second slope column at 64.0 M steps: block_edge and the turns did not teach walls after all
 #: (a 1 m box 0.4 m beside a clutter course's edge made the 60 M checkpoint fall 8 of 10 runs, stage IV 0; capped at
 #: 0.3 m, 10 of 10 passed), and slopes were solved (20-25° up and down 1.00 at 50-200 trials).
 STAGE5_COLUMNS = ("flat", "block_up", "block_down", "block", "gap", "hurdle", "gap", "block_edge",
