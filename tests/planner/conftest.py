@@ -21,3 +21,11 @@ def analytical(cap):
 @pytest.fixture(scope="session")
 def predicted():
     return random_provisional(0)
+
+
+@pytest.fixture(scope="module")
+def min_energy(cap):
+    """The built-in min_energy map (test_chance*.py plan min_success queries on it)."""
+    from s3d_shared.maps import builtin_maps
+
+    return builtin_maps(cap)["min_energy"]

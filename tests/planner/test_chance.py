@@ -13,7 +13,7 @@ from hypothesis import strategies as st
 from s3d_planner.core.chance import ChanceInfeasible, LabelLimit, budget_of, constrained_search
 from s3d_planner.core.planner import PlanError, PlanQuery, plan
 from s3d_planner.core.search import backward_dijkstra, goal_states
-from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
+from s3d_shared.maps import BUILTIN_TASKS
 
 from .bruteforce import points, simple_plans, small_graph
 
@@ -133,11 +133,6 @@ def test_budget_of():
 
 
 # ---- the planner: min_success on a built-in map ------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def min_energy(cap):
-    return builtin_maps(cap)["min_energy"]
-
-
 def query(**kw) -> PlanQuery:
     s, g = BUILTIN_TASKS["min_energy"]
     return PlanQuery(start=s, goal=g, samples=kw.pop("samples", 300), seed=kw.pop("seed", 0), **kw)

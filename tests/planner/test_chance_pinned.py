@@ -32,7 +32,8 @@ from s3d_planner.core.planner import PlanError, PlanQuery, PlanResult, plan
 from s3d_planner.core.roadmap import build_roadmap
 from s3d_planner.core.search import goal_states
 from s3d_shared.capability import PROVISIONAL
-from s3d_shared.maps import BUILTIN_TASKS, MapCanvas, builtin_maps
+from s3d_shared.maps import MapCanvas
+from tests.planner.test_chance import query
 
 # ---- a hand-drawn roadmap ----------------------------------------------------------------------------------------
 #: P (2, 2) on the straight line from the start S (0.4, 2) to the goal G (3.6, 2), Q (2, 2.5) beside it. The turn
@@ -248,15 +249,6 @@ def test_budget_and_report_helpers():
 
 # ---- plan_chance -------------------------------------------------------------------------------------------------
 
-
-@pytest.fixture(scope="module")
-def min_energy(cap):
-    return builtin_maps(cap)["min_energy"]
-
-
-def query(**kw) -> PlanQuery:
-    s, g = BUILTIN_TASKS["min_energy"]
-    return PlanQuery(start=s, goal=g, samples=kw.pop("samples", 300), seed=kw.pop("seed", 0), **kw)
 
 
 def test_min_success_0_and_1_are_valid(min_energy, cap, analytical):

@@ -665,32 +665,23 @@ def test_plan_pareto_error_translations(cap, analytical, monkeypatch):
     assert (e.value.code, e.value.status) == ("timeout", 504)
     assert e.value.detail == "node generation exceeded the time budget of 0.0 s"
 
-    def too_large(*a, **k):
-        raise RoadmapTooLarge("2000000 candidate pairs")
+    def raised(attr: str, exc: Exception, query: PlanQuery) -> PlanError:
+        """The PlanError plan_pareto raises when ``pareto.<attr>`` raises ``exc``."""
+        def boom(*a, **k):
+            raise exc
 
-    with monkeypatch.context() as mp:
-        mp.setattr(pareto, "build_roadmap", too_large)
-        with pytest.raises(PlanError) as e:
-            plan_pareto(_map(), cap, analytical, q)
-    assert (e.value.code, e.value.status) == ("roadmap_too_large", 422)
-    assert e.value.detail == "2000000 candidate pairs: use fewer samples for this map"
+        with monkeypatch.context() as mp:
+            mp.setattr(pareto, attr, boom)
+            with pytest.raises(PlanError) as e:
+                plan_pareto(_map(), cap, analytical, query)
+        return e.value
 
-    def timeout(*a, **k):
-        raise SearchTimeout
-
-    with monkeypatch.context() as mp:
-        mp.setattr(pareto, "pareto_search", timeout)
-        with pytest.raises(PlanError) as e:
-            plan_pareto(_map(), cap, analytical, PlanQuery(**{**Q0, "time_budget_s": 12.0}))
-    assert (e.value.code, e.value.status) == ("timeout", 504)
-    assert e.value.detail == "the Pareto search exceeded its time budget of 12.0 s"
-
-    def labels(*a, **k):
-        raise pareto.LabelLimit
-
-    with monkeypatch.context() as mp:
-        mp.setattr(pareto, "pareto_search", labels)
-        with pytest.raises(PlanError) as e:
-            plan_pareto(_map(), cap, analytical, q)
-    assert (e.value.code, e.value.status) == ("front_too_large", 422)
-    assert e.value.detail == "the Pareto search passed 3000000 labels: use fewer samples or pareto_epsilon > 0"
+    err = raised("build_roadmap", RoadmapTooLarge("2000000 candidate pairs"), q)
+    assert (err.code, err.status) == ("roadmap_too_large", 422)
+    assert err.detail == "2000000 candidate pairs: use fewer samples for this map"
+    err = raised("pareto_search", SearchTimeout(), PlanQuery(**{**Q0, "time_budget_s": 12.0}))
+    assert (err.code, err.status) == ("timeout", 504)
+    assert err.detail == "the Pareto search exceeded its time budget of 12.0 s"
+    err = raised("pareto_search", pareto.LabelLimit(), q)
+    assert (err.code, err.status) == ("front_too_large", 422)
+    assert err.detail == "the Pareto search passed 3000000 labels: use fewer samples or pareto_epsilon > 0"
