@@ -11,9 +11,10 @@ import pytest
 
 from tests.helpers import planner_server
 
-#: A plan that takes seconds here (a dense roadmap: 1500 samples on a 10 x 10 m map).
+#: A plan that takes seconds here (a dense roadmap: 3000 samples on a 10 x 10 m map; 1500 took 0.9 s once the
+#: search got faster, under the 1 s this test needs).
 SLOW = {"map_id": "min_energy", "start": {"x": 1.0, "y": 5.0, "heading": 0.0}, "goal": {"x": 9.0, "y": 5.0},
-        "samples": 1500, "cost_model": "analytical"}
+        "samples": 3000, "cost_model": "analytical"}
 QUICK = {**SLOW, "samples": 100}
 
 

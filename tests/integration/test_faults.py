@@ -157,6 +157,8 @@ def test_an_execution_with_record_true_writes_a_recording(stack):
     from s3d_sim.record import entity_summary
 
     url, *_ = stack
+    # the stack may come from the killed-router test: the sim's token can take a moment more to be found again
+    assert _wait(lambda: _robot_up(url), 60)
     pid = httpx.post(f"{url}/v1/plans", headers=AUTH, timeout=30.0, json=_plan_body(1.8)).json()["plan_id"]
     r = httpx.post(f"{url}/v1/plans/{pid}/executions", headers=AUTH, timeout=30.0,
                    json={"robot_id": "go1-0", "record": True})

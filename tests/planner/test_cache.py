@@ -24,10 +24,20 @@ def query(**kw):
     return PlanQuery(**{**base, **kw})
 
 
+#: float32 rounding of one transition's costs: the CNN (oneDNN) and the heads' matmuls (BLAS) may pick another
+#: kernel for another batch size on some CPUs, and a cached plan costs its transitions in other batches than a fresh
+#: one (measured on an AMD EPYC: 1-2e-6 absolute on the raw outputs, 3e-11 relative on plan totals). A wrong cost,
+#: a wrong edge or a wrong heading bin is orders of magnitude above it.
+ROUNDING = 1e-6
+
+
 def same(a, b):
+    """The same plan: the same waypoints, exactly, and the same costs to float32 rounding (``ROUNDING``)."""
     assert a.waypoints == b.waypoints
-    assert a.objective_cost == b.objective_cost
-    assert a.energy_j == b.energy_j and a.time_s == b.time_s and a.success_p == b.success_p
+    assert a.objective_cost == pytest.approx(b.objective_cost, rel=ROUNDING)
+    for k in ("energy_j", "time_s", "success_p"):
+        assert len(getattr(a, k)) == len(getattr(b, k))
+        assert getattr(a, k) == pytest.approx(getattr(b, k), rel=ROUNDING), k
 
 
 @pytest.mark.parametrize("model_name", ["analytical", "predicted"])

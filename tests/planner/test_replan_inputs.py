@@ -21,6 +21,7 @@ from s3d_planner.core.evaluate import (
 from s3d_shared.costs.base import OUTPUTS, edge_features
 from s3d_shared.geometry import wrap_angle
 
+from .test_cache import ROUNDING
 from .test_plan_pinned import grid_roadmap
 
 
@@ -146,7 +147,10 @@ def test_the_report_reading_the_search_contexts_equals_the_plain_report(predicte
     for ev in evaluators(predicted, rm, (t, base), objective, threshold):
         for n in (2, 3, 40, 80):
             states = [rm.n_edges] + rng.integers(0, rm.n_edges, n - 1).tolist()
-            assert ev.report(states) == plain_report(ev, states)
+            got, want = ev.report(states), plain_report(ev, states)
+            assert got.keys() == want.keys()
+            for k in want:  # the same numbers to float32 rounding (test_cache.ROUNDING: batch-size dependent BLAS)
+                assert got[k] == pytest.approx(want[k], rel=ROUNDING), k
     assert not math.isnan(sum(ev.report([rm.n_edges, 0, 1])["energy_j"]))
 
 
