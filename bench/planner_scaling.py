@@ -15,7 +15,8 @@ Rows per size, medians over planner seeds 0..N-1:
   built);
 - **warm replan**: the same map and cache after one plan, a new start 0.3–1.0 m from the previous one (random
   direction, same heading and goal), ``--replans`` of them, each on the cache the previous ones left; each is
-  then planned again, untimed, on a fresh cache (``warm = uncached``: same waypoints and cost, bit for bit).
+  then planned again, untimed, on a fresh cache (``warm = uncached``: the same waypoints, and the same cost to
+  float32 rounding, 1e-6 relative: on some CPUs BLAS and oneDNN round a row differently in another batch size).
 
 Times are wall clock and, beside them, the process's CPU time (``time.process_time``; one torch / BLAS thread,
 numba single-threaded), which a loaded machine inflates much less than the wall clock.
@@ -25,7 +26,7 @@ Each (planner, size) runs in a fresh process, which first plans once on a small 
 compiled kernels from its disk cache, or compiles them: ``jit_s``); ``peak_mib`` is that process's peak RSS.
 ``cost Δ`` is the cold plan's objective cost against the reference's on the same seed: the roadmaps differ only
 where the start and goal edges are measured in a batch of their own (``roadmap.insert_nodes``), so the costs
-are close, not equal (equality with caches is what ``tests/planner/test_cache.py`` proves, bit for bit).
+are close, not equal (equality with caches is what ``tests/planner/test_cache.py`` proves).
 """
 
 from __future__ import annotations
@@ -37,6 +38,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
 import json
+import math
 import platform
 import resource
 import statistics
@@ -114,7 +116,8 @@ def worker(map_path: str, samples: int, seeds: int, replans: int, cached: bool) 
                 out["warm_costs"].append(r2.objective_cost)
                 fresh = plan(terrain, cap, model, q2)  # untimed: the same query on a fresh cache
                 out.setdefault("warm_equal", []).append(fresh.waypoints == r2.waypoints
-                                                        and fresh.objective_cost == r2.objective_cost)
+                                                        and math.isclose(fresh.objective_cost, r2.objective_cost,
+                                                                         rel_tol=1e-6))
                 sx, sy = nx, ny
             out["cache_mib"] = cache.nbytes / 2**20
         else:

@@ -8,9 +8,9 @@ copies of ``tests/``, ``bench/`` and ``pytest.ini``, with a ``setup.cfg`` holdin
 with ``mutmut run``. numba-decorated kernels are not mutated (mutmut skips decorated functions); their equality with
 the Python bodies is tested instead.
 
-Each group's result is kept as ``build/mutate/<group>.json``; ``build/mutate/report.md`` (a score per group and
-every survivor's diff; copied to ``bench/results/mutate.md``) is rebuilt from all of them, so groups can be run one
-at a time.
+Each group's result is kept as ``build/mutate/<group>.json`` and, committed, ``bench/results/mutate/<group>.json``;
+``build/mutate/report.md`` (a score per group and every survivor's diff; copied to ``bench/results/mutate.md``) is
+rebuilt from the committed ones, so groups can be run one at a time, on any machine.
 
     python tools/mutate.py                      # every group
     python tools/mutate.py search diagnose      # some groups
@@ -33,6 +33,9 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 OUT = ROOT / "build" / "mutate"
+#: each group's last result (``<group>.json``), committed: the report is rebuilt from these, so a group run on a
+#: fresh machine (no build/) keeps the other groups' rows
+RESULTS = ROOT / "bench" / "results" / "mutate"
 
 #: group: (modules under src/, test-file globs relative to the repository root)
 GROUPS: dict[str, tuple[list[str], list[str]]] = {
@@ -156,9 +159,11 @@ def run_group(group: str, children: int) -> dict:
     diffs = {n: _mutmut(d, "show", n).stdout for n in survivors}
     r = {"group": group, "modules": modules, "tests": tests, "mutants": len(res), "run": done,
          "killed": killed, "survived": len(survivors), "score": killed / done if done else float("nan"),
-         "minutes": (time.monotonic() - t0) / 60, "diffs": diffs,
+         "minutes": (time.monotonic() - t0) / 60, "measured": time.strftime("%Y-%m-%d", time.gmtime()), "diffs": diffs,
          "error": None if res and done else log_text[-2000:]}  # no mutant run: mutmut failed before (stats)
     (OUT / f"{group}.json").write_text(json.dumps(r, indent=1))
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / f"{group}.json").write_text(json.dumps(r, indent=1))
     print(f"[mutate] {group}: {killed}/{done} killed ({100 * r['score']:.1f} %), {len(survivors)} survived, "
           f"{r['minutes']:.1f} min", flush=True)
     return r
@@ -169,15 +174,17 @@ def report(rows: list[dict]) -> str:
     lines = ["# Mutation scores (`make mutate`)", "", f"mutmut 3; report rebuilt {built} from each group's last run",
              "", "Killed includes timeouts; *other* are mutants that crashed the test process (segfault) or that "
              "mutmut marked suspicious, counted as neither.", "",
-             "| group | modules | killed / run | score | survived | other | minutes |", "|---|---|---|---|---|---|---|"]
+             "| group | modules | killed / run | score | survived | other | minutes | measured |",
+             "|---|---|---|---|---|---|---|---|"]
     for r in rows:
         if r["error"]:
             lines.append(f"| {r['group']} | {', '.join(r['modules'])} | — | error (see below) | — | — | "
-                         f"{r['minutes']:.1f} |")
+                         f"{r['minutes']:.1f} | {r.get('measured', '?')} |")
         else:
             mods = ", ".join(m.split("/")[-1] for m in r["modules"])
             lines.append(f"| {r['group']} | {mods} | {r['killed']}/{r['run']} | {100 * r['score']:.1f} % | "
-                         f"{r['survived']} | {r['run'] - r['killed'] - r['survived']} | {r['minutes']:.1f} |")
+                         f"{r['survived']} | {r['run'] - r['killed'] - r['survived']} | {r['minutes']:.1f} | "
+                         f"{r.get('measured', '?')} |")
     for r in rows:
         if r.get("error"):
             lines += ["", f"## {r['group']}: mutmut failed", "", "```", r["error"], "```"]
@@ -206,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
     OUT.mkdir(parents=True, exist_ok=True)
     for g in a.groups or list(GROUPS):
         run_group(g, a.children)
-    rows = [json.loads((OUT / f"{g}.json").read_text()) for g in GROUPS if (OUT / f"{g}.json").exists()]
+    rows = [json.loads((RESULTS / f"{g}.json").read_text()) for g in GROUPS if (RESULTS / f"{g}.json").exists()]
     text = report(rows)
     (OUT / "report.md").write_text(text)
     (ROOT / "bench" / "results" / "mutate.md").write_text(text)  # the committed copy the README cites
