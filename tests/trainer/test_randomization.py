@@ -148,6 +148,9 @@ def test_stage5_starts_from_init_checkpoint_writes_out_dir_and_resumes(tmp_path)
     card = json.loads((out / "card.json").read_text())["stages"]["5"]
     assert len(card["segments"]) == 2 and card["total_steps"] == 2 * steps1
     assert card["segments"][1]["start_steps"] == steps1
+    for seg in card["segments"]:  # each segment records what it trained on: stage 5's map and ranges
+        assert seg["terrain"]["oblique_prob"] == 0.5 and "rough" in seg["terrain"]["columns"]
+        assert seg["domain_randomization"]["friction"] == [0.15, 1.25]
     ck = torch.load(out / "checkpoints" / "stage5.pt", weights_only=True)
     assert json.loads(ck["progress"])["total_steps"] == 2 * steps1
     assert (out / "policy.npz").is_file()

@@ -17,6 +17,7 @@ import os
 import shlex
 import sys
 import time
+from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
@@ -67,8 +68,11 @@ class Trainer:
         self.progress: dict[str, Any] = {"stage": sc.stage, "iterations": 0, "total_steps": 0, "wall_s": 0.0}
         self.history: list[dict[str, Any]] = []
         self.init_from: str | None = None
+        #: this run's entry in the card: what it trained on (the curriculum map's config and the randomisation
+        #: ranges as this run had them: a later run may change either, so the stage-level keys are the last run's)
         self.segment: dict[str, Any] = {"started_utc": _now(), "command": self.command, "start_steps": 0,
-                                        "start_wall_s": 0.0}
+                                        "start_wall_s": 0.0, "terrain": asdict(sc.env.terrain),
+                                        "domain_randomization": None if sc.env.dr is None else sc.env.dr.to_dict()}
 
     # ---- checkpoints -----------------------------------------------------------------------------------------
     def ckpt_path(self) -> Path:
