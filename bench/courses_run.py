@@ -71,9 +71,9 @@ def obstacle_kind(terrain: Any, a: tuple[float, float], b: tuple[float, float], 
 
 def _policies(names: list[str]) -> list[tuple[str, Any]]:
     """(label, policy) per name: ``default``, a folder under ``models/``, or a ``.npz`` path (the sim's resolver)."""
-    from s3d_sim.policies import resolve_policy
+    from s3d_sim.policies import policy_label, resolve_policy
 
-    return [(Path(n).stem if n.endswith(".npz") else n, resolve_policy(None, default=n)) for n in names]
+    return [(policy_label(n), resolve_policy(None, default=n)) for n in names]
 
 
 def run_course(course: Course, models: dict[str, Any], cap: Any, policies: list[tuple[str, Any]], k: int,

@@ -37,7 +37,7 @@ from s3d_shared.costs.analytical import AnalyticalCostModel
 from s3d_shared.costs.predicted import PredictedCostModel
 from s3d_shared.executor import ExecConfig, execute_plan
 from s3d_shared.maps import BUILTIN_TASKS, builtin_maps
-from s3d_sim.policies import resolve_policy
+from s3d_sim.policies import policy_label, resolve_policy
 
 OBJECTIVE = {"min_energy": ("energy", 1000), "min_time": ("time", 1000), "long_horizon": ("time", 1400)}
 
@@ -50,14 +50,6 @@ def failures(res) -> str:
             where = "approach" if tr.failed_edge == -1 else f"e{tr.failed_edge}"
             c[f"{tr.status}@{where}"] += 1
     return ", ".join(f"{n} {k}" for k, n in c.most_common()) or "-"
-
-
-def label_of(name: str) -> str:
-    """A policy's column label: ``default``, the models/ folder name, or the .npz file's folder/stem."""
-    if name.endswith(".npz"):
-        p = Path(name)
-        return p.parent.name if p.stem == "policy" else p.stem
-    return name
 
 
 def fmt(v: float | None, spec: str) -> str:
@@ -81,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     cap = load_capability()
     maps = builtin_maps(cap)
     model = PredictedCostModel.load() if a.model == "predicted" else AnalyticalCostModel.load(cap=cap)
-    policies = [(label_of(n), resolve_policy(None, default=n)) for n in a.policy]
+    policies = [(policy_label(n), resolve_policy(None, default=n)) for n in a.policy]
     a.json_dir.mkdir(parents=True, exist_ok=True)
     rows = ["| map | planner | policy | waypoints | success meas (pred p) | failures | energy J pred / meas | "
             "time s pred / meas |", "|---|---|---|---|---|---|---|---|"]

@@ -63,3 +63,12 @@ def test_message_policy_names_only_with_one_uniform_error(tmp_path, monkeypatch)
         messages.add(str(ei.value).replace(name, "NAME"))
     assert len({m.split(" is not available")[1] for m in messages}) == 1
     assert all(str(tmp_path) not in m and "/etc" not in m for m in messages)
+
+
+@pytest.mark.parametrize("name,label", [("default", "default"), ("trot", "trot"), ("policy-next", "policy-next"),
+                                        ("models/policy-next/policy.npz", "policy-next"),
+                                        ("/tmp/policy-next-60M.npz", "policy-next-60M"), ("policy.npz", "policy")])
+def test_policy_labels_the_benches_print(name, label):
+    from s3d_sim.policies import policy_label
+
+    assert policy_label(name) == label

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import re
 import threading
+from pathlib import PurePath
 from typing import Any
 
 import numpy as np
@@ -149,6 +150,16 @@ def _load(key: str, from_operator: bool) -> Any:
     if from_operator:  # S3D_SIM_POLICY may be a path
         return MLPPolicy.load(key)
     raise FileNotFoundError(key)
+
+
+def policy_label(name: str) -> str:
+    """A short label for an operator's policy name, as benches print it beside others: ``default``, ``trot``, a
+    folder under ``models/`` as given, and for a ``.npz`` path its folder (``models/policy-next/policy.npz`` →
+    ``policy-next``) or, for any other file name, its stem (``/tmp/policy-next-60M.npz`` → ``policy-next-60M``)."""
+    if name.endswith(".npz"):
+        path = PurePath(name)
+        return path.parent.name if path.stem == "policy" and path.parent.name else path.stem
+    return name
 
 
 def resolve_policy(name: str | None, default: str = "default") -> Any:
