@@ -62,3 +62,27 @@ def test_long_run_ups_at_the_band_limit_stay_inside():
         ys, a = _oblique(w, 1.0, MAX, rng)
         assert 0.75 - 1e-9 <= ys <= 2.25 + 1e-9 and (w[:, 1] >= 0.75 - 1e-9).all() and (w[:, 1] <= 2.25 + 1e-9).all()
         assert abs(np.arctan2(w[0, 1] - ys, 4.0)) <= abs(a) + 1e-9
+
+
+def test_only_the_configured_kinds_run_up_obliquely():
+    """Stage 5 runs up obliquely on the climbs only: gaps and hurdles stay square on."""
+    from s3d_trainer.stages import stage_config
+
+    assert set(stage_config(5, 8).env.terrain.oblique_kinds) == {"block", "block_down", "block_up", "rough_block"}
+    ct = build_curriculum(TerrainConfig(columns=COLS, n_levels=2, seed=0, distractors=True, plan_offset_m=(0.3, 1.2),
+                                        oblique_prob=1.0, oblique_max_rad=MAX, oblique_kinds=("block_up",)))
+    rng = np.random.default_rng(1)
+    col = np.repeat(np.arange(len(COLS)), 80)
+    level = rng.integers(0, 2, len(col))
+    start, _, wps, _, _ = ct.sample_tasks(level, col, np.random.default_rng(2))
+    run_up = np.degrees(np.abs(np.arctan2(wps[:, 0, 1] - start[:, 1], wps[:, 0, 0] - start[:, 0])))
+    by_kind = {k: run_up[col == i] for i, k in enumerate(COLS)}
+    assert np.mean(by_kind["block_up"] > 15.0) > 0.3
+    for k in ("block_down", "block", "gap", "hurdle"):
+        assert by_kind[k].max() < 12.0, k  # square on, as without oblique run-ups
+
+
+def test_a_kind_that_cannot_run_up_obliquely_is_refused():
+    with pytest.raises(ValueError, match="oblique_kinds"):
+        build_curriculum(TerrainConfig(columns=COLS, n_levels=2, oblique_prob=0.5, oblique_max_rad=MAX,
+                                       oblique_kinds=("wall",)))

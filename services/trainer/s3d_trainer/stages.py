@@ -60,6 +60,8 @@ STAGE4_COLUMNS = ("flat", "flat", "flat", "block_up", "block_down", "block", "ga
 #: 0.3 m, 10 of 10 passed), and slopes were solved (20-25° up and down 1.00 at 50-200 trials).
 STAGE5_COLUMNS = ("flat", "block_up", "block_down", "block", "gap", "hurdle", "gap", "block_edge",
                   "rough", "rough", "slope", "wall", "stairs", "stairs", "hurdle_var", "hurdle_var", "rough_block")
+#: the obstacle kinds whose stage-V run-ups may be oblique: the climbs a multi-level course's plans take at 20-30°
+OBLIQUE_CLIMBS = ("block", "block_down", "block_up", "rough_block")
 #: stage V's domain randomisation: the ranges (each named once, in DRRanges) and their ramp
 STAGE5_DR = DRRanges()
 
@@ -176,8 +178,10 @@ def _stage5(num_envs: int) -> StageConfig:
         # 8 levels: 17 columns × 10 levels would exceed TerrainMap's 1M-cell limit
         # oblique run-ups (from 62 M steps): the 60 M checkpoint fell on 31 of 40 multi-level course runs where
         # plans take a platform's edge at ~20°, which the stage-IV policy climbed 38/40; square-on tasks never asked it
+        # on the climbs only (from 60.1 M steps, a rewind): with gaps and hurdles run up obliquely too, 60.1 → 83.7 →
+        # 93.5 M steps took the 0.3 × 0.1 m hurdle 0.78 → 0.40 → 0.21, the 0.8 m gap 1.00 → 0.96 → 0.71 (200 trials)
         terrain=replace(base.env.terrain, columns=STAGE5_COLUMNS, n_levels=8, seed=5,
-                        oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0))),
+                        oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0)), oblique_kinds=OBLIQUE_CLIMBS),
         dr=STAGE5_DR,
     )
     # PPO: 3 epochs × 2 minibatches instead of 5 × 4 (the update was ~2/3 of the iteration time on one core)

@@ -111,6 +111,8 @@ class TerrainConfig:
     #: ±``oblique_max_rad`` and narrowed so the start and every waypoint stay in the corridor ``OBLIQUE_BAND_M``.
     oblique_prob: float = 0.0
     oblique_max_rad: float = 0.0
+    #: the kinds whose run-ups may be oblique (a subset of ``OBLIQUE_KINDS``, where the run-up geometry allows it)
+    oblique_kinds: tuple[str, ...] = tuple(sorted(OBLIQUE_KINDS))
 
 
 @dataclass
@@ -228,7 +230,7 @@ class CurriculumTerrain:
             else:
                 raise ValueError(kind)
             w = np.array(pts)
-            if (kind in OBLIQUE_KINDS and self.cfg.oblique_prob > 0.0
+            if (kind in self.cfg.oblique_kinds and self.cfg.oblique_prob > 0.0
                     and rng.random() < self.cfg.oblique_prob):
                 yc, a = _oblique(w, sx, self.cfg.oblique_max_rad, rng)
                 y0 += a
@@ -310,6 +312,9 @@ def level_param(kind: str, level: int, n_levels: int) -> float:
 
 def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
     """Draw every tile of the curriculum map (deterministic for ``cfg.seed``)."""
+    if not set(cfg.oblique_kinds) <= OBLIQUE_KINDS:
+        raise ValueError(f"oblique_kinds {sorted(set(cfg.oblique_kinds) - OBLIQUE_KINDS)} cannot run up obliquely "
+                         f"(choose from {sorted(OBLIQUE_KINDS)})")
     rng = np.random.default_rng(cfg.seed)
     nl, nc = cfg.n_levels, len(cfg.columns)
     can = MapCanvas(nc * TILE_X_M, nl * TILE_Y_M, RES_M)
