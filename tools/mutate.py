@@ -41,7 +41,8 @@ RESULTS = ROOT / "bench" / "results" / "mutate"
 GROUPS: dict[str, tuple[list[str], list[str]]] = {
     "search": (["s3d_planner/core/search.py"],
                ["tests/planner/test_search*.py", "tests/planner/test_rules_contract.py",
-                "tests/planner/test_replan_rules.py"]),
+                "tests/planner/test_replan_rules.py", "tests/planner/test_replan_bound.py",
+                "tests/planner/test_replan_fast.py"]),
     "diagnose": (["s3d_planner/core/diagnose.py"],
                  ["tests/planner/test_diagnose_pinned.py", "tests/planner/test_no_path_detail.py"]),
     "sampling": (["s3d_planner/core/sampling.py"],
