@@ -487,9 +487,9 @@ def test_a_rerun_costs_no_transition_twice_and_keeps_the_deadline(monkeypatch):
                   routes=[route_of(plain, scale=0.1)])
 
 
-@pytest.mark.xfail(strict=True, reason="the rerun after a wrong bound starts its slot count at 0 on the same table: "
-                   "its new states' slots overlap the first run's, whose costs it then reads for other transitions")
 def test_a_rerun_after_a_wrong_bound_returns_the_plain_plan():
+    """It once started its slot count at 0 on the same table: its new states' slots overlapped the first run's,
+    whose costs it then read for other transitions (5 of 108 wrongly bounded searches in a sweep came back wrong)."""
     rm = _grid(9)
     goal, start = 76, 72
 

@@ -112,6 +112,8 @@ class TransitionTable:
         self.rm, self.node_of = rm, node_of
         self.ptr = np.full(rm.n_edges + 1, -1, np.int64)
         self.cost = np.empty(4096)
+        #: slots allocated so far (``cost[:used]``): a search on a table that holds slots goes on from here
+        self.used = 0
         self.base_of = np.full(rm.n_edges + 1, -1, np.int64)
         self.bptr = self.bdst = self.kptr = np.zeros(1, np.int64)
         self.kcost = np.zeros(1)
@@ -185,6 +187,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
     hf = np.empty(max(1024, n_states // 4))
     hs = np.empty(len(hf), np.int64)
     ints = np.zeros(9, np.int64)
+    ints[6] = table.used  # the slot counter: a rerun on the same table must not hand out its slots again
     ints[8] = -1  # (no batch scanned)
     hst = np.asarray(h, np.float64)[node_of] if h_state is None else np.asarray(h_state, np.float64)
     ints[0] = kernels.heap_push(hf, hs, 0, weight * float(hst[start_state]), start_state)
@@ -238,6 +241,7 @@ def astar(rm: Roadmap, start: int, start_heading: float, goal: int, h: np.ndarra
             hs = np.concatenate([hs, np.empty(len(hs), np.int64)])
     stats.expansions = int(ints[4])
     stats.reused = int(ints[7])
+    table.used = int(ints[6])
     if best[1] < 0 and routes:  # a bound was below the optimum (a stale route): search without it
         again = astar(rm, start, start_heading, goal, h, weight, evaluate, goal_heading, deadline, batch, lb_per_m,
                       table, cancel, h_state, lookahead=lookahead)
