@@ -95,9 +95,13 @@ class ExecutionManager:
         self.max_records = max_records
         self._stop = threading.Event()
         self._alive_sub = None
+        #: robots whose liveliness token the subscriber has seen declared and not yet undeclared: what
+        #: ``robot_alive`` answers from first (a get per request came back empty now and then under load, for a
+        #: robot that had just finished an execution)
+        self._alive: set[str] = set()
         self._watchdog: threading.Thread | None = None
         if self.session is not None:
-            self._alive_sub = self.session.liveliness().declare_subscriber(ALL_ALIVE, self._on_alive)
+            self._alive_sub = self.session.liveliness().declare_subscriber(ALL_ALIVE, self._on_alive, history=True)
             self._watchdog = threading.Thread(target=self._watch, name="execution-watchdog", daemon=True)
             self._watchdog.start()
 
@@ -135,13 +139,16 @@ class ExecutionManager:
         log.warning("execution %s on %s ended: %s (%s)", rec.execution_id, rec.robot_id, outcome, message)
 
     def _on_alive(self, sample: zenoh.Sample) -> None:
-        if sample.kind != zenoh.SampleKind.DELETE:
-            return
         try:
             robot = robot_id_from_key(str(sample.key_expr))
         except ValueError:
             return
+        if sample.kind != zenoh.SampleKind.DELETE:
+            with self._lock:
+                self._alive.add(robot)
+            return
         with self._lock:
+            self._alive.discard(robot)
             for rec in self._records.values():
                 if rec.robot_id == robot and rec.status not in TERMINAL:
                     self._end(rec, "robot_lost", f"robot {robot!r} lost its liveliness token during the execution")
@@ -170,7 +177,12 @@ class ExecutionManager:
             return {k: self._counts[k] for k in ("accepted", "malformed", "unknown", "unsigned", "replayed", "late")}
 
     def robot_alive(self, robot_id: str) -> bool:
+        """Whether ``robot_id``'s liveliness token is declared: as the subscriber last saw it, else by a get (a
+        token declared before the subscriber's history arrived)."""
         assert self.session is not None
+        with self._lock:
+            if robot_id in self._alive:
+                return True
         replies = self.session.liveliness().get(alive_key(robot_id), timeout=self.alive_timeout_s)
         return any(r.ok is not None for r in replies)
 
