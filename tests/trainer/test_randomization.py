@@ -121,15 +121,19 @@ def test_noise_reaches_actor_not_critic(dr_env, make_env_cfg):
         clean.close()
 
 
-def test_stage5_starts_from_init_checkpoint_writes_out_dir_and_resumes(tmp_path):
+def test_stage5_starts_from_init_checkpoint_writes_out_dir_and_resumes(tmp_path, monkeypatch):
     """policy --stage 5 --init-from X --out-dir D: a first segment from X, then --resume adds a second segment
-    and continues the DR ramp where it stopped (tiny: 8 robots, one iteration each)."""
+    and continues the DR ramp where it stopped (tiny: 8 robots, one iteration each). Both runs start in the same
+    second (as they did on a fast machine, where the resume once replaced the first segment)."""
     import json
 
     import torch
 
+    from s3d_trainer import train
     from s3d_trainer.stages import stage_config
     from s3d_trainer.train import Trainer, train_stage
+
+    monkeypatch.setattr(train, "_now", lambda: "2026-12-24T06:47:00Z")
 
     sc = stage_config(5, 8)
     src = Trainer(sc, run_dir=tmp_path / "r0", out_dir=tmp_path / "src", log=lambda m: None)

@@ -17,6 +17,7 @@ import os
 import shlex
 import sys
 import time
+import uuid
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -70,7 +71,8 @@ class Trainer:
         self.init_from: str | None = None
         #: this run's entry in the card: what it trained on (the curriculum map's config and the randomisation
         #: ranges as this run had them: a later run may change either, so the stage-level keys are the last run's)
-        self.segment: dict[str, Any] = {"started_utc": _now(), "command": self.command, "start_steps": 0,
+        self.segment: dict[str, Any] = {"id": uuid.uuid4().hex[:12], "started_utc": _now(), "command": self.command,
+                                        "start_steps": 0,
                                         "start_wall_s": 0.0, "terrain": asdict(sc.env.terrain),
                                         "domain_randomization": None if sc.env.dr is None else sc.env.dr.to_dict()}
 
@@ -183,7 +185,9 @@ class Trainer:
         seg = dict(self.segment, ended_utc=_now(), end_steps=self.progress["total_steps"],
                    end_iterations=self.progress["iterations"], wall_s=round(self.progress["wall_s"]
                                                                             - self.segment["start_wall_s"], 1))
-        kept = [s for s in old if s.get("started_utc") != seg["started_utc"]]
+        # by id: two runs can start within the same second (started_utc alone once merged a tiny resume into the
+        # segment before it); entries written before ids existed are earlier runs'
+        kept = [s for s in old if s.get("id") != seg["id"]]
         return [*kept, seg]
 
     # ---- logging ---------------------------------------------------------------------------------------------
