@@ -48,15 +48,16 @@ def test_a_robot_is_available_while_its_token_is_declared_and_not_after():
                 return bool(accepted)
 
             assert _until(taken), "the declared token was never seen"
-            for _ in range(5):  # seen, it answers every request (the preempt keeps the robot free for the next)
+            for _ in range(5):  # seen, it answers every request (each preempts the one before)
                 again = c.post(f"/v1/plans/{pid}/executions", json={"robot_id": ROBOT, "preempt": True})
                 assert again.status_code == 202, again.text
+            running = again.json()["execution_id"]
             token.undeclare()
             assert _until(lambda: _post(c, pid).status_code == 409), "the undeclared token still counted"
             last = _post(c, pid)
             assert last.status_code == 409 and last.json()["code"] == "robot_unavailable"
-            # and the execution that was running on it ended as the robot's loss
-            rec = c.get(f"/v1/executions/{accepted[0]}").json()
-            assert rec["status"] in ("error", "cancelled"), rec
+            # and the execution still running on it (the earlier ones were preempted) ended as the robot's loss
+            rec = c.get(f"/v1/executions/{running}").json()
+            assert rec["status"] == "error" and rec["outcome"] == "robot_lost", rec
         finally:
             robot.close()

@@ -176,7 +176,7 @@ def _stage5(num_envs: int) -> StageConfig:
     env = replace(
         base.env,
         # 8 levels: 17 columns × 10 levels would exceed TerrainMap's 1M-cell limit
-        # oblique run-ups (from 62 M steps): the 60 M checkpoint fell on 31 of 40 multi-level course runs where
+        # oblique run-ups (from 63.4 M steps): the 60 M checkpoint fell on 31 of 40 multi-level course runs where
         # plans take a platform's edge at ~20°, which the stage-IV policy climbed 38/40; square-on tasks never asked it
         # on the climbs only (from 60.1 M steps, a rewind): with gaps and hurdles run up obliquely too, 60.1 → 83.7 →
         # 93.5 M steps took the 0.3 × 0.1 m hurdle 0.78 → 0.40 → 0.21, the 0.8 m gap 1.00 → 0.96 → 0.71 (200 trials)
