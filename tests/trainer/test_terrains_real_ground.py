@@ -75,6 +75,20 @@ def test_hurdle_thickness_and_height(ct):
         assert abs(bar[0].sum() * T.RES_M - th) <= T.RES_M + 1e-9
 
 
+def test_every_level_has_a_thin_hurdle_when_two_columns_share_the_bands():
+    """Two hurdle_var columns split HURDLE_THICK_M into a thin and a thick band, swapping them level by level: a
+    thickness fixed per tile (U over the whole range) left the 0.25-0.35 m levels without a bar under 0.14 m."""
+    cfg = T.TerrainConfig(columns=("hurdle_var", "flat", "hurdle_var"), n_levels=4, distractors=False, seed=7)
+    ct = T.build_curriculum(cfg)
+    lo, hi = T.HURDLE_THICK_M
+    mid = (lo + hi) / 2
+    th = ct.extra[:, [0, 2]]
+    assert ((th >= lo) & (th <= hi)).all()
+    # band (k + level) mod 2: the first column is thin on even levels, the second on odd ones
+    assert (th[0::2, 0] < mid).all() and (th[1::2, 0] >= mid).all()
+    assert (th[1::2, 1] < mid).all() and (th[0::2, 1] >= mid).all()
+
+
 def test_tile_models_share_a_signature_and_step_in_one_rollout(ct, make_env_cfg):
     models = build_tile_models(ct)
     flat = [m for row in models for m in row]

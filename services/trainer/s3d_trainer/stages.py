@@ -57,9 +57,11 @@ STAGE4_COLUMNS = ("flat", "flat", "flat", "block_up", "block_down", "block", "ga
 #: 9 old-kind columns (two gap columns: segment 2 lost 0.9 m gaps, 1.00 -> 0.68) and 8 real-ground columns. A wall
 #: column replaced the second slope column at 64.0 M steps: block_edge and the turns did not teach walls after all
 #: (a 1 m box 0.4 m beside a clutter course's edge made the 60 M checkpoint fall 8 of 10 runs, stage IV 0; capped at
-#: 0.3 m, 10 of 10 passed), and slopes were solved (20-25° up and down 1.00 at 50-200 trials).
+#: 0.3 m, 10 of 10 passed), and slopes were solved (20-25° up and down 1.00 at 50-200 trials). A third rough column
+#: replaced the second stairs column at 94.7 M steps: stairs 0.15 m held 0.995-1.00 up and down, rough ±5 cm 0.60-0.74
+#: (200 trials, 60-94 M), falls on trunk contact and roll.
 STAGE5_COLUMNS = ("flat", "block_up", "block_down", "block", "gap", "hurdle", "gap", "block_edge",
-                  "rough", "rough", "slope", "wall", "stairs", "stairs", "hurdle_var", "hurdle_var", "rough_block")
+                  "rough", "rough", "slope", "wall", "stairs", "rough", "hurdle_var", "hurdle_var", "rough_block")
 #: the obstacle kinds whose stage-V run-ups may be oblique: the climbs a multi-level course's plans take at 20-30°
 OBLIQUE_CLIMBS = ("block", "block_down", "block_up", "rough_block")
 #: stage V's domain randomisation: the ranges (each named once, in DRRanges) and their ramp

@@ -22,7 +22,9 @@ hurdles, blocks) a *top* layer of exact boxes; the map height is ``max(base, top
 - ``slope``         a ramp up at angle θ (1.5 m long), a 0.6 m top, a ramp down (θ = 3–25°)
 - ``stairs``        ``STAIR_STEPS`` risers up to a 0.6 m landing, as many down; riser 0.05–0.18 m, tread
                     0.45 → 0.25 m with the level
-- ``hurdle_var``    a bar of height h (0.05–0.4 m) and thickness U(0.08, 0.2) m on light rough ground
+- ``hurdle_var``    a bar of height h (0.05–0.4 m) on light rough ground; its thickness is drawn from one of
+                    ``HURDLE_THICK_M``'s equal bands, the k-th ``hurdle_var`` column of a level taking band
+                    (k + level) mod n, so every level has a thin bar (0.08–0.14 m with two columns)
 - ``rough_block``   a step up of h (0.05–0.5 m) on rough ground (a = 0.01–0.04 m)
 
 Obstacle size at level l of L: ``lo + (hi − lo) · l / (L − 1)`` with the ranges in ``LEVEL_RANGES`` (m).
@@ -334,7 +336,10 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
             mirror[lv, c] = bool(rng.random() < 0.5)
             if kind in REAL_KINDS:
                 hf[lv, c] = True
-                extra[lv, c] = _draw_real_tile(base, top, kind, p, frac, lv, c, rng)
+                n_hv = cfg.columns.count("hurdle_var")
+                band = (cfg.columns[:c].count("hurdle_var") + lv) % max(n_hv, 1)
+                extra[lv, c] = _draw_real_tile(base, top, kind, p, frac, lv, c, rng,
+                                               thick_band=(band, max(n_hv, 1)))
                 continue
             _draw_tile(can, kind, p, x0, y0, mirror[lv, c])
             if cfg.distractors and kind not in ("flat", "wall"):  # a wall tile's opening stays open
@@ -373,9 +378,10 @@ def _stairs_x(tread: float) -> tuple[float, float]:
 
 
 def _draw_real_tile(base: np.ndarray, top: MapCanvas, kind: str, p: float, frac: float, lv: int, c: int,
-                    rng: np.random.Generator) -> float:
+                    rng: np.random.Generator, thick_band: tuple[int, int] = (0, 1)) -> float:
     """Draw a real-ground tile into the base layer (hfield) and the top canvas (boxes); returns the tile's extra
-    size (hurdle thickness, stair tread) or 0."""
+    size (hurdle thickness, stair tread) or 0. ``thick_band`` (k, n): a hurdle's thickness is drawn from the k-th
+    of n equal bands of ``HURDLE_THICK_M``."""
     rs, cs = tile_slices(lv, c, base.shape[0])
     ny, nx = rs.stop - rs.start, cs.stop - cs.start
     xl, yl = _tile_xy(ny, nx)
@@ -407,7 +413,10 @@ def _draw_real_tile(base: np.ndarray, top: MapCanvas, kind: str, p: float, frac:
         extra = tread
     elif kind == "hurdle_var":
         base[rs, cs] = rough_noise(0.02 * frac, ny, nx, rng)
-        th = float(rng.uniform(*HURDLE_THICK_M))
+        k, n = thick_band
+        lo, hi = HURDLE_THICK_M
+        w = (hi - lo) / n
+        th = float(rng.uniform(lo + k * w, lo + (k + 1) * w))
         top.rect(x0 + 3.0, x0 + 3.0 + th, y0, y0 + TILE_Y_M, p)
         extra = th
     elif kind == "rough_block":
