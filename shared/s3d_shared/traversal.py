@@ -305,11 +305,12 @@ def _risers_m(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, z
     """``_risers`` of segments that all take ``mf`` fine samples."""
     res = terrain.resolution
     px, py = _samples(a0, b0, dx, dy, mf)
-    prof = flat_h[terrain.lookup_index(px, py)]
+    cell = terrain.lookup_index(px, py)
+    prof = flat_h[cell]
     raw = np.where(np.isnan(prof), zfloor, prof).astype(np.float64)
     prof = np.maximum(raw, zfloor)
     step = (length / (mf - 1))[:, None]  # m between samples, per segment
-    tan_steep = np.tan(np.radians(STEEP_DEG)) * np.maximum(step, 1e-9)
+    tan_steep = np.tan(np.radians(STEEP_DEG)) * _cell_distance(cell, terrain.shape[1], res)
     kk = len(a0)
     raw_steep = np.abs(np.diff(raw, axis=1)) > tan_steep
     hit = np.flatnonzero(raw_steep.any(axis=1))  # the centre lines that cross a step at all
@@ -360,6 +361,15 @@ def _risers_m(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, z
                 - np.bincount(rows_ * w + hi + 1, minlength=kk * w)).reshape(kk, w)
         near = np.cumsum(diff, axis=1)[:, :mc] > 0
     return near
+
+
+def _cell_distance(cell: np.ndarray, cols: int, res: float) -> np.ndarray:
+    """(K, M − 1) float64 m between the centres of consecutive samples' cells ``cell`` (K, M), flat indices into
+    ``padded()`` of a map ``cols`` wide. Steepness is a rise over this distance, not over the sample spacing: at a
+    spacing of exactly one cell, float32 rounding sometimes puts consecutive samples two cells apart, which doubled
+    a ramp's cell rise (a 20° ramp read as steep, and its slope as 0° since steep samples are skipped)."""
+    r, c = np.divmod(cell.astype(np.int64), cols + 2)
+    return res * np.hypot(np.diff(r, axis=1), np.diff(c, axis=1))
 
 
 def _slopes(surf: dict[str, np.ndarray], idx: np.ndarray, near: np.ndarray, dx: np.ndarray, dy: np.ndarray,

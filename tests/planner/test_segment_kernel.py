@@ -89,3 +89,16 @@ def test_the_kernels_python_body_gives_the_same_features(monkeypatch):
         monkeypatch.setattr(kernels, name, getattr(kernels, name).py_func)
     assert_same(fast_segment_features(t, x0, y0, x1, y1, 0.15), compiled)
     assert_same(compiled, segment_features(t, x0, y0, x1, y1, 0.15))
+
+
+def test_compiled_features_equal_on_a_ramp_sampled_on_cell_boundaries():
+    """Steepness over the cells' distance is the same in both: segments up a 20° ramp whose lengths are whole cells,
+    where a rise over the sample spacing read the ramp as 0°."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "shared"))
+    from test_traversal_survivors import _ramp_20deg, ramp_segments
+
+    t = _ramp_20deg()
+    segs = ramp_segments()
+    fast = fast_segment_features(t, *segs, 0.15)
+    assert_same(fast, segment_features(t, *segs, 0.15))
+    assert np.abs(fast.ground.slope_up_deg - 20.0).max() < 1.0

@@ -12,6 +12,7 @@ import pytest
 from s3d_shared.maps import MapCanvas
 from s3d_shared.terrain import TerrainMap
 from s3d_shared.traversal import (
+    _cell_distance,
     _longest_run,
     _sample_count,
     _surface_flat,
@@ -264,3 +265,35 @@ def test_only_the_fits_near_a_riser_are_skipped_on_a_long_segment():
     g = ground(t, (0.525, Y), (3.525, Y))
     assert g["riser_up_m"] == pytest.approx(0.2, abs=1e-5)
     assert g["slope_up_deg"] == pytest.approx(_deg(0.25), abs=0.05)
+
+
+def _ramp_20deg() -> TerrainMap:
+    """A 20° ramp along x from x = 0.5 to 3.5 m (0.018 m per 0.05 m cell, never steep), flat before and after."""
+    return profile(lambda x: float(np.clip(x - 0.5, 0.0, 3.0) * np.tan(np.radians(20.0))), length_m=5.0,
+                   width_m=1.5)
+
+
+def ramp_segments() -> tuple[np.ndarray, ...]:
+    """Segments up the ramp starting on cell boundaries, with lengths a whole number of cells (0.5–2 m), on
+    three rows: where float32 put two consecutive fine samples two cells apart when they were a cell apart."""
+    x0, length, y = np.meshgrid(np.arange(0.6, 2.0, 0.05), np.arange(0.5, 2.0, 0.05), (0.5, 0.525, 0.75))
+    x0, length, y = x0.ravel(), length.ravel(), y.ravel()
+    return x0, y, x0 + length, y
+
+
+def test_a_20_degree_ramp_reads_20_degrees_whatever_the_segment_length():
+    """Issue 18's bug: segments whose length is a multiple of the cell read the ramp as 0° (132 of these 2520
+    segments): two consecutive samples two cells apart doubled the cell rise, which looked steep over the sample
+    spacing, and the samples around it were skipped as near a riser."""
+    t = _ramp_20deg()
+    g = segment_features(t, *ramp_segments(), 0.15).ground
+    assert np.abs(g.slope_up_deg - 20.0).max() < 1.0
+    assert (g.riser_up_m == 0).all() and (g.riser_down_m == 0).all()
+
+
+def test_steepness_is_judged_over_the_distance_between_the_cells():
+    """Consecutive samples in one cell, in neighbours along x, along y, diagonally, and two cells apart."""
+    cols = 8
+    w = cols + 2
+    cell = np.array([[w + 1, w + 1, w + 2, 2 * w + 2, 3 * w + 3, 3 * w + 5]])
+    assert np.allclose(_cell_distance(cell, cols, RES), RES * np.array([[0.0, 1.0, 1.0, np.sqrt(2), 2.0]]))

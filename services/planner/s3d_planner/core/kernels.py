@@ -590,15 +590,16 @@ def _mn(cur: float, v: float) -> float:
 
 
 @jit
-def _run_risers(d: np.ndarray, n: int, tan_steep: float, sign: float, step: float, riser_min: float,
+def _run_risers(d: np.ndarray, n: int, tan_steep: np.ndarray, sign: float, step: float, riser_min: float,
                 stair_spacing: float) -> tuple[float, float, float]:
-    """The risers of one sign along a clamped profile's steps ``d[:n]`` (``traversal._risers_m`` for one row):
-    (largest riser, largest riser in a flight, shortest tread in a flight (inf without one))."""
+    """The risers of one sign along a clamped profile's steps ``d[:n]`` (``traversal._risers_m`` for one row), a step
+    steep where above ``tan_steep[:n]``: (largest riser, largest riser in a flight, shortest tread in a flight (inf
+    without one))."""
     best, sb, tb = 0.0, 0.0, np.inf
     in_run, pos, hgt = False, 0, 0.0
     have_prev, prev_pos, prev_h = False, 0, 0.0
     for j in range(n + 1):
-        on = j < n and abs(d[j]) > tan_steep and np.sign(d[j]) == sign
+        on = j < n and abs(d[j]) > tan_steep[j] and np.sign(d[j]) == sign
         if on:
             if not in_run:
                 in_run, pos, hgt = True, j, 0.0
@@ -633,7 +634,7 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
     under the ends) float32; ``mc``, ``mf``: coarse and fine sample counts; ``tt[m, :m]``: ``np.linspace(0, 1, m)``
     in float32; ``fp_*``: the footprint extrema (``fpw_*``: widened), ``s_*``: the surface grids (gx, gy, |g|,
     roughness), all flat over ``padded()``; ``c32``: gap depth, half width, flat span;
-    ``c64``: tan(steep) , riser min, stair spacing, foot radius + resolution.
+    ``c64``: tan(steep) , riser min, stair spacing, foot radius + resolution, resolution.
     Writes ``out`` (12, N) float32: climb up, climb down, gap, hurdle, deviation, deviation from the end, clear
     rise, riser up, riser down, stair up, stair down, min tread; ``slopes`` (5, N) float32: the maxima of along,
     −along, across, |g| and roughness away from risers (before arctan), and ``nonflat`` (N,) (where those and
@@ -646,6 +647,9 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
     near = np.zeros(tt.shape[0], np.bool_)
     raw = np.empty(tt.shape[0])
     d = np.empty(tt.shape[0])
+    thr = np.empty(tt.shape[0])
+    fcell = np.empty(tt.shape[0], np.int64)
+    res64, width = c64[4], cols + 2
     zero = np.float32(0.0)
     for i in range(n_seg):
         m = mc[i]
@@ -684,17 +688,22 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
         if nonflat[i]:
             zfloor = min(z0, z1)
             step = length[i] / (nf - 1)
-            tan_steep = tan35 * max(step, 1e-9)
             hit = False
             for j in range(nf):
                 t = tt[nf, j]
-                h = flat_h[_cell(a + ddx * t, b + ddy * t, ox, oy, res, rows, cols)]
+                k = _cell(a + ddx * t, b + ddy * t, ox, oy, res, rows, cols)
+                fcell[j] = k
+                h = flat_h[k]
                 raw[j] = np.float64(zfloor if np.isnan(h) else h)
+            for j in range(nf - 1):  # traversal._cell_distance: the rise is judged over the cells' distance
+                dr = fcell[j + 1] // width - fcell[j] // width
+                dc = fcell[j + 1] % width - fcell[j] % width
+                thr[j] = tan35 * (res64 * np.hypot(np.float64(dr), np.float64(dc)))
             for j in range(m):
                 near[j] = False
             reach = reach_m / max(length[i], 1e-9)
             for j in range(nf - 1):
-                if abs(raw[j + 1] - raw[j]) > tan_steep:
+                if abs(raw[j + 1] - raw[j]) > thr[j]:
                     hit = True
                     tj = j / (nf - 1)
                     lo_j = min(max(np.floor((tj - reach) * (m - 1)), 0.0), m - 1.0)
@@ -707,8 +716,8 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
                 zf = np.float64(zfloor)
                 for j in range(nf - 1):
                     d[j] = max(raw[j + 1], zf) - max(raw[j], zf)
-                bu, su, tu = _run_risers(d, nf - 1, tan_steep, 1.0, step, riser_min, stair_spacing)
-                bd, sd, td = _run_risers(d, nf - 1, tan_steep, -1.0, step, riser_min, stair_spacing)
+                bu, su, tu = _run_risers(d, nf - 1, thr, 1.0, step, riser_min, stair_spacing)
+                bd, sd, td = _run_risers(d, nf - 1, thr, -1.0, step, riser_min, stair_spacing)
                 riser_up, stair_up = np.float32(bu), np.float32(su)
                 riser_down, stair_down = np.float32(bd), np.float32(sd)
                 tread = min(np.float32(tu), np.float32(td))

@@ -148,7 +148,7 @@ def fast_segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x
     geo = np.array([terrain.origin[0], terrain.origin[1], res], np.float32)
     c32 = np.array([gap_depth_m, traversal.HALF_WIDTH_M, traversal.FLAT_SPAN_M], np.float32)
     c64 = np.array([np.tan(np.radians(traversal.STEEP_DEG)), traversal.RISER_MIN_M, traversal.STAIR_SPACING_M,
-                    FOOT_RADIUS_M + res])
+                    FOOT_RADIUS_M + res, res])
     out = np.zeros((12, n), np.float32)
     slopes = np.zeros((5, n), np.float32)
     nonflat = np.zeros(n, np.bool_)
