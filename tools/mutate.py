@@ -60,7 +60,7 @@ GROUPS: dict[str, tuple[list[str], list[str]]] = {
               "tests/planner/test_cost_model_protocol.py", "tests/planner/test_real_ground.py",
               "tests/planner/test_no_path_detail.py", "tests/planner/test_segment_kernel.py",
               "tests/planner/test_plan_pinned.py", "tests/planner/test_replan_bound.py",
-              "tests/planner/test_plan_survivors.py"]),
+              "tests/planner/test_plan_survivors.py", "tests/planner/test_replan_fast.py"]),
     "traversal": (["s3d_shared/traversal.py"],
                   ["tests/shared/test_traversal*.py", "tests/shared/test_terrain.py"]),
     "executor": (["s3d_shared/executor.py"],

@@ -303,3 +303,24 @@ def test_a_patch_models_contexts_padded_are_the_same_rows_then_zero_rows():
     padded = ev.contexts(more, pad_to=20)
     np.testing.assert_array_equal(padded[:12], want)
     assert padded.shape == (20, 4) and not padded[12:].any()
+
+
+class _InfoOnly:
+    """A model as ``model_fingerprint`` sees it: ``info()`` and no nets."""
+
+    def __init__(self, info: dict) -> None:
+        self._info = info
+
+    def info(self) -> dict:
+        return self._info
+
+
+def test_a_fingerprint_ignores_the_order_of_info_and_hashes_values_json_cannot_write():
+    from pathlib import Path
+
+    from s3d_planner.core.cache import model_fingerprint
+
+    a = model_fingerprint(_InfoOnly({"kind": "predicted", "dir": Path("models/predictors"), "n": 3}))
+    b = model_fingerprint(_InfoOnly({"n": 3, "dir": Path("models/predictors"), "kind": "predicted"}))
+    assert a == b  # the same model, however its info() orders the keys
+    assert a != model_fingerprint(_InfoOnly({"kind": "predicted", "dir": Path("models/other"), "n": 3}))
