@@ -40,6 +40,7 @@ from s3d_shared.go1 import constants as C
 from s3d_shared.go1.state import EnergyMeter, fallen, foot_contacts
 from s3d_shared.messages import EdgeRecord
 from s3d_shared.observation import WaypointTask, build_observation, quat_yaw
+from s3d_shared.policy import obs_version_of
 from s3d_shared.rules import SERVICE, ExecutionRules
 from s3d_shared.scene import Scene, build_scene
 from s3d_shared.terrain import TerrainMap
@@ -395,6 +396,7 @@ def execute_plan(
         d, starts, meter = data, robot_poses(scene, data), EnergyMeter(scene)
     trials = _Trials(wp, starts, config, meter, on_event)
     scale = float((getattr(policy, "meta", {}) or {}).get("action_scale", C.ACTION_SCALE))
+    obs_version = obs_version_of(policy)  # the scan layout this policy was trained on (v1 or v2)
     policy.reset(np.ones(k, dtype=bool))
     last_action = np.zeros((k, C.NUM_JOINTS))
     t, cancelled = 0.0, False
@@ -405,7 +407,7 @@ def execute_plan(
             cancelled = True
             break
         q, v = d.qpos[scene.qpos_idx], d.qvel[scene.qvel_idx]
-        obs = build_observation(q, v, last_action, C.Q_STAND, scene.terrain, trials.task)
+        obs = build_observation(q, v, last_action, C.Q_STAND, scene.terrain, trials.task, version=obs_version)
         last_action = _policy_action(policy, obs, trials.active)
         d.ctrl[scene.ctrl_idx] = C.Q_STAND + scale * last_action
         meter.step(d, C.DECIMATION, active=trials.active)

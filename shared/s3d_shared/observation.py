@@ -19,8 +19,15 @@ slice       size   content (units before scaling)
                    (the next waypoint itself when it is the last one)
 [49:181]    132    scandots: ``clip(base_z − terrain_z − SCAN_Z_OFFSET_M, −1, 1)`` (m) at a 12 × 11 grid
                    of points in the yaw-aligned body frame, x ∈ [−0.45, 1.2] m (1.65 m, offset to the front),
-                   y ∈ [−0.75, 0.75] m (1.5 m), spacing 0.15 m; index = ix · 11 + iy
+                   y ∈ [−0.75, 0.75] m (1.5 m), spacing 0.15 m; index = ix · 11 + iy. ``terrain_z``: in
+                   ``s3d-obs-v1`` the height of the cell under the point; in ``s3d-obs-v2`` the highest cell
+                   within ``scan_pool_cells`` of it (a square at least one scan spacing wide, ``scan_surface``)
 ==========  =====  ===========================================================================================
+
+Why v2: point samples 0.15 m apart miss a 0.1 m bar at a third of the robot's positions (two 0.05 m cells of
+every three), so a thin hurdle flickers in and out of the scan as the robot walks up to it. The same policy
+(policy-next at 94.7 M steps, 120 trials) crossed a 0.3 × 0.1 m hurdle 104 times with its own scan and 120 times
+when only the scan showed the bar 0.15 m thick (the physics unchanged). The layout and size are v1's.
 
 Robot state comes from MuJoCo generalised coordinates of a floating-base Go1 whose free joint is the first joint:
 ``qpos`` (N, 19) = [x, y, z, qw, qx, qy, qz, 12 joint angles], ``qvel`` (N, 18) = [world linear velocity (3),
@@ -53,8 +60,12 @@ GOAL_SLICE = slice(PROPRIO_DIM, PROPRIO_DIM + GOAL_DIM)
 SCAN_SLICE = slice(PROPRIO_DIM + GOAL_DIM, OBS_DIM)
 LAST_ACTION_SLICE = slice(30, 42)
 
-#: Version of this layout; stored in exported policies and checked when they are loaded.
+#: Version of this layout; stored in exported policies and checked when they are loaded. v1: point-sampled
+#: scandots (stages I–IV); v2: each scandot the highest cell around it (``scan_surface``), the same size and order.
 OBS_VERSION = "s3d-obs-v1"
+OBS_VERSION_POOLED = "s3d-obs-v2"
+OBS_VERSIONS = (OBS_VERSION, OBS_VERSION_POOLED)
+SCAN_SPACING_M = 0.15
 
 # ---- scales ---------------------------------------------------------------------------------------------------
 ANG_VEL_SCALE = 0.25
@@ -125,10 +136,41 @@ def scan_points_world(base_xy: np.ndarray, yaw: np.ndarray) -> tuple[np.ndarray,
     return base_xy[:, :1] + c * px - s * py, base_xy[:, 1:2] + s * px + c * py
 
 
-def height_scan(terrain: TerrainMap, base_pos: np.ndarray, yaw: np.ndarray, outside: float = 0.0) -> np.ndarray:
-    """Scandots (N, 132): ``clip(base_z − terrain_z − SCAN_Z_OFFSET_M, ±1)`` m; ``base_pos`` (N, 3) m, ``yaw`` (N,)."""
+def scan_pool_cells(res: float) -> int:
+    """Half-width r (cells) of the v2 scan's square: the smallest with (2r + 1) · ``res`` ≥ ``SCAN_SPACING_M`` (1 at
+    0.05 m cells), so the squares of neighbouring scandots leave no cell between them on an axis-aligned walk."""
+    return max(0, int(np.ceil((SCAN_SPACING_M / res - 1.0) / 2.0 - 1e-9)))
+
+
+def scan_surface(terrain: TerrainMap) -> TerrainMap:
+    """The map the v2 scan reads (cached on ``terrain``): each cell the highest cell within ``scan_pool_cells`` of
+    it (the window cut at the border); the same grid, origin and resolution."""
+    key = "scan_surface_v2"
+    if key not in terrain.cache:
+        r = scan_pool_cells(terrain.resolution)
+        h = terrain.heights
+        out = h.copy()
+        if r > 0:
+            pad = np.pad(h, r, mode="constant", constant_values=np.nan)
+            rows, cols = h.shape
+            for dr in range(-r, r + 1):
+                for dc in range(-r, r + 1):
+                    win = pad[r + dr : r + dr + rows, r + dc : r + dc + cols]
+                    out = np.fmax(out, win)
+        terrain.cache[key] = TerrainMap(out.astype(h.dtype), terrain.resolution, terrain.origin,
+                                        name=f"{terrain.name}_scan")
+    return terrain.cache[key]
+
+
+def height_scan(terrain: TerrainMap, base_pos: np.ndarray, yaw: np.ndarray, outside: float = 0.0,
+                version: str = OBS_VERSION) -> np.ndarray:
+    """Scandots (N, 132): ``clip(base_z − terrain_z − SCAN_Z_OFFSET_M, ±1)`` m; ``base_pos`` (N, 3) m, ``yaw`` (N,);
+    ``version`` v1 reads the cell under each point, v2 the highest cell around it (``scan_surface``)."""
+    if version not in OBS_VERSIONS:
+        raise ValueError(f"unknown observation version {version!r} (known: {', '.join(OBS_VERSIONS)})")
     x, y = scan_points_world(base_pos[:, :2], yaw)
-    h = terrain.height_at(x, y, outside=outside)
+    src = scan_surface(terrain) if version == OBS_VERSION_POOLED else terrain
+    h = src.height_at(x, y, outside=outside)
     return np.clip(base_pos[:, 2:3] - h - SCAN_Z_OFFSET_M, -SCAN_CLIP_M, SCAN_CLIP_M)
 
 
@@ -157,14 +199,15 @@ def build_observation(
     default_joint_pos: np.ndarray,
     terrain: TerrainMap,
     task: WaypointTask,
+    version: str = OBS_VERSION,
 ) -> np.ndarray:
-    """The full policy observation (N, OBS_DIM) float32. See the module docstring for the layout."""
+    """The full policy observation (N, OBS_DIM) float32 in layout ``version``. See the module docstring."""
     yaw = quat_yaw(qpos[:, 3:7])
     obs = np.concatenate(
         [
             proprioception(qpos, qvel, last_action, default_joint_pos),
             goal_features(qpos[:, :2], yaw, task.next_xy(), task.after_xy(), task.target_heading()),
-            height_scan(terrain, qpos[:, :3], yaw),
+            height_scan(terrain, qpos[:, :3], yaw, version=version),
         ],
         axis=1,
     )

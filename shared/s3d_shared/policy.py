@@ -20,7 +20,7 @@ from typing import Any, BinaryIO, Protocol, runtime_checkable
 
 import numpy as np
 
-from s3d_shared.observation import NUM_JOINTS, OBS_DIM, OBS_VERSION
+from s3d_shared.observation import NUM_JOINTS, OBS_DIM, OBS_VERSION, OBS_VERSIONS
 
 #: Default location of the committed policy, relative to the models/ folder.
 POLICY_FILE = "policy/policy.npz"
@@ -127,8 +127,9 @@ class MLPPolicy:
             weights = [z[f"w{i}"] for i in range(n)]
             biases = [z[f"b{i}"] for i in range(n)]
             pol = cls(weights, biases, z["obs_mean"], z["obs_std"], meta)
-        if meta.get("obs_version") != OBS_VERSION:
-            raise ValueError(f"policy observation layout {meta.get('obs_version')!r} != {OBS_VERSION!r}")
+        if meta.get("obs_version") not in OBS_VERSIONS:
+            raise ValueError(f"policy observation layout {meta.get('obs_version')!r} is not one of "
+                             f"{', '.join(OBS_VERSIONS)}")
         return pol
 
     @classmethod
@@ -165,6 +166,11 @@ class ZeroPolicy:
 
     def reset(self, mask: np.ndarray | None = None) -> None:
         """No internal state."""
+
+
+def obs_version_of(policy: Any) -> str:
+    """The observation layout a policy reads (``meta["obs_version"]``; v1 for a policy without one)."""
+    return str((getattr(policy, "meta", None) or {}).get("obs_version", OBS_VERSION))
 
 
 def policy_path(path: str | Path | None = None) -> Path:

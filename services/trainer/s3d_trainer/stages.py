@@ -15,7 +15,8 @@ V   real ground: rough ground, slopes, stairs, hurdles of varied thickness, roug
     randomisation (``env.randomization.DRRanges``: friction, trunk mass/CoM, motor strength, Kp/Kd, observation
     noise, latency, pushes) ramped in over the first 20M steps. Initialised from stage IV's checkpoint
     (models/policy/checkpoints/stage4.pt, std clamped to 0.5); writes to models/policy-next/ (the service policy
-    in models/policy/ is replaced only after evaluation).
+    in models/policy/ is replaced only after evaluation). From 111.6 M steps it observes the pooled scan
+    (``s3d-obs-v2``: each scandot the highest cell around it, so a 0.1 m bar never falls between two dots).
 """
 
 from __future__ import annotations
@@ -24,6 +25,8 @@ from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
+
+from s3d_shared.observation import OBS_VERSION_POOLED
 
 from .env.go1_env import EnvConfig
 from .env.randomization import DRRanges
@@ -185,6 +188,9 @@ def _stage5(num_envs: int) -> StageConfig:
         terrain=replace(base.env.terrain, columns=STAGE5_COLUMNS, n_levels=8, seed=5,
                         oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0)), oblique_kinds=OBLIQUE_CLIMBS),
         dr=STAGE5_DR,
+        # pooled scandots (from 113 M steps): the 0.15 m point grid missed a 0.1 m bar at a third of the robot's
+        # positions; with a scan that showed it, the 94.7 M policy crossed the thin hurdle 120/120 instead of 104/120
+        obs_version=OBS_VERSION_POOLED,
     )
     # PPO: 3 epochs × 2 minibatches instead of 5 × 4 (the update was ~2/3 of the iteration time on one core)
     return replace(base, stage=5, name="real ground", env=env, budget_minutes=60.0, init_std=0.5,

@@ -26,7 +26,7 @@ import torch
 
 from s3d_shared.capability import REPO_ROOT, models_dir
 from s3d_shared.go1 import constants as C
-from s3d_shared.observation import OBS_DIM, OBS_VERSION
+from s3d_shared.observation import OBS_DIM
 from s3d_shared.policy import MLPPolicy
 
 from .env.vec_env import RslGo1VecEnv
@@ -74,6 +74,7 @@ class Trainer:
         self.segment: dict[str, Any] = {"id": uuid.uuid4().hex[:12], "started_utc": _now(), "command": self.command,
                                         "start_steps": 0,
                                         "start_wall_s": 0.0, "terrain": asdict(sc.env.terrain),
+                                        "obs_version": sc.env.obs_version,
                                         "domain_randomization": None if sc.env.dr is None else sc.env.dr.to_dict()}
 
     # ---- checkpoints -----------------------------------------------------------------------------------------
@@ -129,7 +130,7 @@ class Trainer:
     # ---- export ----------------------------------------------------------------------------------------------
     def export(self) -> Path:
         meta = {
-            "obs_version": OBS_VERSION,
+            "obs_version": self.sc.env.obs_version,
             "obs_dim": OBS_DIM,
             "action_scale": C.ACTION_SCALE,
             "action_clip": self.sc.env.action_clip,
@@ -148,7 +149,7 @@ class Trainer:
         card: dict[str, Any] = json.loads(p.read_text()) if p.is_file() else {}
         card.setdefault("what", "Go1 goal-conditioned locomotion policy (thesis 3.2.1), rsl-rl PPO in MuJoCo on CPU")
         card["policy_file"] = f"{self.out_dir.name}/policy.npz"
-        card["obs_version"] = OBS_VERSION
+        card["obs_version"] = self.sc.env.obs_version
         card["latest_stage"] = self.sc.stage
         card["updated_utc"] = _now()
         stages = card.setdefault("stages", {})
@@ -319,7 +320,7 @@ def export_from_checkpoint(stage: int, out_dir: Path | None = None) -> Path:
     obj = torch.load(out / "checkpoints" / f"stage{stage}.pt", weights_only=True, map_location="cpu")
     prog = json.loads(obj["progress"])
     meta = {
-        "obs_version": OBS_VERSION,
+        "obs_version": sc.env.obs_version,
         "obs_dim": OBS_DIM,
         "action_scale": C.ACTION_SCALE,
         "action_clip": sc.env.action_clip,

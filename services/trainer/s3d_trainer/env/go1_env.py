@@ -24,6 +24,7 @@ from s3d_shared.go1.model import DEFAULT_OPTIONS, PhysicsOptions
 from s3d_shared.go1.state import DEFAULT_FALL, FallLimits, fall_check, local_min_ground, roll_pitch
 from s3d_shared.observation import (
     OBS_DIM,
+    OBS_VERSION,
     WaypointTask,
     build_observation,
     quat_rotate_inverse,
@@ -80,6 +81,8 @@ class EnvConfig:
     seed: int = 0
     #: domain randomisation (stage 5); None = none (stages I–IV)
     dr: DRRanges | None = None
+    #: the observation layout (``s3d_shared.observation``): v1 point-sampled scandots, v2 pooled (stage 5 from 113 M)
+    obs_version: str = OBS_VERSION
 
 
 def _tile_map(ct: CurriculumTerrain, level: int, col: int) -> TerrainMap:
@@ -356,7 +359,8 @@ class Go1WaypointEnv:
     def _observe(self, foot_contact: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(actor obs, critic obs): the critic gets the clean observation; the actor's carries the DR noise."""
         qpos, qvel = self.state[:, self._qp], self.state[:, self._qv]
-        clean = build_observation(qpos, qvel, self.last_action, C.Q_STAND, self.terrain, self.task)
+        clean = build_observation(qpos, qvel, self.last_action, C.Q_STAND, self.terrain, self.task,
+                                  version=self.cfg.obs_version)
         obs = self.ep_dr.noisy(clean, self.rng) if self.ep_dr is not None else clean
         lin_b = quat_rotate_inverse(qpos[:, 3:7], qvel[:, 0:3])
         ground = self.terrain.height_at(qpos[:, 0], qpos[:, 1])
