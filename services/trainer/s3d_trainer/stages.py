@@ -188,7 +188,7 @@ def _stage5(num_envs: int) -> StageConfig:
         terrain=replace(base.env.terrain, columns=STAGE5_COLUMNS, n_levels=8, seed=5,
                         oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0)), oblique_kinds=OBLIQUE_CLIMBS),
         dr=STAGE5_DR,
-        # pooled scandots (from 113 M steps): the 0.15 m point grid missed a 0.1 m bar at a third of the robot's
+        # pooled scandots (from 111.6 M steps): the 0.15 m point grid missed a 0.1 m bar at a third of the robot's
         # positions; with a scan that showed it, the 94.7 M policy crossed the thin hurdle 120/120 instead of 104/120
         obs_version=OBS_VERSION_POOLED,
     )
