@@ -81,7 +81,8 @@ class EnvConfig:
     seed: int = 0
     #: domain randomisation (stage 5); None = none (stages I–IV)
     dr: DRRanges | None = None
-    #: the observation layout (``s3d_shared.observation``): v1 point-sampled scandots, v2 pooled (stage 5 from 111.6 M steps)
+    #: the observation layout (``s3d_shared.observation``): v1 point-sampled scandots, v2 pooled (stage 5 from
+    #: 111.6 M steps)
     obs_version: str = OBS_VERSION
 
 
