@@ -42,6 +42,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import ndimage
 
 from s3d_shared.rules import HEADING_TOL_RAD, REACH_RADIUS_M
 from s3d_shared.terrain import TerrainMap
@@ -147,18 +148,10 @@ def scan_surface(terrain: TerrainMap) -> TerrainMap:
     it (the window cut at the border); the same grid, origin and resolution."""
     key = "scan_surface_v2"
     if key not in terrain.cache:
-        r = scan_pool_cells(terrain.resolution)
-        h = terrain.heights
-        out = h.copy()
-        if r > 0:
-            pad = np.pad(h, r, mode="constant", constant_values=np.nan)
-            rows, cols = h.shape
-            for dr in range(-r, r + 1):
-                for dc in range(-r, r + 1):
-                    win = pad[r + dr : r + dr + rows, r + dc : r + dc + cols]
-                    out = np.fmax(out, win)
-        terrain.cache[key] = TerrainMap(out.astype(h.dtype), terrain.resolution, terrain.origin,
-                                        name=f"{terrain.name}_scan")
+        # "nearest" repeats the edge cells, which leaves a max over the window cut at the border unchanged
+        size = 2 * scan_pool_cells(terrain.resolution) + 1
+        out = ndimage.maximum_filter(terrain.heights, size=size, mode="nearest")
+        terrain.cache[key] = TerrainMap(out, terrain.resolution, terrain.origin, name=f"{terrain.name}_scan")
     return terrain.cache[key]
 
 

@@ -129,18 +129,7 @@ class Trainer:
 
     # ---- export ----------------------------------------------------------------------------------------------
     def export(self) -> Path:
-        meta = {
-            "obs_version": self.sc.env.obs_version,
-            "obs_dim": OBS_DIM,
-            "action_scale": C.ACTION_SCALE,
-            "action_clip": self.sc.env.action_clip,
-            "control_dt": C.CONTROL_DT,
-            "stage": self.sc.stage,
-            "stage_name": self.sc.name,
-            "iterations": self.progress["iterations"],
-            "total_steps": self.progress["total_steps"],
-            "exported_utc": _now(),
-        }
+        meta = policy_meta(self.sc, self.progress["iterations"], self.progress["total_steps"])
         pol = MLPPolicy.from_rsl_rl_state_dict(self.runner.alg.actor.state_dict(), meta)
         return pol.save(self.out_dir / "policy.npz")
 
@@ -313,22 +302,27 @@ def train_stage(
         tr.close()
 
 
+def policy_meta(sc: StageConfig, iterations: int | None, total_steps: int | None) -> dict[str, Any]:
+    """The exported ``policy.npz``'s metadata for a stage config after ``iterations`` / ``total_steps``."""
+    return {
+        "obs_version": sc.env.obs_version,
+        "obs_dim": OBS_DIM,
+        "action_scale": C.ACTION_SCALE,
+        "action_clip": sc.env.action_clip,
+        "control_dt": C.CONTROL_DT,
+        "stage": sc.stage,
+        "stage_name": sc.name,
+        "iterations": iterations,
+        "total_steps": total_steps,
+        "exported_utc": _now(),
+    }
+
+
 def export_from_checkpoint(stage: int, out_dir: Path | None = None) -> Path:
     """Write ``policy.npz`` from a stage checkpoint (no env needed; ``weights_only=True`` load)."""
     sc = stage_config(stage)
     out = Path(out_dir) if out_dir is not None else models_dir() / sc.out_subdir
     obj = torch.load(out / "checkpoints" / f"stage{stage}.pt", weights_only=True, map_location="cpu")
     prog = json.loads(obj["progress"])
-    meta = {
-        "obs_version": sc.env.obs_version,
-        "obs_dim": OBS_DIM,
-        "action_scale": C.ACTION_SCALE,
-        "action_clip": sc.env.action_clip,
-        "control_dt": C.CONTROL_DT,
-        "stage": stage,
-        "stage_name": sc.name,
-        "iterations": prog.get("iterations"),
-        "total_steps": prog.get("total_steps"),
-        "exported_utc": _now(),
-    }
+    meta = policy_meta(sc, prog.get("iterations"), prog.get("total_steps"))
     return MLPPolicy.from_rsl_rl_state_dict(obj["actor_state_dict"], meta).save(out / "policy.npz")

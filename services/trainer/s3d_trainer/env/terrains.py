@@ -327,6 +327,7 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
     mirror = np.zeros((nl, nc), dtype=bool)
     hf = np.zeros((nl, nc), dtype=bool)
     extra = np.zeros((nl, nc))
+    n_bands = max(cfg.columns.count("hurdle_var"), 1)  # hurdle thickness bands, one per hurdle_var column
     for lv in range(nl):
         frac = lv / max(nl - 1, 1)
         for c, kind in enumerate(cfg.columns):
@@ -336,10 +337,8 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
             mirror[lv, c] = bool(rng.random() < 0.5)
             if kind in REAL_KINDS:
                 hf[lv, c] = True
-                n_hv = cfg.columns.count("hurdle_var")
-                band = (cfg.columns[:c].count("hurdle_var") + lv) % max(n_hv, 1)
-                extra[lv, c] = _draw_real_tile(base, top, kind, p, frac, lv, c, rng,
-                                               thick_band=(band, max(n_hv, 1)))
+                band = (cfg.columns[:c].count("hurdle_var") + lv) % n_bands
+                extra[lv, c] = _draw_real_tile(base, top, kind, p, frac, lv, c, rng, thick_band=(band, n_bands))
                 continue
             _draw_tile(can, kind, p, x0, y0, mirror[lv, c])
             if cfg.distractors and kind not in ("flat", "wall"):  # a wall tile's opening stays open
