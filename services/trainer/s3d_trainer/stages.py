@@ -16,7 +16,9 @@ V   real ground: rough ground, slopes, stairs, hurdles of varied thickness, roug
     noise, latency, pushes) ramped in over the first 20M steps. Initialised from stage IV's checkpoint
     (models/policy/checkpoints/stage4.pt, std clamped to 0.5); writes to models/policy-next/ (the service policy
     in models/policy/ is replaced only after evaluation). From 111.6 M steps it observes the pooled scan
-    (``s3d-obs-v2``: each scandot the highest cell around it, so a 0.1 m bar never falls between two dots).
+    (``s3d-obs-v2``: each scandot the highest cell around it, so a 0.1 m bar never falls between two dots). From
+    149.7 M steps 35 % of climbs start with a waypoint before the obstacle, off the run-up's line (a plan's node
+    before a climb: the robot arrives walking and turns onto the run-up there).
 """
 
 from __future__ import annotations
@@ -67,6 +69,11 @@ STAGE5_COLUMNS = ("flat", "block_up", "block_down", "block", "gap", "hurdle", "g
                   "rough", "rough", "slope", "wall", "stairs", "rough", "hurdle_var", "hurdle_var", "rough_block")
 #: the obstacle kinds whose stage-V run-ups may be oblique: the climbs a multi-level course's plans take at 20-30°
 OBLIQUE_CLIMBS = ("block", "block_down", "block_up", "rough_block")
+#: climbs that start with a waypoint before the obstacle (from 149.7 M steps): the 149.7 M checkpoint climbed a 0.48 m
+#: block 20/20 from a standing start at a plan's node but 13/20 arriving there at speed from the edge before, turning
+#: 23° onto the run-up (built-in min_energy map; stage IV 20/20), and it fell on multi-level courses (81/160, stage IV
+#: 97/160); training tasks had always started the run-up from a spawn
+STAGE5_PRE_WAYPOINT_PROB = 0.35
 #: stage V's domain randomisation: the ranges (each named once, in DRRanges) and their ramp
 STAGE5_DR = DRRanges()
 
@@ -186,7 +193,8 @@ def _stage5(num_envs: int) -> StageConfig:
         # on the climbs only (from 60.1 M steps, a rewind): with gaps and hurdles run up obliquely too, 60.1 → 83.7 →
         # 93.5 M steps took the 0.3 × 0.1 m hurdle 0.78 → 0.40 → 0.21, the 0.8 m gap 1.00 → 0.96 → 0.71 (200 trials)
         terrain=replace(base.env.terrain, columns=STAGE5_COLUMNS, n_levels=8, seed=5,
-                        oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0)), oblique_kinds=OBLIQUE_CLIMBS),
+                        oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0)), oblique_kinds=OBLIQUE_CLIMBS,
+                        pre_waypoint_prob=STAGE5_PRE_WAYPOINT_PROB, pre_waypoint_kinds=OBLIQUE_CLIMBS),
         dr=STAGE5_DR,
         # pooled scandots (from 111.6 M steps): the 0.15 m point grid missed a 0.1 m bar at a third of the robot's
         # positions; with a scan that showed it, the 94.7 M policy crossed the thin hurdle 120/120 instead of 104/120

@@ -81,6 +81,13 @@ OBLIQUE_KINDS = frozenset({"block_up", "block_down", "block", "gap", "hurdle", "
 #: the y band (m, tile frame) an oblique task's start and waypoints stay in: clear of the distractor bands
 #: (y < 0.6 m, y > 2.4 m) with 0.15 m to spare
 OBLIQUE_BAND_M = (0.75, 2.25)
+#: the near edge (m, tile frame x) of the obstacle a run-up meets, for the kinds a pre-waypoint may precede
+#: (``TerrainConfig.pre_waypoint_*``): there must be room for a turn before the run-up (≥ ``PRE_RUN_UP_M``)
+OBSTACLE_FRONT_M: dict[str, float] = {"block_up": 3.0, "block_down": 2.6, "block": 2.6, "gap": 2.8, "hurdle": 3.0,
+                                      "hurdle_var": 3.0, "rough_block": 3.0}
+#: a pre-waypoint lies at least this far past the start and this far before the obstacle's near edge (m)
+PRE_AFTER_START_M = 0.4
+PRE_RUN_UP_M = 0.8
 
 
 @dataclass(frozen=True)
@@ -115,6 +122,12 @@ class TerrainConfig:
     oblique_max_rad: float = 0.0
     #: the kinds whose run-ups may be oblique (a subset of ``OBLIQUE_KINDS``, where the run-up geometry allows it)
     oblique_kinds: tuple[str, ...] = tuple(sorted(OBLIQUE_KINDS))
+    #: obstacle tiles of ``pre_waypoint_kinds``: probability that the task starts with a waypoint before the
+    #: obstacle, ``pre_offset_m`` to one side of the straight run-up, as a plan's node before a climb: the robot
+    #: arrives at the run-up walking and turning (it must turn again there), not standing square on
+    pre_waypoint_prob: float = 0.0
+    pre_offset_m: tuple[float, float] = (0.15, 0.45)
+    pre_waypoint_kinds: tuple[str, ...] = ("block", "block_down", "block_up", "rough_block")
 
 
 @dataclass
@@ -232,17 +245,39 @@ class CurriculumTerrain:
             else:
                 raise ValueError(kind)
             w = np.array(pts)
+            jitter = y0
             if (kind in self.cfg.oblique_kinds and self.cfg.oblique_prob > 0.0
                     and rng.random() < self.cfg.oblique_prob):
                 yc, a = _oblique(w, sx, self.cfg.oblique_max_rad, rng)
                 y0 += a
+            if (kind in self.cfg.pre_waypoint_kinds and self.cfg.pre_waypoint_prob > 0.0
+                    and rng.random() < self.cfg.pre_waypoint_prob):
+                w = _pre_waypoint(w, sx, yc, OBSTACLE_FRONT_M[kind], self.cfg.pre_offset_m, rng)
+                # facing (±0.3 rad) the pre-waypoint it walks to, as a robot arriving from the plan's previous edge
+                y0 = jitter + float(np.arctan2(w[0, 1] - yc, w[0, 0] - sx))
             start[i] = (sx, yc)
             yaw[i] = y0
-            wps[i, : len(pts)] = w
-            wps[i, len(pts):] = w[-1]
-            count[i] = len(pts)
+            wps[i, : len(w)] = w
+            wps[i, len(w):] = w[-1]
+            count[i] = len(w)
         o = self.tile_origin(level, col)
         return start + o, yaw, wps + o[:, None, :], count, headings
+
+
+def _pre_waypoint(w: np.ndarray, sx: float, sy: float, front: float, offset_m: tuple[float, float],
+                  rng: np.random.Generator) -> np.ndarray:
+    """``w`` (K, 2) with a waypoint put before it (K + 1, 2), tile frame, m: at x drawn between ``PRE_AFTER_START_M``
+    past the start (sx, sy) and ``PRE_RUN_UP_M`` before the obstacle's near edge ``front``, off the straight line
+    from the start to waypoint 0 by a distance drawn from ``offset_m`` to either side (kept inside
+    ``OBLIQUE_BAND_M``), so the robot turns onto the run-up there."""
+    lo, hi = OBLIQUE_BAND_M
+    xa, xb = sx + PRE_AFTER_START_M, front - PRE_RUN_UP_M
+    x = float(rng.uniform(xa, max(xa, xb)))
+    f = (x - sx) / max(float(w[0, 0] - sx), 1e-6)
+    y_line = sy + f * float(w[0, 1] - sy)
+    off = float(rng.uniform(*offset_m)) * (1.0 if rng.random() < 0.5 else -1.0)
+    y = y_line + off if lo <= y_line + off <= hi else y_line - off  # the other side where the band ends
+    return np.vstack([[x, float(np.clip(y, lo, hi))], w])
 
 
 def _oblique(w: np.ndarray, sx: float, max_rad: float, rng: np.random.Generator) -> tuple[float, float]:
@@ -317,6 +352,9 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
     if not set(cfg.oblique_kinds) <= OBLIQUE_KINDS:
         raise ValueError(f"oblique_kinds {sorted(set(cfg.oblique_kinds) - OBLIQUE_KINDS)} cannot run up obliquely "
                          f"(choose from {sorted(OBLIQUE_KINDS)})")
+    if not set(cfg.pre_waypoint_kinds) <= set(OBSTACLE_FRONT_M):
+        raise ValueError(f"pre_waypoint_kinds {sorted(set(cfg.pre_waypoint_kinds) - set(OBSTACLE_FRONT_M))} have no "
+                         f"run-up to put a waypoint before (choose from {sorted(OBSTACLE_FRONT_M)})")
     rng = np.random.default_rng(cfg.seed)
     nl, nc = cfg.n_levels, len(cfg.columns)
     can = MapCanvas(nc * TILE_X_M, nl * TILE_Y_M, RES_M)
