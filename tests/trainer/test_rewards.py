@@ -50,6 +50,37 @@ def test_overspeed_penalises_only_speed_above_the_cap():
     assert "overspeed" not in stage_config(3, 4).env.rewards.weights
 
 
+def test_turn_accel_penalises_fast_turns_at_speed_on_rough_tiles_only():
+    ctx = _ctx(4, near=False, yaw_err=0.0, reached=False, finished=False, time_left=5.0)
+    ctx.vel_w = np.array([[1.0, 0.0, 0.0], [1.5, 0.0, 0.0], [0.0, 1.5, 0.0], [2.0, 0.0, 0.0]])
+    ctx.ang_vel_b = np.array([[0.0, 0.0, 0.9], [0.0, 0.0, -1.0], [0.0, 0.0, 1.0], [0.0, 0.0, 1.0]])
+    ctx.rough_tile = np.array([True, True, False, True])
+    rc = RewardConfig(weights={"turn_accel": -1.0}, only_positive=False)
+    _, parts = rc.compute(ctx)
+    # 0.9 m/s² is under the 1 m/s² cap; (1.5 − 1)²; flat tile: none; (2 − 1)²
+    np.testing.assert_allclose(parts["turn_accel"] / C.CONTROL_DT, [0.0, -0.25, 0.0, -1.0])
+    ctx.rough_tile = None
+    _, none = rc.compute(ctx)
+    assert np.all(none["turn_accel"] == 0.0)
+
+
+def test_turn_accel_is_not_hidden_by_the_positive_clip():
+    ctx = _ctx(1, near=False, yaw_err=0.0, reached=False, finished=False, time_left=5.0)
+    ctx.vel_w = np.array([[2.0, 0.0, 0.0]])
+    ctx.ang_vel_b = np.array([[0.0, 0.0, 2.0]])
+    ctx.rough_tile = np.array([True])
+    rc = RewardConfig(weights={"tracking_goal_vel": 2.0, "turn_accel": -1.0})
+    total, parts = rc.compute(ctx)
+    np.testing.assert_allclose(total, parts["tracking_goal_vel"] + parts["turn_accel"])
+
+
+def test_rough_columns_are_the_rough_kind():
+    from s3d_trainer.env.terrains import TerrainConfig, build_curriculum
+
+    ct = build_curriculum(TerrainConfig(columns=("flat", "rough", "rough_block", "rough"), n_levels=2, seed=0))
+    assert ct.rough_column.tolist() == [False, True, False, True]
+
+
 def test_overspeed_is_not_hidden_by_the_positive_clip():
     ctx = _ctx(1, near=False, yaw_err=0.0, reached=False, finished=False, time_left=5.0)
     ctx.vel_w = np.array([[3.5, 0.0, 0.0]])

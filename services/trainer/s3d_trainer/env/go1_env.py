@@ -485,7 +485,7 @@ class Go1WaypointEnv:
             near_goal=m["near"], reached=m["reached"], finished=m["finished"], fell=ended,
             foot_contact=foot_contact, foot_force=m["foot_force"], body_contact=m["body_contact"],
             foot_first_contact=first_contact, foot_air_time=air_time_at_contact,
-            edge_tile=self.curriculum.edge_column[self.col],
+            edge_tile=self.curriculum.edge_column[self.col], rough_tile=self.curriculum.rough_column[self.col],
             time_left_s=(self.max_episode_length - self.episode_len - 1) * self.dt,
         )
         reward, parts = self.cfg.rewards.compute(ctx)

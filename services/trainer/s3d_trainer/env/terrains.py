@@ -67,6 +67,8 @@ LEVEL_RANGES: dict[str, tuple[float, float]] = {
 }
 KINDS = tuple(LEVEL_RANGES)
 EDGE_KINDS = frozenset({"wall", "block_edge", "gap_edge"})
+#: rough-ground tiles (the reward's ``rough_tile``: a lower speed cap where turning fast makes the robot fall)
+ROUGH_KINDS = frozenset({"rough"})
 #: kinds with a height-field base layer (their tile models carry a live hfield geom)
 REAL_KINDS = frozenset({"rough", "slope", "stairs", "hurdle_var", "rough_block"})
 STONE_PER_AMP = 1.45  # stone height cap / roughness amplitude (0.07 m → 0.10 m stones)
@@ -153,9 +155,11 @@ class CurriculumTerrain:
     #: (L, C) per-tile extra size: hurdle thickness (m) on ``hurdle_var``, tread (m) on ``stairs``, else 0
     extra: np.ndarray | None = None
     edge_column: np.ndarray = field(init=False)
+    rough_column: np.ndarray = field(init=False)
 
     def __post_init__(self) -> None:
         self.edge_column = np.array([k in EDGE_KINDS for k in self.kinds])
+        self.rough_column = np.array([k in ROUGH_KINDS for k in self.kinds])
 
     @property
     def n_levels(self) -> int:

@@ -34,6 +34,7 @@ from . import (
     torques,
     tracking_goal_vel,
     tracking_yaw,
+    turn_accel,
     waypoint,
 )
 from .context import RewardContext
@@ -48,6 +49,7 @@ TERMS: dict[str, ModuleType] = {
         finish,
         termination,
         overspeed,
+        turn_accel,
         lin_vel_z,
         ang_vel_xy,
         orientation,

@@ -22,6 +22,7 @@ class RewardContext:
     foot_contact (N, 4) bool. foot_force (N, 4, 3): net contact force per foot, world frame (N).
     body_contact (N, 5) bool: trunk, FL/FR/RL/RR thigh touching the terrain. foot_first_contact (N, 4) bool,
     foot_air_time (N, 4) s (air time that just ended at first contact). edge_tile (N,) bool: stage-II edge terrain.
+    rough_tile (N,) bool: a rough-ground tile (``env.terrains.ROUGH_KINDS``; None: no such tiles).
     time_left_s (N,) s: episode time left after this step (None: not tracked).
     """
 
@@ -55,3 +56,4 @@ class RewardContext:
     foot_air_time: np.ndarray
     edge_tile: np.ndarray
     time_left_s: np.ndarray | None = None
+    rough_tile: np.ndarray | None = None
