@@ -122,6 +122,26 @@ def test_easy_replay_episodes_do_not_move_the_curriculum(make_env_cfg):
         env.close()
 
 
+def test_top_level_robots_stay_there_with_top_stay_prob(make_env_cfg):
+    """legged_gym's rule sends a robot that solved the top level to a random level; with ``top_stay_prob`` a share
+    stays at the top (the sizes the capability limits rest on)."""
+    # two levels: a random move lands on the top half the time, so the share is p + (1 − p) / 2
+    for prob, lo, hi in ((0.0, 0.35, 0.65), (0.6, 0.7, 0.9), (1.0, 1.0, 1.0)):
+        env = Go1WaypointEnv(make_env_cfg(8, init_max_level=0, top_stay_prob=prob))
+        try:
+            nl = env.curriculum.n_levels
+            stayed = []
+            for _ in range(40):
+                env.level[:] = nl - 1
+                env.play_level[:] = nl - 1
+                env._update_curriculum(np.ones(8, bool), np.ones(8, bool), np.ones(8, bool))
+                stayed.append(env.level == nl - 1)
+            share = float(np.mean(stayed))  # with random moves 1/nl land on the top again by chance
+            assert lo - 1e-9 <= share <= hi + 1e-9, (prob, share)
+        finally:
+            env.close()
+
+
 def test_wall_tasks_round_the_open_end_on_free_ground():
     ct = build_curriculum(TerrainConfig(columns=("wall",), n_levels=4, distractors=True, seed=3))
     rng = np.random.default_rng(2)

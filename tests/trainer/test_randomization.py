@@ -155,6 +155,8 @@ def test_stage5_starts_from_init_checkpoint_writes_out_dir_and_resumes(tmp_path,
     for seg in card["segments"]:  # each segment records what it trained on: stage 5's map and ranges
         assert seg["terrain"]["oblique_prob"] == 0.5 and "rough" in seg["terrain"]["columns"]
         assert seg["domain_randomization"]["friction"] == [0.15, 1.25]
+        assert seg["reward_weights"]["turn_accel"] < 0.0 and seg["curriculum"]["top_stay_prob"] == 0.5
+        assert seg["terrain"]["pre_waypoint_prob"] > 0.0
     ck = torch.load(out / "checkpoints" / "stage5.pt", weights_only=True)
     assert json.loads(ck["progress"])["total_steps"] == 2 * steps1
     assert (out / "policy.npz").is_file()

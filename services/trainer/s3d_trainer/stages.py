@@ -18,7 +18,8 @@ V   real ground: rough ground, slopes, stairs, hurdles of varied thickness, roug
     in models/policy/ is replaced only after evaluation). From 111.6 M steps it observes the pooled scan
     (``s3d-obs-v2``: each scandot the highest cell around it, so a 0.1 m bar never falls between two dots). From
     149.7 M steps 35 % of climbs start with a waypoint before the obstacle, off the run-up's line (a plan's node
-    before a climb: the robot arrives walking and turns onto the run-up there).
+    before a climb: the robot arrives walking and turns onto the run-up there). From 171.2 M steps half the robots
+    that solve a top level stay there, and a penalty on fast turns at speed applies on rough tiles.
 """
 
 from __future__ import annotations
@@ -74,6 +75,13 @@ OBLIQUE_CLIMBS = ("block", "block_down", "block_up", "rough_block")
 #: 23° onto the run-up (built-in min_energy map; stage IV 20/20), and it fell on multi-level courses (81/160, stage IV
 #: 97/160); training tasks had always started the run-up from a spawn
 STAGE5_PRE_WAYPOINT_PROB = 0.35
+#: from 171.2 M steps: the 171.2 M checkpoint climbed 0.6 m 0.84 and jumped 0.9 m 0.80 (stage IV 1.00 / 0.98, 100
+#: trials); robots that solved a column's top level had always moved to a random level, so the largest sizes, which
+#: the capability limits rest on, got the least practice. Half of them now stay at the top.
+STAGE5_TOP_STAY_PROB = 0.5
+#: from 171.2 M steps: centripetal acceleration above 1 m/s² on rough tiles (``rewards.turn_accel``): falls on the
+#: rough target cell came in fast turns (median |yaw rate| 1.4 rad/s before a fall, 0.67 over all steps)
+STAGE5_TURN_ACCEL_WEIGHT = -1.0
 #: stage V's domain randomisation: the ranges (each named once, in DRRanges) and their ramp
 STAGE5_DR = DRRanges()
 
@@ -199,6 +207,8 @@ def _stage5(num_envs: int) -> StageConfig:
         # pooled scandots (from 111.6 M steps): the 0.15 m point grid missed a 0.1 m bar at a third of the robot's
         # positions; with a scan that showed it, the 94.7 M policy crossed the thin hurdle 120/120 instead of 104/120
         obs_version=OBS_VERSION_POOLED,
+        top_stay_prob=STAGE5_TOP_STAY_PROB,
+        rewards=replace(base.env.rewards, weights=dict(base.env.rewards.weights, turn_accel=STAGE5_TURN_ACCEL_WEIGHT)),
     )
     # PPO: 3 epochs × 2 minibatches instead of 5 × 4 (the update was ~2/3 of the iteration time on one core)
     return replace(base, stage=5, name="real ground", env=env, budget_minutes=60.0, init_std=0.5,

@@ -75,6 +75,12 @@ class Trainer:
                                         "start_steps": 0,
                                         "start_wall_s": 0.0, "terrain": asdict(sc.env.terrain),
                                         "obs_version": sc.env.obs_version,
+                                        "reward_weights": dict(sc.env.rewards.weights),
+                                        "reward_params": {k: dict(v) for k, v in sc.env.rewards.params.items()},
+                                        "curriculum": {"easy_level_prob": sc.env.easy_level_prob,
+                                                       "top_stay_prob": sc.env.top_stay_prob,
+                                                       "spawn_speed_prob": sc.env.spawn_speed_prob,
+                                                       "require_heading_prob": sc.env.require_heading_prob},
                                         "domain_randomization": None if sc.env.dr is None else sc.env.dr.to_dict()}
 
     # ---- checkpoints -----------------------------------------------------------------------------------------

@@ -68,6 +68,9 @@ class EnvConfig:
     #: probability that an episode runs on a uniformly drawn level at or below the robot's curriculum level (keeps
     #: the small sizes in the data; only episodes at the curriculum level move it)
     easy_level_prob: float = 0.0
+    #: probability that a robot which solved the top level stays there instead of moving to a random level
+    #: (legged_gym's rule, 0): the largest sizes, which the capability limits rest on, get more practice
+    top_stay_prob: float = 0.0
     joint_noise_rad: float = 0.1
     #: probability of a running start: the base spawns with a forward speed U(0, ``spawn_speed_mps``) (how a robot
     #: arrives at an obstacle after a long plan edge, not from a standstill)
@@ -335,6 +338,8 @@ class Go1WaypointEnv:
         self.level = np.where(up, self.level + 1, self.level)
         self.level = np.where(down, self.level - 1, self.level)
         top = self.level >= nl
+        if self.cfg.top_stay_prob > 0.0:
+            top &= self.rng.random(top.size) >= self.cfg.top_stay_prob  # the others stay (clipped to nl − 1 below)
         self.level[top] = self.rng.integers(0, nl, size=int(top.sum()))
         self.level = np.clip(self.level, 0, nl - 1)
 
