@@ -2,7 +2,10 @@
 
 Two cell sets:
 - ``spot`` (default, 50 trials): the real-ground gains and the old cells stage V once lost;
-- ``targets`` (issue 11's table, 200 trials): each target cell with its goal, so the verdict is measured.
+- ``targets`` (issue 11's table, 200 trials): each target cell with its goal, so the verdict is measured;
+- ``top`` (100 trials): the largest old sizes the committed capability limits rest on (0.6 m up and down, a 0.9 m
+  gap, a 0.4 m hurdle) and the oblique climb, where a new policy must keep stage IV's skills (issue 11: a drop of
+  more than 3 points is a regression).
 
     .venv/bin/python bench/policy_spot.py [--policy models/policy-next/policy.npz ...] [--set spot|targets]
         [--trials N] [--out FILE.json] [--md FILE.md]
@@ -24,6 +27,10 @@ SPOT = [("slope_down_deg", 25.0), ("slope_down_deg", 30.0), ("stairs_down_m", 0.
 #: issue 11's target table: (eval cell, size, goal success). Rough: 8 m of waypoints with ±45° turns; slopes and
 #: stairs: a 5-riser flight of 0.30 m treads (stairs) or a 2 m ramp (slopes) up, then down; friction: flat with a
 #: 90° turn; push: a 5 m walk with two sideways kicks; blocks 0.5 m up and down; gap 0.8 m.
+#: the old skills at the sizes the committed capability spec's limits rest on, and the 25° oblique climb
+TOP = [("block_up", 0.5), ("block_up", 0.6), ("block_down", 0.6), ("gap", 0.9), ("hurdle", 0.4),
+       ("climb_oblique_m", 0.5), ("climb_oblique_m", 0.6)]
+
 TARGETS = [("rough_m", 0.05, 0.95), ("slope_up_deg", 20.0, 0.95), ("slope_down_deg", 20.0, 0.95),
            ("stairs_up_m", 0.15, 0.90), ("stairs_down_m", 0.15, 0.90), ("hurdle_t0.1_m", 0.3, 0.90),
            ("friction", 0.4, 0.95), ("push_mps", 0.5, 0.95), ("block_up", 0.5, 0.90), ("block_down", 0.5, 0.90),
@@ -33,16 +40,16 @@ TARGETS = [("rough_m", 0.05, 0.95), ("slope_up_deg", 20.0, 0.95), ("slope_down_d
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", nargs="+", default=["models/policy-next/policy.npz"])
-    ap.add_argument("--set", choices=["spot", "targets"], default="spot")
-    ap.add_argument("--trials", type=int, default=None, help="trials per cell (default 50 spot, 200 targets)")
+    ap.add_argument("--set", choices=["spot", "targets", "top"], default="spot")
+    ap.add_argument("--trials", type=int, default=None, help="trials per cell (default 50 spot, 200 targets, 100 top)")
     ap.add_argument("--out", default=None, help="write the cells as JSON here")
     ap.add_argument("--md", default=None, help="write the table as markdown here")
     a = ap.parse_args()
     from s3d_shared.policy import MLPPolicy
     from s3d_trainer.evaluate import run_cell
 
-    cells = TARGETS if a.set == "targets" else [(k, s, None) for k, s in SPOT]
-    trials = a.trials or (200 if a.set == "targets" else 50)
+    cells = TARGETS if a.set == "targets" else [(k, s, None) for k, s in (TOP if a.set == "top" else SPOT)]
+    trials = a.trials or {"targets": 200, "top": 100}.get(a.set, 50)
     pols = [MLPPolicy.load(p) for p in a.policy]
     t0 = time.time()
     rows = []
