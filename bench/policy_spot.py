@@ -1,13 +1,13 @@
 """Spot check of policies on the capability cells that decide a promotion (CAPABILITY rules, fixed seeds).
 
-Two cell sets:
+Three cell sets:
 - ``spot`` (default, 50 trials): the real-ground gains and the old cells stage V once lost;
 - ``targets`` (issue 11's table, 200 trials): each target cell with its goal, so the verdict is measured;
 - ``top`` (100 trials): the largest old sizes the committed capability limits rest on (0.6 m up and down, a 0.9 m
-  gap, a 0.4 m hurdle) and the oblique climb, where a new policy must keep stage IV's skills (issue 11: a drop of
-  more than 3 points is a regression).
+  gap, a 0.4 m hurdle), the oblique climb and the climb with a plan's short run-out (``climb_short_m``), where a
+  new policy must keep stage IV's skills (issue 11: a drop of more than 3 points is a regression).
 
-    .venv/bin/python bench/policy_spot.py [--policy models/policy-next/policy.npz ...] [--set spot|targets]
+    .venv/bin/python bench/policy_spot.py [--policy models/policy-next/policy.npz ...] [--set spot|targets|top]
         [--trials N] [--out FILE.json] [--md FILE.md]
 
 Several ``--policy`` files run on the same cells and seeds, side by side (the first is the reference).
@@ -29,7 +29,7 @@ SPOT = [("slope_down_deg", 25.0), ("slope_down_deg", 30.0), ("stairs_down_m", 0.
 #: 90° turn; push: a 5 m walk with two sideways kicks; blocks 0.5 m up and down; gap 0.8 m.
 #: the old skills at the sizes the committed capability spec's limits rest on, and the 25° oblique climb
 TOP = [("block_up", 0.5), ("block_up", 0.6), ("block_down", 0.6), ("gap", 0.9), ("hurdle", 0.4),
-       ("climb_oblique_m", 0.5), ("climb_oblique_m", 0.6)]
+       ("climb_oblique_m", 0.5), ("climb_oblique_m", 0.6), ("climb_short_m", 0.5), ("climb_short_m", 0.6)]
 
 TARGETS = [("rough_m", 0.05, 0.95), ("slope_up_deg", 20.0, 0.95), ("slope_down_deg", 20.0, 0.95),
            ("stairs_up_m", 0.15, 0.90), ("stairs_down_m", 0.15, 0.90), ("hurdle_t0.1_m", 0.3, 0.90),

@@ -147,6 +147,10 @@ def test_real_ground_eval_cells_match_their_spec():
     xs = (np.arange(t.shape[1]) + 0.5) * t.resolution
     assert np.allclose(t.heights[:, xs > 3.0], 0.4) and np.allclose(t.heights[:, xs < 3.0], 0.0)
     assert (plan[:, 1] > 0.3).all() and (plan[:, 1] < 4.0 - 0.3).all()  # on the map, clear of its sides
+    t, plan = E.real_cell_map_and_plan("climb_short_m", 0.6)  # the multi-level plans' geometry: 0.4 m run-out
+    xs = (np.arange(t.shape[1]) + 0.5) * t.resolution
+    assert np.allclose(t.heights[:, xs > 3.0], 0.6) and np.allclose(t.heights[:, xs < 3.0], 0.0)
+    assert np.isclose(plan[1, 0] - 3.0, 0.4) and np.allclose(plan[:, 2], 0.0)
 
 
 def test_real_ground_eval_quick_writes_the_limits(tmp_path):

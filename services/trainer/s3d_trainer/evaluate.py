@@ -78,6 +78,11 @@ REAL_SIZES: dict[str, list[float]] = {
     "push_mps": [0.5, 1.0, 1.5, 2.0, 2.5, 3.0],
     "climb_oblique_m": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
 }
+#: plan-like cells that spot checks use and the capability report does not (yet): ``climb_short_m`` is a step up
+#: with the next waypoint 0.4 m past the riser, where the course suite's multi-level plans put it (the report's
+#: ``block_up`` cell puts it 1.2 m past)
+PLAN_LIKE_SIZES: dict[str, list[float]] = {"climb_short_m": [0.4, 0.5, 0.6]}
+CLIMB_SHORT_RUN_OUT_M = 0.4
 QUICK_REAL_SIZES: dict[str, list[float]] = {
     "slope_up_deg": [20.0], "stairs_up_m": [0.15], "rough_m": [0.05], "hurdle_t0.1_m": [0.3], "friction": [0.4],
     "push_mps": [0.5],
@@ -152,6 +157,9 @@ def real_cell_map_and_plan(kind: str, size: float, seed: int = 0) -> tuple[Terra
     elif kind == "push_mps":
         can = MapCanvas(7.0, 4.0)
         pts = [(1.0, 2.0), (3.5, 2.0), (6.0, 2.0)]
+    elif kind == "climb_short_m":  # a step up at x = 3 m, the waypoint just past the riser as plans put it
+        can = MapCanvas(6.0, 3.0).rect(3.0, 6.0, 0.0, 3.0, size)
+        pts = [(1.0, y), (3.0 + CLIMB_SHORT_RUN_OUT_M, y), (5.4, y)]
     elif kind == "climb_oblique_m":  # a step up at x = 3 m across the map, run-up and on at OBLIQUE_DEG
         can = MapCanvas(6.0, 4.0).rect(3.0, 6.0, 0.0, 4.0, size)
         t = np.tan(np.deg2rad(OBLIQUE_DEG))
@@ -193,7 +201,7 @@ def cell_map_and_plan(kind: str, size: float) -> tuple[TerrainMap, np.ndarray]:
 
 def run_cell(policy: Any, kind: str, size: float, trials: int, seed: int, require_heading: bool) -> dict[str, Any]:
     """One cell: success rate, energy/time means, and heading errors (rad) at reached waypoints."""
-    real = kind in REAL_SIZES
+    real = kind in REAL_SIZES or kind in PLAN_LIKE_SIZES
     tmap, plan = real_cell_map_and_plan(kind, size, seed) if real else cell_map_and_plan(kind, size)
     scene_box: list[Any] = []
     pending: list[tuple[int, int]] = []
