@@ -63,9 +63,9 @@ def steps(python: str) -> tuple[Step, ...]:
                    "--tasks-per-arena", "12", "--overwrite"))),
         Step("predictors", "the CNN+MLP energy/time/success predictors on the union of the datasets", 7.0,
              (t + ("predictors", "--minutes", "6"),)),
-        Step("calibration", "per-edge success calibration, then plan-level calibration on executed plans", 30.0,
-             (t + ("calibrate",),
-              (python, "bench/calibration.py", "--course-seeds", "0", "1", "--pairs", "2", "--builtin", "--k", "10",
+        # the predictors step refits the per-edge success calibration itself (``predictors`` without --no-calibrate)
+        Step("calibration", "plan-level calibration on executed plans", 30.0,
+             ((python, "bench/calibration.py", "--course-seeds", "0", "1", "--pairs", "2", "--builtin", "--k", "10",
                "--fresh", "--write-plan-model"))),
         Step("datasheet", "DATASHEET.md and the dataset PNGs", 1.0, (t + ("datasheet",),)),
     )

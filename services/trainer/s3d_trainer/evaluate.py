@@ -81,7 +81,7 @@ REAL_SIZES: dict[str, list[float]] = {
 #: plan-like cells that spot checks use and the capability report does not (yet): ``climb_short_m`` is a step up
 #: with the next waypoint 0.4 m past the riser, where the course suite's multi-level plans put it (the report's
 #: ``block_up`` cell puts it 1.2 m past)
-PLAN_LIKE_SIZES: dict[str, list[float]] = {"climb_short_m": [0.4, 0.5, 0.6]}
+PLAN_LIKE_KINDS = frozenset({"climb_short_m"})
 CLIMB_SHORT_RUN_OUT_M = 0.4
 QUICK_REAL_SIZES: dict[str, list[float]] = {
     "slope_up_deg": [20.0], "stairs_up_m": [0.15], "rough_m": [0.05], "hurdle_t0.1_m": [0.3], "friction": [0.4],
@@ -201,7 +201,7 @@ def cell_map_and_plan(kind: str, size: float) -> tuple[TerrainMap, np.ndarray]:
 
 def run_cell(policy: Any, kind: str, size: float, trials: int, seed: int, require_heading: bool) -> dict[str, Any]:
     """One cell: success rate, energy/time means, and heading errors (rad) at reached waypoints."""
-    real = kind in REAL_SIZES or kind in PLAN_LIKE_SIZES
+    real = kind in REAL_SIZES or kind in PLAN_LIKE_KINDS
     tmap, plan = real_cell_map_and_plan(kind, size, seed) if real else cell_map_and_plan(kind, size)
     scene_box: list[Any] = []
     pending: list[tuple[int, int]] = []

@@ -67,7 +67,7 @@ LEVEL_RANGES: dict[str, tuple[float, float]] = {
 }
 KINDS = tuple(LEVEL_RANGES)
 EDGE_KINDS = frozenset({"wall", "block_edge", "gap_edge"})
-#: rough-ground tiles (the reward's ``rough_tile``: a lower speed cap where turning fast makes the robot fall)
+#: rough-ground tiles (the reward's ``rough_tile``: ``rewards.turn_accel`` applies there)
 ROUGH_KINDS = frozenset({"rough"})
 #: kinds with a height-field base layer (their tile models carry a live hfield geom)
 REAL_KINDS = frozenset({"rough", "slope", "stairs", "hurdle_var", "rough_block"})
