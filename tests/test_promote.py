@@ -39,6 +39,16 @@ def test_chain_order_rebuilds_what_depends_on_what():
     assert not any("runs/edges" in c for cs in cmds.values() for c in cs)  # the old policy's logged executions
 
 
+def test_every_command_is_an_argv_of_strings_starting_with_the_python():
+    # a step's commands are a tuple of argv tuples: a missing comma makes one argv a flat tuple of strings, and the
+    # runner would then run each string as a command of its own
+    for s in promote.steps("PY"):
+        for cmd in s.commands:
+            assert isinstance(cmd, tuple) and all(isinstance(a, str) for a in cmd), s.name
+            assert cmd[0] == "PY" and len(cmd) > 1, s.name
+    assert {s.name for s in promote.steps("PY") if not s.commands} == {"install"}
+
+
 def test_dry_run_lists_every_step_as_todo(tmp_path, capsys):
     m = _models(tmp_path)
     assert promote.main(["--models-dir", str(m), "--dry-run"]) == 0
