@@ -82,6 +82,11 @@ STAGE5_TOP_STAY_PROB = 0.5
 #: from 171.2 M steps: centripetal acceleration above 1 m/s² on rough tiles (``rewards.turn_accel``): falls on the
 #: rough target cell came in fast turns (median |yaw rate| 1.4 rad/s before a fall, 0.67 over all steps)
 STAGE5_TURN_ACCEL_WEIGHT = -1.0
+#: from 191.9 M steps: on multi-level courses the failing edges (4 seeds) were 0.4-0.6 m climbs whose next waypoint
+#: lay 0.38-0.46 m past the riser; the 0.6 m climb with the waypoint 0.4 m past (``climb_short_m``) ran 0.77 against
+#: stage IV's 0.99 (100 trials), while with it 1.2 m past it ran 0.98. Of the step-up tasks, plan_offset_m's draw put
+#: 2 in 9 that close; this share of them now lies 0.3-0.5 m past the riser.
+STAGE5_SHORT_RUN_OUT_PROB = 0.35
 #: stage V's domain randomisation: the ranges (each named once, in DRRanges) and their ramp
 STAGE5_DR = DRRanges()
 
@@ -202,7 +207,8 @@ def _stage5(num_envs: int) -> StageConfig:
         # 93.5 M steps took the 0.3 × 0.1 m hurdle 0.78 → 0.40 → 0.21, the 0.8 m gap 1.00 → 0.96 → 0.71 (200 trials)
         terrain=replace(base.env.terrain, columns=STAGE5_COLUMNS, n_levels=8, seed=5,
                         oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0)), oblique_kinds=OBLIQUE_CLIMBS,
-                        pre_waypoint_prob=STAGE5_PRE_WAYPOINT_PROB, pre_waypoint_kinds=OBLIQUE_CLIMBS),
+                        pre_waypoint_prob=STAGE5_PRE_WAYPOINT_PROB, pre_waypoint_kinds=OBLIQUE_CLIMBS,
+                        short_run_out_prob=STAGE5_SHORT_RUN_OUT_PROB),
         dr=STAGE5_DR,
         # pooled scandots (from 111.6 M steps): the 0.15 m point grid missed a 0.1 m bar at a third of the robot's
         # positions; with a scan that showed it, the 94.7 M policy crossed the thin hurdle 120/120 instead of 104/120

@@ -87,6 +87,8 @@ OBLIQUE_BAND_M = (0.75, 2.25)
 #: (``TerrainConfig.pre_waypoint_*``): there must be room for a turn before the run-up (≥ ``PRE_RUN_UP_M``)
 OBSTACLE_FRONT_M: dict[str, float] = {"block_up": 3.0, "block_down": 2.6, "block": 2.6, "gap": 2.8, "hurdle": 3.0,
                                       "hurdle_var": 3.0, "rough_block": 3.0}
+#: step-up kinds whose waypoint 0 lies ``plan_offset_m`` past the riser (``TerrainConfig.short_run_out_*``)
+SHORT_RUN_OUT_KINDS = frozenset({"block_up", "rough_block"})
 #: a pre-waypoint lies at least this far past the start and this far before the obstacle's near edge (m)
 PRE_AFTER_START_M = 0.4
 PRE_RUN_UP_M = 0.8
@@ -130,6 +132,12 @@ class TerrainConfig:
     pre_waypoint_prob: float = 0.0
     pre_offset_m: tuple[float, float] = (0.15, 0.45)
     pre_waypoint_kinds: tuple[str, ...] = ("block", "block_down", "block_up", "rough_block")
+    #: step-up tiles of ``short_run_out_kinds`` (with ``plan_offset_m`` set): probability that waypoint 0 lies only
+    #: ``short_run_out_m`` past the riser, where multi-level plans put their node on a platform, instead of a draw
+    #: from all of ``plan_offset_m``: the robot must climb and stop (or turn) on a short top
+    short_run_out_prob: float = 0.0
+    short_run_out_m: tuple[float, float] = (0.3, 0.5)
+    short_run_out_kinds: tuple[str, ...] = ("block_up", "rough_block")
 
 
 @dataclass
@@ -209,6 +217,9 @@ class CurriculumTerrain:
             sx = rng.uniform(0.8, 1.2)
             po = self.cfg.plan_offset_m
             off = None if po is None else rng.uniform(*po)  # first waypoint past the far edge (m)
+            if (off is not None and kind in self.cfg.short_run_out_kinds and self.cfg.short_run_out_prob > 0.0
+                    and rng.random() < self.cfg.short_run_out_prob):
+                off = float(rng.uniform(*self.cfg.short_run_out_m))
             if kind == "block_up":
                 pts = [(4.2 if off is None else 3.0 + off, yc + j[0]), (5.4, yc + j[1])]
             elif kind == "block_down":
@@ -359,6 +370,9 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
     if not set(cfg.pre_waypoint_kinds) <= set(OBSTACLE_FRONT_M):
         raise ValueError(f"pre_waypoint_kinds {sorted(set(cfg.pre_waypoint_kinds) - set(OBSTACLE_FRONT_M))} have no "
                          f"run-up to put a waypoint before (choose from {sorted(OBSTACLE_FRONT_M)})")
+    if not set(cfg.short_run_out_kinds) <= SHORT_RUN_OUT_KINDS:
+        raise ValueError(f"short_run_out_kinds {sorted(set(cfg.short_run_out_kinds) - SHORT_RUN_OUT_KINDS)} have no "
+                         f"riser with a waypoint past it (choose from {sorted(SHORT_RUN_OUT_KINDS)})")
     rng = np.random.default_rng(cfg.seed)
     nl, nc = cfg.n_levels, len(cfg.columns)
     can = MapCanvas(nc * TILE_X_M, nl * TILE_Y_M, RES_M)
