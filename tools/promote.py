@@ -56,11 +56,11 @@ def steps(python: str) -> tuple[Step, ...]:
                    "--sizes", "thesis", "--n-sizes", "10", "--overwrite"),)),
         Step("analytical", "the analytical cost fit (thesis 4.0.1)", 1.0,
              (t + ("fit-analytical", "--sizes", "thesis", "--n-sizes", "10"),)),
-        Step("courses", "plan-like cost data on course maps (generator seed 2)", 30.0,
+        Step("courses", "plan-like cost data on course maps (generator seed 2)", 18.0,
              ((python, "bench/courses/generate.py", "--out", COURSES_DIR, "--sizes", "10", "20", "--seed", "2",
                "--pairs", "1", "--no-png"),
               t + ("collect", "--world", "courses", "--courses-dir", COURSES_DIR, "--layouts", "60",
-                   "--tasks-per-arena", "12", "--overwrite"))),
+                   "--tasks-per-arena", "12", "--workers", "2", "--overwrite"))),
         Step("predictors", "the CNN+MLP energy/time/success predictors on the union of the datasets", 7.0,
              (t + ("predictors", "--minutes", "6"),)),
         # the predictors step refits the per-edge success calibration itself (``predictors`` without --no-calibrate)
