@@ -4,6 +4,7 @@ in the sim, and compare predicted plan success, energy and time with what the ex
     .venv/bin/python bench/calibration.py [--sizes 10] [--levels 0 1 2] [--families ...] [--pairs 2]
         [--course-seeds 0] [--builtin] [--planners energy success baseline] [--k 10] [--seed 0]
         [--log-edges DIR] [--write-plan-model] [--out-dir bench/results] [--json out/calibration/plans.json]
+        [--workers 1]
     .venv/bin/python bench/calibration.py --from-json out/calibration/plans.json   # re-analyse, no sim
 
 Each plan is made with the loaded (calibrated) predictors, like the service does (``energy``: S3D minimum energy;
@@ -141,7 +142,12 @@ def run_one(t: dict[str, Any], model: Any, cap: Any, policy: Any, k: int, seed: 
     return rec
 
 
-def run_all(a: argparse.Namespace) -> list[dict[str, Any]]:
+#: a worker process's loaded state (``_worker_init``): the args, the tasks, the spec, the model and the policy
+_WORKER: dict[str, Any] = {}
+
+
+def _worker_init(a: argparse.Namespace) -> None:
+    """Load what ``run_one`` needs once per process (each process uses one thread)."""
     import torch
 
     from s3d_shared.capability import load_capability
@@ -149,30 +155,61 @@ def run_all(a: argparse.Namespace) -> list[dict[str, Any]]:
     from s3d_sim.policies import resolve_policy
 
     torch.set_num_threads(1)
-    cap = load_capability()
-    model = PredictedCostModel.load()
-    policy = resolve_policy(None, default=a.policy)
+    _WORKER.update(a=a, todo=tasks(a), cap=load_capability(), model=PredictedCostModel.load(),
+                   policy=resolve_policy(None, default=a.policy))
+
+
+def _worker_run(i: int) -> dict[str, Any]:
+    """Plan and execute task ``i`` of ``tasks(a)``: its record with its cache key. The record depends on the task
+    and the seed only, so any split over processes gives the same records."""
+    w, t = _WORKER, _WORKER["todo"][i]
+    a = w["a"]
+    return {**run_one(t, w["model"], w["cap"], w["policy"], a.k, a.seed, a.log_edges), "key": _key(t, a.k, a.seed)}
+
+
+def _records(a: argparse.Namespace, idx: list[int]) -> Any:
+    """Yield ``(i, record)`` for the task indices ``idx``, in order: here, or over ``a.workers`` processes."""
+    if a.workers <= 1 or len(idx) <= 1:
+        if idx:
+            _worker_init(a)
+        for i in idx:
+            yield i, _worker_run(i)
+        return
+    import multiprocessing as mp
+
+    with mp.get_context("spawn").Pool(min(a.workers, len(idx)), initializer=_worker_init, initargs=(a,)) as pool:
+        yield from zip(idx, pool.imap(_worker_run, idx))
+
+
+def run_all(a: argparse.Namespace) -> list[dict[str, Any]]:
     cache: dict[str, dict[str, Any]] = {}
     if a.json.is_file() and not a.fresh:
         cache = {r["key"]: r for r in json.loads(a.json.read_text()) if "key" in r}
     todo = tasks(a)
-    recs, t_start = [], time.perf_counter()
+    keys = [_key(t, a.k, a.seed) for t in todo]
+    recs, t_start = [cache[k] for k in keys if k in cache], time.perf_counter()
+    n_cached = len(recs)
     a.json.parent.mkdir(parents=True, exist_ok=True)
-    for i, t in enumerate(todo):
-        key = _key(t, a.k, a.seed)
-        rec = cache.get(key) or {**run_one(t, model, cap, policy, a.k, a.seed, a.log_edges), "key": key}
+    if recs:
+        print(f"{len(recs)} of {len(todo)} plans from the cache {a.json}", flush=True)
+    for i, rec in _records(a, [i for i, k in enumerate(keys) if k not in cache]):
+        t = todo[i]
         recs.append(rec)
-        if (i + 1) % 5 == 0 or i + 1 == len(todo):
+        n = len(recs)
+        if n % 5 == 0 or n == len(todo):
             el = time.perf_counter() - t_start
             a.json.write_text(json.dumps(list({r["key"]: r for r in [*cache.values(), *recs]}.values()),
                                          default=float))
-            print(f"[{i + 1}/{len(todo)}] {el:.0f} s, ETA {el / (i + 1) * (len(todo) - i - 1):.0f} s "
+            print(f"[{n}/{len(todo)}] {el:.0f} s, ETA {el / max(n - n_cached, 1) * (len(todo) - n):.0f} s "
                   f"(last: {t['course']} {t['planner']}: "
                   f"{rec.get('success', '-')}/{rec.get('k', '-')})", flush=True)
         if a.max_minutes and time.perf_counter() - t_start > 60 * a.max_minutes:
-            print(f"stopping after {a.max_minutes} min: {i + 1}/{len(todo)} plans (rerun resumes)", flush=True)
+            a.json.write_text(json.dumps(list({r["key"]: r for r in [*cache.values(), *recs]}.values()),
+                                         default=float))
+            print(f"stopping after {a.max_minutes} min: {n}/{len(todo)} plans (rerun resumes)", flush=True)
             break
-    return recs
+    order = {k: j for j, k in enumerate(keys)}
+    return sorted(recs, key=lambda r: order[r["key"]])
 
 
 # ---- analysis ----------------------------------------------------------------------------------------------------
@@ -418,6 +455,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--recalibrate", action="store_true", help="with --from-json: recompute the calibrated edge p "
                     "from the records' raw p with the calibration loaded now (plans made with another one stay)")
     ap.add_argument("--max-minutes", type=float, default=None, help="stop early (a rerun resumes from the cache)")
+    ap.add_argument("--workers", type=int, default=1, help="processes that plan and execute (one thread each); "
+                    "the records do not depend on it")
     a = ap.parse_args(argv)
     t0 = time.perf_counter()
     cmd = " ".join(["python bench/calibration.py", *(argv if argv is not None else sys.argv[1:])])

@@ -36,8 +36,9 @@ def test_chain_order_rebuilds_what_depends_on_what():
     cmds = {s.name: [" ".join(c) for c in s.commands] for s in promote.steps("python")}
     assert any("--overwrite" in c for c in cmds["datasets"]) and any("--overwrite" in c for c in cmds["courses"])
     assert any("--cells all" in c for c in cmds["capability"])
-    # a promotion has the machine to itself: both collections use both cores
-    assert all(" --workers 2 " in c for k in ("datasets", "courses") for c in cmds[k] if " collect " in c)
+    # a promotion has the machine to itself: both collections and the executed plans use both cores
+    assert all(" --workers 2" in c for k in ("datasets", "courses") for c in cmds[k] if " collect " in c)
+    assert all(" --workers 2" in c for c in cmds["calibration"])
     assert not any("runs/edges" in c for cs in cmds.values() for c in cs)  # the old policy's logged executions
 
 

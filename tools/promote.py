@@ -66,7 +66,7 @@ def steps(python: str) -> tuple[Step, ...]:
         # the predictors step refits the per-edge success calibration itself (``predictors`` without --no-calibrate)
         Step("calibration", "plan-level calibration on executed plans", 30.0,
              ((python, "bench/calibration.py", "--course-seeds", "0", "1", "--pairs", "2", "--builtin", "--k", "10",
-               "--fresh", "--write-plan-model"),)),
+               "--fresh", "--write-plan-model", "--workers", "2"),)),
         Step("datasheet", "DATASHEET.md and the dataset PNGs", 1.0, (t + ("datasheet",),)),
     )
 

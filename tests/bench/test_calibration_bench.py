@@ -34,6 +34,19 @@ def test_tiny_run_writes_report_plots_cache_and_edge_data(tmp_path):
     assert json.loads((tmp_path / "plans.json").read_text()) == recs
 
 
+def test_two_workers_give_the_records_one_gives(tmp_path):
+    """The same two plans, executed K = 2 times here and over two processes: the same records, in task order."""
+    base = ["--families", "blocks", "gaps", "--levels", "0", "--pairs", "1", "--k", "2", "--planners", "energy"]
+    recs = []
+    for w in (1, 2):
+        d = tmp_path / f"w{w}"
+        assert bench.main([*base, "--workers", str(w), "--out-dir", str(d), "--json", str(d / "plans.json")]) == 0
+        recs.append(json.loads((d / "plans.json").read_text()))
+    strip = [[{k: v for k, v in r.items() if k != "plan_s"} for r in rs] for rs in recs]
+    assert len(strip[0]) == 2 and [r["family"] for r in strip[0]] == ["blocks", "gaps"]
+    assert strip[0] == strip[1]
+
+
 def _rec(course, edge_p, success, k=10, e_pred=100.0, e_meas=80.0, t_pred=10.0, t_meas=12.5, family="f"):
     return {"course": course, "family": family, "planned": True, "k": k, "success": success, "edge_p_raw": edge_p,
             "edge_p_cal": edge_p, "edge_attempts": [k] * len(edge_p), "edge_successes": [k] * len(edge_p),
