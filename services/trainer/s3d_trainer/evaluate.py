@@ -65,16 +65,18 @@ QUICK_SIZES: dict[str, list[float]] = {
 }
 QUICK_HEADING_TURNS_DEG = [0.0]
 
-#: real-ground cells (issue 11): grids extend past the targets until the curves drop
+#: real-ground cells (issue 11): grids extend past the targets until the curves drop. Slopes, thick and thin
+#: hurdles and friction passed at the top of their first grids (35°, 0.4 m, μ 0.15: 0.975-1.00 for the 191.9 M
+#: stage-5 policy, 200 trials), so they go on until a size fails
 REAL_SIZES: dict[str, list[float]] = {
-    "slope_up_deg": [10.0, 15.0, 20.0, 25.0, 30.0, 35.0],
-    "slope_down_deg": [10.0, 15.0, 20.0, 25.0, 30.0, 35.0],
+    "slope_up_deg": [10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0, 45.0],
+    "slope_down_deg": [10.0, 15.0, 20.0, 25.0, 30.0, 35.0, 40.0, 45.0],
     "stairs_up_m": [0.05, 0.1, 0.15, 0.18, 0.2, 0.25],
     "stairs_down_m": [0.05, 0.1, 0.15, 0.18, 0.2, 0.25],
     "rough_m": [0.02, 0.04, 0.05, 0.06, 0.08, 0.1],
-    "hurdle_t0.1_m": [0.1, 0.2, 0.25, 0.3, 0.35, 0.4],
-    "hurdle_t0.2_m": [0.1, 0.2, 0.25, 0.3, 0.35, 0.4],
-    "friction": [1.0, 0.6, 0.4, 0.3, 0.2, 0.15],  # run from easy to hard
+    "hurdle_t0.1_m": [0.1, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.6],
+    "hurdle_t0.2_m": [0.1, 0.2, 0.25, 0.3, 0.35, 0.4, 0.45, 0.5, 0.6],
+    "friction": [1.0, 0.6, 0.4, 0.3, 0.2, 0.15, 0.1, 0.05],  # run from easy to hard
     "push_mps": [0.5, 1.0, 1.5, 2.0, 2.5, 3.0],
     "climb_oblique_m": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
 }
