@@ -168,3 +168,10 @@ def test_real_ground_eval_quick_writes_the_limits(tmp_path):
     lim = rep["real_ground"]
     assert {k for k, v in REAL_LIMITS.items() if v in QUICK_REAL_SIZES} == set(lim)
     assert lim["max_slope_up_deg"] == 0.0 and lim["min_friction"] is None  # a standing policy passes nothing
+
+
+def test_capability_png_panels_name_real_curves_and_cover_every_limit():
+    from s3d_trainer.evaluate import REAL_LIMITS, REAL_PANELS, REAL_SIZES
+
+    shown = {k for _, series in REAL_PANELS for k, _ in series}
+    assert shown <= set(REAL_SIZES) and set(REAL_LIMITS.values()) <= shown

@@ -79,10 +79,11 @@ REAL_SIZES: dict[str, list[float]] = {
     "friction": [1.0, 0.6, 0.4, 0.3, 0.2, 0.15, 0.1, 0.05],  # run from easy to hard
     "push_mps": [0.5, 1.0, 1.5, 2.0, 2.5, 3.0],
     "climb_oblique_m": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
+    # a step up with the next waypoint CLIMB_SHORT_RUN_OUT_M past the riser, where the course suite's multi-level
+    # plans put it (the block_up cell puts it 1.2 m past); reported, not yet a planner limit
+    "climb_short_m": [0.3, 0.4, 0.5, 0.6, 0.7],
 }
-#: plan-like cells that spot checks use and the capability report does not (yet): ``climb_short_m`` is a step up
-#: with the next waypoint 0.4 m past the riser, where the course suite's multi-level plans put it (the report's
-#: ``block_up`` cell puts it 1.2 m past)
+#: plan-like cells (a plan's geometry rather than an isolated obstacle's)
 PLAN_LIKE_KINDS = frozenset({"climb_short_m"})
 CLIMB_SHORT_RUN_OUT_M = 0.4
 QUICK_REAL_SIZES: dict[str, list[float]] = {
@@ -95,6 +96,7 @@ REAL_LIMITS: dict[str, str] = {
     "max_stair_riser_up_m": "stairs_up_m", "max_stair_riser_down_m": "stairs_down_m",
     "max_roughness_m": "rough_m", "max_hurdle_t0.1_m": "hurdle_t0.1_m", "max_hurdle_t0.2_m": "hurdle_t0.2_m",
     "min_friction": "friction", "max_push_mps": "push_mps", "max_climb_oblique_m": "climb_oblique_m",
+    "max_climb_short_m": "climb_short_m",
 }
 STAIR_TREAD_M = 0.30
 STAIR_RISERS = 5
@@ -270,17 +272,46 @@ def max_passing(curve: list[dict[str, Any]], threshold: float = SUCCESS_THRESHOL
     return best
 
 
+#: the PNG's real-ground panels: (x label, ((curve, legend), ...))
+REAL_PANELS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
+    ("slope (deg)", (("slope_up_deg", "up"), ("slope_down_deg", "down"))),
+    ("stair riser (m)", (("stairs_up_m", "up"), ("stairs_down_m", "down"))),
+    ("roughness amplitude (m)", (("rough_m", "rough, 8 m with turns"),)),
+    ("hurdle height (m)", (("hurdle_t0.1_m", "0.1 m thick"), ("hurdle_t0.2_m", "0.2 m thick"))),
+    ("friction coefficient (hard to the right)", (("friction", "flat, 90° turn"),)),
+    ("push (m/s)", (("push_mps", "sideways kicks"),)),
+    ("climb height (m)", (("climb_oblique_m", f"{OBLIQUE_DEG:g}° off square"),
+                          ("climb_short_m", f"waypoint {CLIMB_SHORT_RUN_OUT_M} m past"))),
+)
+
+
 def plot(report: dict[str, Any], path: Path) -> Path:
-    """Success curves and heading error as a PNG."""
+    """Success curves (the old cells, then the real-ground ones present in ``report``) and heading error as a PNG."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(2, 3, figsize=(13, 7.5))
+    curves = report["curves"]
+    real = [p for p in REAL_PANELS if any(curves.get(k) for k, _ in p[1])]
+    rows = 2 + (len(real) + 2) // 3
+    fig, axes = plt.subplots(rows, 3, figsize=(13, 3.75 * rows), squeeze=False)
     titles = {"block_up": "block up height (m)", "block_down": "block down height (m)",
               "gap": "gap width (m)", "hurdle": "hurdle height (m)", "turn_deg": "turn angle (deg)"}
-    curves = report["curves"]
+    for ax, (xlabel, series) in zip(axes.ravel()[6:], real, strict=False):
+        for (kind, label), mark in zip(series, ("o-", "s--"), strict=False):
+            c = curves.get(kind, [])
+            ax.plot([p["size"] for p in c], [p["success_rate"] for p in c], mark, label=label)
+        ax.axhline(SUCCESS_THRESHOLD, color="grey", lw=0.8, ls=":")
+        ax.set_ylim(-0.03, 1.03)
+        ax.set_xlabel(xlabel)
+        ax.set_ylabel("success rate")
+        ax.legend(loc="lower left", fontsize=8)
+        ax.grid(alpha=0.3)
+        if xlabel.startswith("friction"):
+            ax.invert_xaxis()
+    for ax in axes.ravel()[6 + len(real):]:
+        ax.axis("off")
     for ax, kind in zip(axes.ravel()[:5], ["block_up", "block_down", "gap", "hurdle", "turn_deg"], strict=True):
         c = curves.get(kind, [])
         xs = [p["size"] for p in c]
@@ -305,7 +336,7 @@ def plot(report: dict[str, Any], path: Path) -> Path:
     ax.grid(alpha=0.3)
     fig.suptitle(f"Go1 policy capability ({report['policy'].get('stage_name', '')}, stage "
                  f"{report['policy'].get('stage')}, {report['trials_per_cell']} trials/cell)")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.12 / rows))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=90)
     plt.close(fig)
@@ -450,7 +481,8 @@ def _report(curves: dict[str, list[dict[str, Any]]], policy: Any, trials: int, q
             "stairs": f"{STAIR_RISERS} risers, {STAIR_TREAD_M} m treads", "slope": f"{SLOPE_RAMP_M} m ramp",
             "rough": "uniform ±a on 0.1 m cells + 48 stones to 1.45·a on 9 × 8 m, 8 m of waypoints, 45° turns",
             "friction": "flat, 1.5 m + 1.5 m turned 90°; every geom's friction × value",
-            "push": f"5 m straight, sideways kicks at {PUSH_TIMES_S} s ({PUSH_PULSE_S} s gravity pulse)"}
+            "push": f"5 m straight, sideways kicks at {PUSH_TIMES_S} s ({PUSH_PULSE_S} s gravity pulse)",
+            "climb_short": f"a step up, the next waypoint {CLIMB_SHORT_RUN_OUT_M} m past the riser"}
     report["complete"] = complete
     return report
 
