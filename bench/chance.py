@@ -3,6 +3,7 @@ min_success = 0.9: >= 90 %").
 
     .venv/bin/python bench/chance.py [--min-success 0.9] [--families ...] [--levels 0 1 2] [--course-seeds 0 1]
         [--pairs 1] [--objective energy] [--builtin] [--k 10] [--json out/chance/plans.json] [--out-dir bench/results]
+        [--workers 1]
     .venv/bin/python bench/chance.py --from-json bench/results/chance_plans.json   # re-analyse, no sim
 
 Plans every course-suite task (``bench/courses``, 10 m) with S3D and ``min_success`` (``core/chance.py``, the
@@ -40,7 +41,24 @@ from courses.families import FAMILIES, LEVELS  # noqa: E402
 DEFAULT_FAMILIES = ["clutter", "rough", "hurdles", "gaps", "blocks", "dem"]
 
 
-def run_all(a: argparse.Namespace) -> list[dict[str, Any]]:
+#: a worker process's loaded state (``_worker_init``)
+_WORKER: dict[str, Any] = {}
+
+
+def _todo(a: argparse.Namespace) -> list[tuple[dict[str, Any], float]]:
+    """Every (task, min_success) request, in order."""
+    a.planners = [a.objective_planner]
+    todo = [(t, ms) for ms in a.min_success for t in cal.tasks(a)]
+    for t, _ in todo:
+        t["objective"] = a.objective
+    return todo
+
+
+def _key(t: dict[str, Any], ms: float, a: argparse.Namespace) -> str:
+    return f"{cal._key(t, a.k, a.seed)}-ms{ms:g}"
+
+
+def _worker_init(a: argparse.Namespace) -> None:
     import torch
 
     from s3d_shared.capability import load_capability
@@ -48,33 +66,56 @@ def run_all(a: argparse.Namespace) -> list[dict[str, Any]]:
     from s3d_sim.policies import resolve_policy
 
     torch.set_num_threads(1)
-    cap = load_capability()
-    model = PredictedCostModel.load()
-    policy = resolve_policy(None, default=a.policy)
-    a.planners = [a.objective_planner]
-    todo = [(t, ms) for ms in a.min_success for t in cal.tasks(a)]
-    for t, _ in todo:
-        t["objective"] = a.objective
+    _WORKER.update(a=a, todo=_todo(a), cap=load_capability(), model=PredictedCostModel.load(),
+                   policy=resolve_policy(None, default=a.policy))
+
+
+def _worker_run(i: int) -> dict[str, Any]:
+    """Request ``i``: planned (with its min_success) and executed K times; depends on the request and seed only."""
+    w = _WORKER
+    a, (t, ms) = w["a"], w["todo"][i]
+    return {**cal.run_one(t, w["model"], w["cap"], w["policy"], a.k, a.seed, None, ms), "key": _key(t, ms, a),
+            "min_success": ms}
+
+
+def run_all(a: argparse.Namespace) -> list[dict[str, Any]]:
+    todo = _todo(a)
+    keys = [_key(t, ms, a) for t, ms in todo]
     done: dict[str, dict[str, Any]] = {}
     if a.json.is_file() and not a.fresh:
         done = {r["key"]: r for r in json.loads(a.json.read_text()) if "key" in r}
-    recs, t0 = [], time.perf_counter()
+    recs, t0 = [done[k] for k in keys if k in done], time.perf_counter()
     a.json.parent.mkdir(parents=True, exist_ok=True)
-    for i, (t, ms) in enumerate(todo):
-        key = f"{cal._key(t, a.k, a.seed)}-ms{ms:g}"
-        rec = done.get(key) or {**cal.run_one(t, model, cap, policy, a.k, a.seed, None, ms), "key": key,
-                                "min_success": ms}
-        recs.append(rec)
-        a.json.write_text(json.dumps(list({r["key"]: r for r in [*done.values(), *recs]}.values()), default=float))
-        el = time.perf_counter() - t0
-        what = (f"planned in {rec['plan_s']:.1f} s, {rec['success']}/{rec['k']}" if rec.get("planned")
-                else f"{rec.get('code')} (best {rec.get('best_success')})")
-        print(f"[{i + 1}/{len(todo)}] {el:.0f} s: min_success {ms:g} {t['course']} pair {t['pair']}: {what}",
-              flush=True)
-        if a.max_minutes and el > 60 * a.max_minutes:
-            print(f"stopping after {a.max_minutes} min (a rerun resumes)", flush=True)
-            break
-    return recs
+    idx = [i for i, k in enumerate(keys) if k not in done]
+    if a.workers <= 1 or len(idx) <= 1:
+        if idx:
+            _worker_init(a)
+        results: Any = ((i, _worker_run(i)) for i in idx)
+        pool = None
+    else:
+        import multiprocessing as mp
+
+        pool = mp.get_context("spawn").Pool(min(a.workers, len(idx)), initializer=_worker_init, initargs=(a,))
+        results = zip(idx, pool.imap(_worker_run, idx))
+    try:
+        for i, rec in results:
+            t, ms = todo[i]
+            recs.append(rec)
+            a.json.write_text(json.dumps(list({r["key"]: r for r in [*done.values(), *recs]}.values()),
+                                         default=float))
+            el = time.perf_counter() - t0
+            what = (f"planned in {rec['plan_s']:.1f} s, {rec['success']}/{rec['k']}" if rec.get("planned")
+                    else f"{rec.get('code')} (best {rec.get('best_success')})")
+            print(f"[{len(recs)}/{len(todo)}] {el:.0f} s: min_success {ms:g} {t['course']} pair {t['pair']}: {what}",
+                  flush=True)
+            if a.max_minutes and el > 60 * a.max_minutes:
+                print(f"stopping after {a.max_minutes} min (a rerun resumes)", flush=True)
+                break
+    finally:
+        if pool is not None:
+            pool.terminate()
+    order = {k: j for j, k in enumerate(keys)}
+    return sorted(recs, key=lambda r: order[r["key"]])
 
 
 def timing(a: argparse.Namespace, command: str) -> str:
@@ -222,6 +263,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--from-json", type=Path, default=None, help="only re-analyse these records (no sim)")
     ap.add_argument("--fresh", action="store_true")
     ap.add_argument("--max-minutes", type=float, default=None)
+    ap.add_argument("--workers", type=int, default=1, help="processes that plan and execute (one thread each)")
     ap.add_argument("--timing", action="store_true", help="only time min_success plans on the built-in maps "
                     "(writes chance_timing.md)")
     ap.add_argument("--timing-maps", nargs="+", default=["min_energy", "min_time"])
