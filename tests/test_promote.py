@@ -21,11 +21,13 @@ def _models(tmp_path: Path, payload: bytes = b"weights-1") -> Path:
     m = tmp_path / "models"
     (m / "policy-next" / "checkpoints").mkdir(parents=True)
     (m / "policy-next" / "policy.npz").write_bytes(payload)
-    (m / "policy-next" / "card.json").write_text('{"stage": 5}')
+    (m / "policy-next" / "card.json").write_text('{"latest_stage": 5, "policy_file": "policy-next/policy.npz"}')
     (m / "policy-next" / "checkpoints" / "stage5.pt").write_bytes(b"ck5")
     (m / "policy" / "checkpoints").mkdir(parents=True)
     (m / "policy" / "policy.npz").write_bytes(b"old")
     (m / "policy" / "checkpoints" / "stage4.pt").write_bytes(b"ck4")
+    (m / "manifest.json").write_text(json.dumps({"policy": {"sha256": "old", "latest_stage": 4},
+                                                 "predictors": {"command": "keep"}}))
     return m
 
 
@@ -64,8 +66,15 @@ def test_install_copies_the_candidate_and_keeps_the_old_stages(tmp_path):
     m = _models(tmp_path)
     assert promote.main(["--models-dir", str(m), "--only", "install"]) == 0
     assert (m / "policy" / "policy.npz").read_bytes() == b"weights-1"
-    assert json.loads((m / "policy" / "card.json").read_text()) == {"stage": 5}
+    # the card is the candidate's, pointing at the file it now sits beside
+    assert json.loads((m / "policy" / "card.json").read_text()) == {
+        "latest_stage": 5, "policy_file": "policy/policy.npz", "promoted_from": "policy-next/policy.npz"}
     assert (m / "policy" / "checkpoints" / "stage5.pt").read_bytes() == b"ck5"
+    # the manifest's policy entry names the promoted file by its hash; other entries stay
+    man = json.loads((m / "manifest.json").read_text())
+    assert man["policy"]["sha256"] == promote.sha256(m / "policy" / "policy.npz")
+    assert man["policy"]["latest_stage"] == 5 and man["policy"]["file"] == "policy/policy.npz"
+    assert man["predictors"] == {"command": "keep"}
     assert (m / "policy" / "checkpoints" / "stage4.pt").read_bytes() == b"ck4"
     st = json.loads((m / promote.STATE_FILE).read_text())
     assert st["policy_sha256"] == promote.sha256(m / "policy-next" / "policy.npz") and list(st["done"]) == ["install"]

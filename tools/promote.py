@@ -98,6 +98,25 @@ def install(models: Path, source: Path) -> None:
         shutil.copy2(source / name, dst / name)
     for ck in sorted((source / "checkpoints").glob("stage*.pt")):
         shutil.copy2(ck, dst / "checkpoints" / ck.name)
+    card = json.loads((dst / "card.json").read_text())
+    card["policy_file"] = "policy/policy.npz"  # the card beside the file it describes
+    card["promoted_from"] = f"{source.name}/policy.npz"
+    (dst / "card.json").write_text(json.dumps(card, indent=1) + "\n")
+    write_manifest_entry(models, "policy", {
+        "file": "policy/policy.npz", "card": "policy/card.json", "sha256": sha256(dst / "policy.npz"),
+        "latest_stage": card.get("latest_stage"),
+        "what": f"{card.get('latest_stage')}-stage goal-conditioned Go1 locomotion policy (plain npz MLP actor), "
+                f"promoted from {source.name}/ by tools/promote.py; every training segment and its command is in "
+                "card.json"})
+
+
+def write_manifest_entry(models: Path, key: str, fields: dict) -> None:
+    """Set ``fields`` in ``<models>/manifest.json``'s entry ``key`` (its other fields and the other keys kept):
+    the ``policy`` and ``capability`` entries, which no trainer command writes."""
+    p = models / "manifest.json"
+    m = json.loads(p.read_text()) if p.is_file() else {}
+    m[key] = {**m.get(key, {}), **fields, "updated_utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")}
+    p.write_text(json.dumps(m, indent=2, sort_keys=True) + "\n")  # as costs/cli.py:update_manifest writes it
 
 
 def fmt_min(m: float) -> str:
@@ -146,6 +165,8 @@ def main(argv: list[str] | None = None) -> int:
             if rc != 0:
                 print(f"[promote] step {s.name} failed (exit {rc}); rerun to resume from it", flush=True)
                 return rc
+        if s.name == "capability":
+            write_manifest_entry(models, "capability", {"command": "python " + " ".join(s.commands[0][1:])})
         wall = time.monotonic() - t0
         state["done"][s.name] = {"utc": dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ"),
                                  "wall_s": round(wall, 1)}
