@@ -2,7 +2,7 @@
 family showing its levels with the start/goal pairs.
 
     .venv/bin/python bench/courses/generate.py [--out out/courses] [--sizes 10 20 30] [--levels 0 1 2]
-                                               [--seed 0] [--pairs 5] [--no-png] [--table]
+                                               [--seed 0 [1 ...]] [--pairs 5] [--no-png] [--table]
 
 Deterministic: the same arguments write the same bytes (``index.json`` lists each file's sha256). ``--table``
 prints the markdown table of the families and their parameters per level (bench/courses/README.md holds it).
@@ -69,7 +69,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--sizes", type=float, nargs="+", default=[10.0, 20.0, 30.0])
     ap.add_argument("--levels", type=int, nargs="+", default=list(LEVELS))
     ap.add_argument("--families", nargs="+", default=list(FAMILIES), choices=list(FAMILIES))
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seed", type=int, nargs="+", default=[0],
+                    help="generator seeds; several write every seed's courses, in this order, into one index")
     ap.add_argument("--pairs", type=int, default=5, help="start/goal pairs per course")
     ap.add_argument("--no-png", action="store_true")
     ap.add_argument("--table", action="store_true", help="print the families table (markdown) and exit")
@@ -79,22 +80,23 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     a.out.mkdir(parents=True, exist_ok=True)
     index = []
-    for f in a.families:
-        made = []
-        for s in a.sizes:
-            for lv in a.levels:
-                c = make_course(f, lv, s, a.seed, a.pairs)
-                data = json.dumps(c.to_json(), separators=(",", ":")).encode()
-                p = a.out / f"{c.name}.json"
-                p.write_bytes(data)
-                index.append({"file": p.name, "family": f, "level": lv, "size_m": s, "seed": a.seed,
-                              "pairs": len(c.pairs), "unknown_cells": c.unknown_cells,
-                              "sha256": hashlib.sha256(data).hexdigest()})
-                if s == min(a.sizes):
-                    made.append(c)
-        if not a.no_png and made:
-            plot_family(made, a.out / f"{f}.png")
-        print(f"{f}: {len(a.sizes) * len(a.levels)} courses", flush=True)
+    for seed in a.seed:
+        for f in a.families:
+            made = []
+            for s in a.sizes:
+                for lv in a.levels:
+                    c = make_course(f, lv, s, seed, a.pairs)
+                    data = json.dumps(c.to_json(), separators=(",", ":")).encode()
+                    p = a.out / f"{c.name}.json"
+                    p.write_bytes(data)
+                    index.append({"file": p.name, "family": f, "level": lv, "size_m": s, "seed": seed,
+                                  "pairs": len(c.pairs), "unknown_cells": c.unknown_cells,
+                                  "sha256": hashlib.sha256(data).hexdigest()})
+                    if s == min(a.sizes):
+                        made.append(c)
+            if not a.no_png and made and seed == a.seed[0]:
+                plot_family(made, a.out / f"{f}.png")
+            print(f"seed {seed} {f}: {len(a.sizes) * len(a.levels)} courses", flush=True)
     (a.out / "index.json").write_text(json.dumps(index, indent=1) + "\n")
     print(f"wrote {len(index)} courses to {a.out}")
     return 0
