@@ -69,19 +69,21 @@ bench: venv
 
 ## make calibration: refit the per-edge success calibration (models/predictors/calibration.md) and measure plan-level
 ## calibration on executed plans (bench/results/calibration.md, models/predictors/plan_calibration.json); CAL_ARGS
-## sizes the plan run (default 10 families x 3 levels x 2 pairs x 2 course seeds x 3 planners + built-in maps, K = 10)
-CAL_ARGS ?= --course-seeds 0 1 --pairs 2 --builtin --k 10
+## sizes the plan run (default 10 families x 3 levels x 2 pairs x 4 course seeds x 3 planners + built-in maps, K = 10;
+## ~4 min on 2 cores)
+CAL_ARGS ?= --course-seeds 0 1 3 4 --pairs 2 --builtin --k 10 --workers 2
 calibration: venv
 	$(BIN)/python -m s3d_trainer calibrate
 	$(BIN)/python bench/calibration.py $(CAL_ARGS) --fresh --write-plan-model
 
-## make flywheel: plan-like cost data on course maps (generator seed 2, never the benchmark's 0 and 1), predictors on
-## the union with the sim's logged executions in runs/edges (S3D_SIM_LOG_EDGES=runs/edges), then make calibration
-## (long: collection ~30 min, the predictors train 6 min); a new policy needs COLLECT_ARGS=--overwrite
+## make flywheel: plan-like cost data on course maps (generator seeds 2, 5 and 6, never the benchmark's 0, 1, 3 and 4),
+## predictors on the union with the sim's logged executions in runs/edges (S3D_SIM_LOG_EDGES=runs/edges), then make
+## calibration (~4 min collection, ~4 min predictors, ~4 min calibration on 2 cores); a new policy needs
+## COLLECT_ARGS=--overwrite
 flywheel: venv
-	$(BIN)/python bench/courses/generate.py --out out/courses_collect --sizes 10 20 --seed 2 --pairs 1 --no-png
-	$(BIN)/python -m s3d_trainer collect --world courses --courses-dir out/courses_collect --layouts 60 \
-		--tasks-per-arena 12 $(COLLECT_ARGS)
+	$(BIN)/python bench/courses/generate.py --out out/courses_collect --sizes 10 20 --seed 2 5 6 --pairs 1 --no-png
+	$(BIN)/python -m s3d_trainer collect --world courses --courses-dir out/courses_collect --layouts 180 \
+		--tasks-per-arena 12 --workers 2 $(COLLECT_ARGS)
 	$(BIN)/python -m s3d_trainer predictors --datasets models/datasets/costs $$(test -d runs/edges && echo runs/edges) \
 		--minutes 6
 	$(MAKE) calibration

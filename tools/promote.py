@@ -11,8 +11,9 @@ order, each with the command its ``manifest.json`` entry records. After each ste
 failed) skips what is done and starts at the first step left; a different policy starts over. The sim's logged
 executions (``runs/edges``) are the old policy's and are not used.
 
-The minutes printed per step are estimates from the runs the README and the datasheet report (2-core machines,
-2026-12, nothing else running); each step's measured wall time goes into the state file.
+The minutes printed per step are the wall times of the first real promotion (2026-12-24, the 191.9 M stage-5 policy,
+a 2-core machine with nothing else running: ~45 min in all); each step's measured wall time goes into the state
+file.
 """
 
 from __future__ import annotations
@@ -49,24 +50,24 @@ def steps(python: str) -> tuple[Step, ...]:
     t = (python, "-m", "s3d_trainer")
     return (
         Step("install", "copy policy.npz, card.json and the stage checkpoint into policy/", 0.0, ()),
-        Step("capability", "eval-policy, every cell, 200 trials -> capability.json + PNG", 25.0,
+        Step("capability", "eval-policy, every cell, 200 trials -> capability.json + PNG", 12.0,
              (t + ("eval-policy", "--trials", "200", "--cells", "all"),)),
-        Step("datasets", "block/gap/hurdle cost datasets (thesis 4.0.2)", 16.0,
+        Step("datasets", "block/gap/hurdle cost datasets (thesis 4.0.2)", 15.0,
              (t + ("collect", "--world", "all", "--layouts", "8", "--tasks-per-arena", "24", "--workers", "2",
                    "--sizes", "thesis", "--n-sizes", "10", "--overwrite"),)),
         Step("analytical", "the analytical cost fit (thesis 4.0.1)", 1.0,
              (t + ("fit-analytical", "--sizes", "thesis", "--n-sizes", "10"),)),
-        Step("courses", "plan-like cost data on course maps (generator seed 2)", 18.0,
-             ((python, "bench/courses/generate.py", "--out", COURSES_DIR, "--sizes", "10", "20", "--seed", "2",
-               "--pairs", "1", "--no-png"),
-              t + ("collect", "--world", "courses", "--courses-dir", COURSES_DIR, "--layouts", "60",
+        Step("courses", "plan-like cost data on course maps (generator seeds 2, 5, 6)", 4.0,
+             ((python, "bench/courses/generate.py", "--out", COURSES_DIR, "--sizes", "10", "20", "--seed", "2", "5",
+               "6", "--pairs", "1", "--no-png"),
+              t + ("collect", "--world", "courses", "--courses-dir", COURSES_DIR, "--layouts", "180",
                    "--tasks-per-arena", "12", "--workers", "2", "--overwrite"))),
-        Step("predictors", "the CNN+MLP energy/time/success predictors on the union of the datasets", 7.0,
+        Step("predictors", "the CNN+MLP energy/time/success predictors on the union of the datasets", 4.0,
              (t + ("predictors", "--minutes", "6"),)),
         # the predictors step refits the per-edge success calibration itself (``predictors`` without --no-calibrate)
-        Step("calibration", "plan-level calibration on executed plans", 30.0,
-             ((python, "bench/calibration.py", "--course-seeds", "0", "1", "--pairs", "2", "--builtin", "--k", "10",
-               "--fresh", "--write-plan-model", "--workers", "2"),)),
+        Step("calibration", "plan-level calibration on executed plans", 7.0,
+             ((python, "bench/calibration.py", "--course-seeds", "0", "1", "3", "4", "--pairs", "2", "--builtin",
+               "--k", "10", "--fresh", "--write-plan-model", "--workers", "2"),)),
         Step("datasheet", "DATASHEET.md and the dataset PNGs", 1.0, (t + ("datasheet",),)),
     )
 
