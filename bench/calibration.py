@@ -102,6 +102,15 @@ def edge_ps(terrain: Any, waypoints: np.ndarray, model: Any, gap_depth_m: float)
     return raw, (cal.apply(raw) if cal is not None else raw)
 
 
+def _success_map(model: Any) -> tuple[float, float] | None:
+    """The served plan calibration's ``product_map``, as the service applies it to ``min_success`` (calibrated
+    predictors only; ``s3d_planner.plans.make_plan``)."""
+    from s3d_planner.plans import plan_model_for
+
+    pm = plan_model_for(model)
+    return None if pm is None else pm.product_map
+
+
 def run_one(t: dict[str, Any], model: Any, cap: Any, policy: Any, k: int, seed: int,
             log_edges: Path | None, min_success: float | None = None) -> dict[str, Any]:
     """Plan ``t`` (with ``min_success`` when given: ``core/chance.py``), execute it K times, record both."""
@@ -112,7 +121,8 @@ def run_one(t: dict[str, Any], model: Any, cap: Any, policy: Any, k: int, seed: 
     rec = {x: t[x] for x in ("course", "family", "level", "pair", "planner", "objective", "samples")}
     planner = PLANNERS[t["planner"]][0]
     q = PlanQuery(start=t["start"], goal=t["goal"], objective=t["objective"], planner=planner, samples=t["samples"],
-                  seed=seed, time_budget_s=120.0, min_success=min_success)
+                  seed=seed, time_budget_s=120.0, min_success=min_success,
+                  success_map=_success_map(model) if min_success is not None else None)
     t0 = time.perf_counter()
     try:
         r = plan(t["terrain"], cap, model, q)
@@ -233,8 +243,8 @@ def plan_predictions(recs: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     out = {"prod_raw": np.array([float(np.prod(r["edge_p_raw"])) for r in ex]),
            "prod_cal": np.array([float(np.prod(r["edge_p_cal"])) for r in ex]),
            "min_cal": np.array([float(np.min(r["edge_p_cal"])) for r in ex]),
-           "learned": np.full(len(ex), np.nan), "base_rate": np.full(len(ex), np.nan), "rate": rate, "w": w,
-           "fold": fold}
+           "learned": np.full(len(ex), np.nan), "product_map": np.full(len(ex), np.nan),
+           "base_rate": np.full(len(ex), np.nan), "rate": rate, "w": w, "fold": fold}
     for f in (0, 1):
         fit = fold != f
         if fit.any():  # the other fold's success rate for every plan: calibrated, with no resolution at all
@@ -243,6 +253,10 @@ def plan_predictions(recs: list[dict[str, Any]]) -> dict[str, np.ndarray]:
             pc = PlanCalibration.fit([np.array(ex[i]["edge_p_cal"]) for i in np.flatnonzero(fit)], rate[fit], w[fit])
             for i in np.flatnonzero(fold == f):
                 out["learned"][i] = pc.predict(np.array(ex[i]["edge_p_cal"]))
+            pm = PlanCalibration(pc.coef, product_map=PlanCalibration.fit_product_map(
+                out["prod_cal"][fit], rate[fit], w[fit]))
+            for i in np.flatnonzero(fold == f):
+                out["product_map"][i] = pm.success_of_product(out["prod_cal"][i])
     return out
 
 
@@ -280,7 +294,9 @@ def edge_level(recs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
 
 PRED_LABELS = {"prod_raw": "Π p, raw edges", "prod_cal": "Π p, calibrated edges", "min_cal": "min p, calibrated",
-               "learned": "learned aggregation (cross-fitted)", "base_rate": "base rate of the other fold (reference)"}
+               "learned": "learned aggregation (cross-fitted)",
+               "product_map": "σ(a + b·logit Π p), calibrated edges (cross-fitted; min_success uses it)",
+               "base_rate": "base rate of the other fold (reference)"}
 
 
 def _auc(y: np.ndarray, score: np.ndarray) -> float | None:
@@ -322,7 +338,8 @@ def plot(recs: list[dict[str, Any]], res: dict[str, Any], out_dir: Path) -> None
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.6, 5.2))
-    for key, col in zip(PRED_LABELS, ("tab:red", "tab:orange", "tab:green", "tab:blue", "0.5"), strict=True):
+    for key, col in zip(PRED_LABELS, ("tab:red", "tab:orange", "tab:green", "tab:blue", "tab:purple", "0.5"),
+                        strict=True):
         if key not in res["plan_level"]:
             continue
         m = res["plan_level"][key]
@@ -411,7 +428,11 @@ def write_plan_model(recs: list[dict[str, Any]], res: dict[str, Any], command: s
     pp = res["_pp"]  # the served interval: per bin of the cross-fitted prediction, the plans' measured rate
     ok = np.isfinite(pp["learned"])
     rel = plan_reliability(pp["learned"][ok], pp["rate"][ok], pp["w"][ok])
-    pc = PlanCalibration(pc.coef, pc.features, {"plans": len(ex), "cross_fitted": slim, "reliability": rel}, command)
+    prod = np.array([float(np.prod(r["edge_p_cal"])) for r in ex])
+    pmap = PlanCalibration.fit_product_map(prod, np.array([r["success"] / r["k"] for r in ex]),
+                                           np.array([float(r["k"]) for r in ex]))
+    pc = PlanCalibration(pc.coef, pc.features, {"plans": len(ex), "cross_fitted": slim, "reliability": rel}, command,
+                         pmap)
     path = models_dir() / "predictors" / PLAN_FILE
     path.write_text(json.dumps(pc.to_json(), indent=1) + "\n")
     return path

@@ -7,7 +7,7 @@ import httpx
 import numpy as np
 import pytest
 
-from s3d_shared.costs.calibration import PLAN_FILE
+from s3d_shared.costs.calibration import PLAN_FILE, load_plan_calibration
 from tests.helpers import planner_server
 
 REPO = Path(__file__).resolve().parents[2]
@@ -36,6 +36,9 @@ def test_models_report_the_plan_aggregation(client):
     assert got["ece"] == pytest.approx(pc["metrics"]["cross_fitted"]["learned"]["ece"])
     assert got["reliability"] and all(0 <= b["low"] <= b["high"] <= 1 for b in got["reliability"])
     assert "Wilson" in got["interval"]
+    sm = got["min_success_map"]
+    assert (sm["a"], sm["b"]) == pytest.approx((pc["product_map"]["a"], pc["product_map"]["b"]))
+    assert sm["ece"] == pytest.approx(pc["metrics"]["cross_fitted"]["product_map"]["ece"])
 
 
 def test_plan_carries_success_with_an_interval(client):
@@ -58,21 +61,29 @@ def test_plan_carries_success_with_an_interval(client):
 
 
 def test_min_success(client):
+    """min_success applies to the committed plan calibration's map of Π p (``product_map``: monotone, so the
+    constraint stays a budget on Σ −log p); the targets below are in that calibrated scale."""
+    pc = load_plan_calibration(PRED)
+    assert pc is not None and pc.product_map is not None  # committed with the predictors
     plain = post(client, objective="time").json()
     zero = post(client, objective="time", min_success=0.0).json()
     assert zero["waypoints"] == plain["waypoints"] and zero["objective_cost"] == plain["objective_cost"]
     assert zero["stats"]["chance"]["binding"] is False and zero["request"]["min_success"] == 0.0
     likely = post(client, objective="success").json()
-    p0, p1 = plain["totals"]["success_p"], likely["totals"]["success_p"]
+    p0, p1 = (pc.success_of_product(x["totals"]["success_p"]) for x in (plain, likely))
     assert p1 > p0
     target = p0 + 0.5 * (p1 - p0)
     r = post(client, objective="time", min_success=target)
     assert r.status_code == 201, r.text
     tight = r.json()
-    assert tight["totals"]["success_p"] >= target
+    ch = tight["stats"]["chance"]
+    assert pc.success_of_product(tight["totals"]["success_p"]) >= target - 1e-9
+    assert ch["predicted_success"] >= target - 1e-9
+    assert ch["edge_product"] == pytest.approx(tight["totals"]["success_p"])
+    assert ch["success_map"] == list(pc.product_map)
     assert tight["objective_cost"] >= plain["objective_cost"] - 1e-9
-    assert tight["stats"]["chance"]["binding"] is True
-    # more than the most likely plan: no_valid_path, stating the best achievable success
+    assert ch["binding"] is True
+    # more than the most likely plan: no_valid_path, stating the best achievable (calibrated) success
     ms = min(1.0, p1 + 0.5 * (1 - p1))
     r = post(client, objective="time", min_success=ms)
     assert r.status_code == 422 and r.headers["content-type"].startswith("application/problem+json")
@@ -81,6 +92,9 @@ def test_min_success(client):
     assert prob["min_success"] == pytest.approx(ms)
     assert prob["best_success"] == pytest.approx(p1, rel=1e-6)
     assert f"{p1:.4g}" in prob["detail"]
+    # the analytical model has no plan calibration: min_success applies to Π p itself
+    ana = post(client, objective="time", cost_model="analytical", min_success=0.0).json()
+    assert "success_map" not in ana["stats"]["chance"]
 
 
 @pytest.mark.parametrize("bad", [{"min_success": 1.5}, {"min_success": -0.1}, {"min_success": "0.9"},

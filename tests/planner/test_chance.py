@@ -201,3 +201,28 @@ def test_learned_costs_min_success(min_energy, cap, predicted):
     res = plan(min_energy, cap, predicted, query(objective="time", min_success=target))
     assert prod(res) >= target and res.stats["chance"]["binding"] is True
     assert res.objective_cost >= plain.objective_cost - 1e-9
+
+
+def test_min_success_applies_to_the_plan_calibration(min_energy, cap, analytical):
+    """With ``success_map`` (a, b) min_success constrains σ(a + b·logit Π p): the plan is the one a raw target at the
+    inverted Π p threshold gives, and the stated successes (the plan's, the best achievable) are mapped ones."""
+    from s3d_shared.costs.calibration import PlanCalibration
+
+    smap = (-0.5, 0.8)
+    pc = PlanCalibration((), product_map=smap)
+    plain = plan(min_energy, cap, analytical, query(objective="energy"))
+    likely = plan(min_energy, cap, analytical, query(objective="success"))
+    p0, p1 = prod(plain), prod(likely)
+    raw_target = p0 + 0.6 * (p1 - p0)
+    ms = pc.success_of_product(raw_target)
+    assert ms < raw_target  # this map is stricter: a raw min_success of ms would not bind the same way
+    res = plan(min_energy, cap, analytical, query(objective="energy", min_success=ms, success_map=smap))
+    ref = plan(min_energy, cap, analytical, query(objective="energy", min_success=raw_target))
+    assert res.waypoints == ref.waypoints and res.stats["chance"]["binding"] is True
+    ch = res.stats["chance"]
+    assert ch["edge_product"] == pytest.approx(prod(res)) and ch["success_map"] == list(smap)
+    assert ch["predicted_success"] == pytest.approx(pc.success_of_product(prod(res))) and ch["predicted_success"] >= ms
+    too_much = pc.success_of_product(p1) + 0.01
+    with pytest.raises(ChanceInfeasible) as ei:
+        plan(min_energy, cap, analytical, query(objective="energy", min_success=too_much, success_map=smap))
+    assert ei.value.extra["best_success"] == pytest.approx(pc.success_of_product(p1), rel=1e-6)

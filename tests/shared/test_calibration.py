@@ -19,6 +19,7 @@ from s3d_shared.costs.calibration import (
     ece,
     load_edge_calibration,
     load_plan_calibration,
+    logit,
     pav,
     sigmoid,
 )
@@ -152,3 +153,27 @@ def test_plan_aggregation_learns_what_correlated_edges_do():
     assert back.predict(ev_p[0]) == pytest.approx(pc.predict(ev_p[0]))
     with pytest.raises(ValueError, match="features"):
         PlanCalibration.from_json({**pc.to_json(), "coef": [1.0]})
+
+
+def test_product_map_recovers_a_known_map_and_inverts_for_min_success():
+    """Plans whose measured success is σ(a + b·logit Π p): the fit finds (a, b), ``product_threshold`` is the inverse
+    of ``success_of_product``, and the map survives its JSON round trip (b ≤ 0 is refused: it must be monotone)."""
+    rng = np.random.default_rng(4)
+    prod = rng.uniform(0.3, 0.999, 4000)
+    a, b = -0.4, 0.6
+    k = 200
+    rate = rng.binomial(k, sigmoid(a + b * logit(prod))) / k
+    fa, fb = PlanCalibration.fit_product_map(prod, rate, np.full(len(prod), float(k)), l2=1e-6)
+    assert fa == pytest.approx(a, abs=0.05) and fb == pytest.approx(b, abs=0.03)
+    pc = PlanCalibration((0.0, 0.0, 0.0, 0.0), product_map=(a, b))
+    for ms in (0.2, 0.5, 0.9, 0.97):
+        th = pc.product_threshold(ms)
+        assert pc.success_of_product(th) == pytest.approx(ms, abs=1e-9)
+        assert pc.success_of_product(th * 0.999) < ms <= pc.success_of_product(min(1.0, th * 1.0001)) + 1e-12
+    assert pc.product_threshold(0.0) == 0.0 and pc.product_threshold(1.0) == 1.0
+    assert PlanCalibration((0.0, 0.0, 0.0, 0.0)).product_threshold(0.9) == 0.9  # no map: Π p itself
+    back = PlanCalibration.from_json(json.loads(json.dumps(pc.to_json())))
+    assert back.product_map == (a, b)
+    bad = {**pc.to_json(), "product_map": {"a": 0.0, "b": 0.0}}
+    with pytest.raises(ValueError, match="product_map"):
+        PlanCalibration.from_json(bad)

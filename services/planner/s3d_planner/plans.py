@@ -103,6 +103,9 @@ def make_plan(terrain: TerrainMap, map_id: str, cap: CapabilitySpec, model: Edge
     ``cache``, ``deadline`` (``time.perf_counter()``: the request's arrival plus its budget, so queue wait counts)
     and ``cancel`` go to ``core.planner.plan``; a front gets the remaining budget as its time budget."""
     q = plan_query(req, max_time_budget_s)
+    pm = plan_model_for(model) if q.min_success is not None else None
+    if pm is not None and pm.product_map is not None:  # min_success applies to the calibrated plan success
+        q = replace(q, success_map=pm.product_map)
     if deadline is not None:
         if time.perf_counter() >= deadline:
             raise PlanError("timeout", f"the plan waited in the queue past its time budget of {q.time_budget_s:.3g} s",

@@ -13,6 +13,9 @@ ranks edges well but is no probability that one execution of the edge succeeds. 
   calibrated edges assumes independent edges; executed plans fail in correlated ways (one hard obstacle decides
   the run, or a policy that is bad on the whole course). A logistic model over plan features
   (``PLAN_FEATURES``: logit Π p, edge count, logit min p) fitted on executed plans (``bench/calibration.py``).
+  Its optional ``product_map`` (a, b) is a monotone map of Π p alone, P(plan) = σ(a + b·logit Π p) with b > 0,
+  fitted on the same plans: ``min_success`` is enforced on it (``product_threshold``), which keeps the chance
+  constraint a budget on Σ −log p.
 
 Metrics (weighted by trials): ``ece`` (expected calibration error over ``bins`` equal-width bins of the predicted
 p: Σ_b w_b |mean p_b − observed rate_b| / Σ w), ``brier`` (mean squared error of p against each trial's 0/1
@@ -229,6 +232,8 @@ class PlanCalibration:
     features: tuple[str, ...] = PLAN_FEATURES
     metrics: dict[str, Any] = field(default_factory=dict)
     source: str = ""
+    #: (a, b): P(plan) = σ(a + b·logit Π p), b > 0; None when the file has none
+    product_map: tuple[float, float] | None = None
 
     def predict(self, edge_p: np.ndarray) -> float:
         x = np.append(plan_features(edge_p), 1.0)
@@ -246,9 +251,38 @@ class PlanCalibration:
         coef = np.append(beta[:-1] / sd, beta[-1] - np.sum(beta[:-1] * mu / sd))
         return cls(tuple(float(c) for c in coef), source=source)
 
+    @staticmethod
+    def fit_product_map(prod_p: np.ndarray, rate: np.ndarray, weight: np.ndarray,
+                        l2: float = 1.0) -> tuple[float, float]:
+        """(a, b) of σ(a + b·logit Π p) fitted on executed plans (Π p of calibrated edges, measured success rate,
+        executions); b is kept ≥ 0.05 so the map stays strictly increasing."""
+        x = logit(np.clip(np.asarray(prod_p, np.float64), P_MIN, P_MAX))
+        mu, sd = float(x.mean()), float(x.std()) + 1e-9
+        beta = fit_logistic(np.column_stack([(x - mu) / sd, np.ones(len(x))]), np.asarray(rate, np.float64),
+                            np.asarray(weight, np.float64), l2=l2)
+        b = max(float(beta[0]) / sd, 0.05)
+        return float(beta[1]) - b * mu, b
+
+    def success_of_product(self, prod_p: float) -> float:
+        """Calibrated plan success of a plan whose edges multiply to ``prod_p`` (``prod_p`` itself without a map)."""
+        if self.product_map is None:
+            return float(prod_p)
+        a, b = self.product_map
+        return float(np.clip(sigmoid(a + b * logit(float(np.clip(prod_p, P_MIN, P_MAX)))), P_MIN, P_MAX))
+
+    def product_threshold(self, min_success: float) -> float:
+        """The Π p a plan needs for ``success_of_product`` ≥ ``min_success`` (0 → 0, 1 → 1; itself without a map)."""
+        if self.product_map is None or min_success <= 0.0 or min_success >= 1.0:
+            return float(min_success)
+        a, b = self.product_map
+        return float(sigmoid((logit(float(np.clip(min_success, P_MIN, P_MAX))) - a) / b))
+
     def to_json(self) -> dict[str, Any]:
-        return {"schema": PLAN_SCHEMA, "features": list(self.features), "coef": list(self.coef),
-                "source": self.source, "metrics": self.metrics}
+        d = {"schema": PLAN_SCHEMA, "features": list(self.features), "coef": list(self.coef),
+             "source": self.source, "metrics": self.metrics}
+        if self.product_map is not None:
+            d["product_map"] = {"a": self.product_map[0], "b": self.product_map[1]}
+        return d
 
     @classmethod
     def from_json(cls, d: dict[str, Any]) -> PlanCalibration:
@@ -266,7 +300,13 @@ class PlanCalibration:
                 raise ValueError("plan calibration reliability bins need lo, hi, low, high, rate in [0, 1]")
             if not all(isinstance(b.get(k), int | float) and b[k] >= 0 for k in ("plans", "executions")):
                 raise ValueError("plan calibration reliability bins need plans and executions counts >= 0")
-        return cls(coef, PLAN_FEATURES, metrics, str(d.get("source", "")))
+        pm = d.get("product_map")
+        if pm is not None:
+            a, b = pm.get("a"), pm.get("b")
+            if not all(isinstance(v, int | float) and math.isfinite(v) for v in (a, b)) or b <= 0.0:
+                raise ValueError("plan calibration product_map needs finite a and b > 0")
+            pm = (float(a), float(b))
+        return cls(coef, PLAN_FEATURES, metrics, str(d.get("source", "")), pm)
 
 
 def load_plan_calibration(directory: str | Path) -> PlanCalibration | None:
@@ -341,6 +381,10 @@ def plan_model_info(plan_model: PlanCalibration | None) -> dict[str, Any]:
             "coef": list(plan_model.coef), "source": plan_model.source, "plans": m.get("plans"),
             "ece": cf.get("learned", {}).get("ece"), "brier": cf.get("learned", {}).get("brier"),
             "ece_edge_product": cf.get("prod_cal", {}).get("ece"),
+            "min_success_map": None if plan_model.product_map is None else {
+                "a": plan_model.product_map[0], "b": plan_model.product_map[1],
+                "what": "min_success constrains σ(a + b·logit Π p) of the calibrated edges",
+                "ece": cf.get("product_map", {}).get("ece")},
             "reliability": m.get("reliability", []),
             "interval": "95 % Wilson interval of the measured success rate of the executed plans predicted in the "
                         "same bin (cross-fitted by course, counting plans)"}

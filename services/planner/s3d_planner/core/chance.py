@@ -1,8 +1,11 @@
 """Chance-constrained plans (issue 15): the least-objective plan whose predicted success is at least ``min_success``.
 
 Predicted plan success is the product of the (calibrated) edge probabilities, so the constraint is a budget on a
-second additive cost: Σ −log p ≤ B = −log(min_success). ``plan_chance`` answers in up to three steps, each an
-ordinary ``planner.plan`` on the same per-map caches:
+second additive cost: Σ −log p ≤ B = −log(min_success). With a plan-level calibration (``PlanQuery.success_map``:
+P(plan) = σ(a + b·logit Π p), b > 0, monotone in Π p) the constraint is on P(plan), so the budget is
+B = −log(Π p threshold) for the threshold the map inverts ``min_success`` to, and the successes stated (the plan's,
+the best achievable) are mapped too. ``plan_chance`` answers in up to three steps, each an ordinary ``planner.plan``
+on the same per-map caches:
 
 1. the plan of the query itself (its objective, heuristic weight): when it meets the budget it is the answer
    (so ``min_success = 0`` returns exactly the unconstrained plan);
@@ -45,6 +48,7 @@ from s3d_planner.core.roadmap import Roadmap
 from s3d_planner.core.search import SearchResult, SearchStats, TransitionTable, goal_states
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.costs.base import EdgeCostModel, neg_log_p
+from s3d_shared.costs.calibration import PlanCalibration
 from s3d_shared.terrain import TerrainMap
 
 #: Most labels one constrained search may create (≈ 100 B each): past it, ``front_too_large``.
@@ -248,18 +252,24 @@ def plan_chance(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, 
     t_begin = time.perf_counter()
     deadline = min(deadline if deadline is not None else math.inf, t_begin + q.time_budget_s)
     cache = cache if cache is not None else MapCache()  # the steps share it (roadmap, contexts, costs)
-    base = replace(q, min_success=None)
-    budget = budget_of(ms)
+    base = replace(q, min_success=None, success_map=None)
+    pmap = PlanCalibration((), product_map=q.success_map) if q.success_map is not None else None
+    budget = budget_of(ms if pmap is None else pmap.product_threshold(ms))
     steps: list[str] = []
+
+    def success_of(prod_p: float) -> float:
+        return prod_p if pmap is None else pmap.success_of_product(prod_p)
 
     def run(query: PlanQuery, **kw: Any) -> PlanResult:
         return plan(terrain, cap, model, query, cache=cache, deadline=deadline, cancel=cancel, **kw)
 
     def done(res: PlanResult, binding: bool, best: float | None, extra: dict[str, Any] | None = None) -> PlanResult:
+        prod_p = float(np.exp(-neg_log_success(res)))
+        mapped = {} if pmap is None else {"edge_product": prod_p, "success_map": list(q.success_map or ())}
         res.stats = {**res.stats, "total_s": time.perf_counter() - t_begin,
                      "chance": {"min_success": ms, "binding": binding, "steps": steps,
-                                "predicted_success": float(np.exp(-neg_log_success(res))),
-                                "best_success": best, **(extra or {})}}
+                                "predicted_success": success_of(prod_p),
+                                "best_success": best, **mapped, **(extra or {})}}
         return res
 
     first = run(base)
@@ -267,7 +277,7 @@ def plan_chance(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, 
     if neg_log_success(first) <= budget:
         return done(first, False, None)
     if q.objective == "success":  # the plan is the most likely one already (h = 0: exact whatever the weight)
-        best = float(np.exp(-neg_log_success(first)))
+        best = success_of(float(np.exp(-neg_log_success(first))))
         raise ChanceInfeasible(f"no plan is predicted to succeed with min_success {ms:g}: the most likely plan "
                                f"({len(first.success_p)} edges) is predicted to succeed with p = {best:.4g}", best, ms)
     info: dict[str, Any] = {}
@@ -277,16 +287,17 @@ def plan_chance(terrain: TerrainMap, cap: CapabilitySpec, model: EdgeCostModel, 
         res = run(cq, search=chance_search(budget, q.success_threshold, q.heuristic_weight, info))
     except NoFeasible:
         steps.append("constrained")
-        infeasible(run, base, ms, steps)
+        infeasible(run, base, ms, steps, success_of)
     steps.append("constrained")
     return done(res, True, None, {"labels": info.get("labels"), "expansions": info.get("expansions"),
                                   "weight": q.heuristic_weight})
 
 
-def infeasible(run: Callable[..., PlanResult], base: PlanQuery, ms: float, steps: list[str]) -> None:
+def infeasible(run: Callable[..., PlanResult], base: PlanQuery, ms: float, steps: list[str],
+               success_of: Callable[[float], float] = float) -> None:
     """Raise ``ChanceInfeasible`` with the most likely plan's success (objective ``success``: an exact Dijkstra on
-    Σ −log p, the map's transition cache kept for the next such query), or without it when the time budget runs
-    out first."""
+    Σ −log p, the map's transition cache kept for the next such query; ``success_of`` maps its Π p to the stated
+    success), or without it when the time budget runs out first."""
     try:
         likely = run(replace(base, objective="success", heuristic_weight=1.0))
     except PlanError as exc:
@@ -296,6 +307,6 @@ def infeasible(run: Callable[..., PlanResult], base: PlanQuery, ms: float, steps
                                "not found within the time budget (a larger time_budget_s states it)",
                                None, ms) from None
     steps.append("most_likely")
-    best = float(np.exp(-neg_log_success(likely)))
+    best = success_of(float(np.exp(-neg_log_success(likely))))
     raise ChanceInfeasible(f"no plan is predicted to succeed with min_success {ms:g}: the most likely plan "
                            f"({len(likely.success_p)} edges) is predicted to succeed with p = {best:.4g}", best, ms)

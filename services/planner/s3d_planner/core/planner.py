@@ -65,8 +65,11 @@ class PlanQuery:
     time_budget_s: float = 30.0
     #: what unknown map cells mean: "avoid" (walls: never stood on or crossed) or "traversable" (filled heights)
     unknown: str = "avoid"
-    #: chance constraint: the least-objective plan whose predicted success Π p is at least this (``core/chance.py``)
+    #: chance constraint: the least-objective plan whose predicted success is at least this (``core/chance.py``)
     min_success: float | None = None
+    #: the plan-level calibration min_success applies to: (a, b) of P(plan) = σ(a + b·logit Π p), b > 0
+    #: (``PlanCalibration.product_map``); None: min_success applies to Π p itself
+    success_map: tuple[float, float] | None = None
 
 
 @dataclass
