@@ -187,8 +187,11 @@ def _records(a: argparse.Namespace, idx: list[int]) -> Any:
         return
     import multiprocessing as mp
 
-    with mp.get_context("spawn").Pool(min(a.workers, len(idx)), initializer=_worker_init, initargs=(a,)) as pool:
+    pool = mp.get_context("spawn").Pool(min(a.workers, len(idx)), initializer=_worker_init, initargs=(a,))
+    try:
         yield from zip(idx, pool.imap(_worker_run, idx))
+    finally:  # also when the caller stops early (--max-minutes) and closes this generator
+        pool.terminate()
 
 
 def run_all(a: argparse.Namespace) -> list[dict[str, Any]]:
@@ -202,7 +205,8 @@ def run_all(a: argparse.Namespace) -> list[dict[str, Any]]:
     a.json.parent.mkdir(parents=True, exist_ok=True)
     if recs:
         print(f"{len(recs)} of {len(todo)} plans from the cache {a.json}", flush=True)
-    for i, rec in _records(a, [i for i, k in enumerate(keys) if k not in cache]):
+    records = _records(a, [i for i, k in enumerate(keys) if k not in cache])
+    for i, rec in records:
         t = todo[i]
         recs.append(rec)
         n = len(recs)
@@ -218,6 +222,7 @@ def run_all(a: argparse.Namespace) -> list[dict[str, Any]]:
                                          default=float))
             print(f"stopping after {a.max_minutes} min: {n}/{len(todo)} plans (rerun resumes)", flush=True)
             break
+    records.close()  # stops the worker pool now, not when the generator is collected
     order = {k: j for j, k in enumerate(keys)}
     return sorted(recs, key=lambda r: order[r["key"]])
 

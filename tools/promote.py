@@ -11,9 +11,10 @@ order, each with the command its ``manifest.json`` entry records. After each ste
 failed) skips what is done and starts at the first step left; a different policy starts over. The sim's logged
 executions (``runs/edges``) are the old policy's and are not used.
 
-The minutes printed per step are the wall times of the first real promotion (2026-12-24, the 191.9 M stage-5 policy,
-a 2-core machine with nothing else running: ~45 min in all); each step's measured wall time goes into the state
-file.
+The minutes printed per step are estimates for a 2-core machine with nothing else running (the first real
+promotion, 2026-12-24, took 10.7 / 14.6 / 0.1 / 1.2 / 1.9 / 2.3 min for capability, datasets, analytical, courses,
+predictors and calibration, with one seed of course data and two of calibration plans; the chain now collects three
+and plans on four); each step's measured wall time goes into the state file.
 """
 
 from __future__ import annotations

@@ -177,3 +177,11 @@ def test_product_map_recovers_a_known_map_and_inverts_for_min_success():
     bad = {**pc.to_json(), "product_map": {"a": 0.0, "b": 0.0}}
     with pytest.raises(ValueError, match="product_map"):
         PlanCalibration.from_json(bad)
+
+
+def test_product_threshold_never_refuses_what_every_plan_is_stated_to_reach():
+    pc = PlanCalibration((0.0, 0.0, 0.0, 0.0), product_map=(0.035, 0.483))
+    floor = pc.success_of_product(0.0)  # the least success any plan is stated (Π p clipped at P_MIN)
+    assert floor > 1e-3
+    assert pc.product_threshold(floor * 0.5) == 0.0 and pc.product_threshold(floor) == 0.0
+    assert pc.product_threshold(floor * 2) > 0.0

@@ -197,3 +197,14 @@ def test_help_lists_every_subcommand(tmp_path):
     for cmd in ("policy", "eval-policy", "export-policy", "collect", "fit-analytical", "predictors", "datasheet"):
         assert cmd in p.stdout
     assert run(tmp_path, "no-such-command").returncode == 2
+
+
+def test_manifest_paths_name_the_models_folder_whichever_it_is(tmp_path, monkeypatch):
+    """A chain built in a copy of models/ (``S3D_MODELS_DIR``) records the paths the files have once swapped in."""
+    from s3d_shared.capability import REPO_ROOT
+    from s3d_trainer.costs.cli import _rel
+
+    monkeypatch.setenv("S3D_MODELS_DIR", str(tmp_path / "copy"))
+    assert _rel(tmp_path / "copy" / "datasets" / "analytical") == "models/datasets/analytical"
+    assert _rel(REPO_ROOT / "runs" / "edges") == "runs/edges"
+    assert _rel(tmp_path / "elsewhere.json") == str(tmp_path / "elsewhere.json")

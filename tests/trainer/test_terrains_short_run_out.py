@@ -39,7 +39,8 @@ def test_share_of_short_run_outs_follows_the_probability():
     assert past[up].max() > 1.0  # the long ones are still drawn
 
 
-def test_other_kinds_keep_their_tasks():
+def test_other_kinds_are_unchanged_in_a_batch_without_step_ups():
+    # (in a mixed batch the extra draw shifts later tasks' random streams; their distribution is unchanged)
     ct0 = build_curriculum(TerrainConfig(columns=("gap", "block_down"), n_levels=2, seed=0, plan_offset_m=(0.3, 1.2)))
     ct1 = build_curriculum(TerrainConfig(columns=("gap", "block_down"), n_levels=2, seed=0, plan_offset_m=(0.3, 1.2),
                                          short_run_out_prob=1.0))

@@ -274,8 +274,10 @@ class PlanCalibration:
         """The Π p a plan needs for ``success_of_product`` ≥ ``min_success`` (0 → 0, 1 → 1; itself without a map)."""
         if self.product_map is None or min_success <= 0.0 or min_success >= 1.0:
             return float(min_success)
+        if min_success <= self.success_of_product(P_MIN):  # every plan is stated at least this: none is refused
+            return 0.0
         a, b = self.product_map
-        return float(sigmoid((logit(float(np.clip(min_success, P_MIN, P_MAX))) - a) / b))
+        return float(np.clip(sigmoid((logit(float(np.clip(min_success, P_MIN, P_MAX))) - a) / b), P_MIN, 1.0))
 
     def to_json(self) -> dict[str, Any]:
         d = {"schema": PLAN_SCHEMA, "features": list(self.features), "coef": list(self.coef),

@@ -128,10 +128,12 @@ class PlanRequest(BaseModel):
                                   "prunes plans within a factor 1 + ε in energy and time and e^-ε in success of "
                                   "one found (every exact front member is ε-dominated by a returned plan)")
     min_success: float | None = Field(None, ge=0.0, le=1.0, description="chance constraint: the plan minimising "
-                                      "the objective among those whose predicted success (Π of the calibrated edge "
-                                      "p) is at least this; none → 422 no_valid_path with best_success "
-                                      "(core/chance.py). Exact with heuristic_weight 1, at most w × the optimum "
-                                      "above")
+                                      "the objective among those whose predicted success is at least this: "
+                                      "σ(a + b·logit Π p) of the calibrated edges with the served plan "
+                                      "calibration's min_success_map (GET /v1/models), else Π p; reported as "
+                                      "stats.chance.predicted_success (success.p, a model with more features, can "
+                                      "differ); none → 422 no_valid_path with best_success (core/chance.py). Exact "
+                                      "with heuristic_weight 1, at most w × the optimum above")
 
     @model_validator(mode="after")
     def _one_map(self) -> PlanRequest:
@@ -195,8 +197,10 @@ class PlanSuccess(BaseModel):
     (``models/predictors/plan_calibration.json``); the interval is the 95 % Wilson interval of the measured success
     rate of the executed plans predicted in the same bin (``bin``; counting plans). ``edge_product``: Π p of the
     edges; the interval is the range of the plan's success under any dependence between its edges (Fréchet–Hoeffding
-    bounds: max(0, 1 − Σ (1 − p_i)) to min p_i). ``edge_product`` is Π p either way (the value ``min_success``
-    constrains)."""
+    bounds: max(0, 1 − Σ (1 − p_i)) to min p_i). ``edge_product`` is Π p either way. ``min_success`` constrains
+    σ(a + b·logit Π p) (the plan calibration's ``product_map``, one feature, so the search stays a budget on
+    Σ −log p), reported in ``stats.chance.predicted_success``; the learned aggregation's ``p`` also reads the edge
+    count and the weakest edge, so for a plan of many edges it can be lower than that."""
 
     p: float
     low: float

@@ -27,8 +27,15 @@ def _now() -> str:
 
 
 def _rel(p: Path) -> str:
+    """A manifest path: under the models folder as ``models/...`` (whichever folder ``S3D_MODELS_DIR`` names, so a
+    chain built in a copy records the paths it will have once swapped in), else relative to the repository."""
+    q = Path(p).resolve()
     try:
-        return str(Path(p).resolve().relative_to(REPO_ROOT))
+        return str(Path("models") / q.relative_to(models_dir().resolve()))
+    except ValueError:
+        pass
+    try:
+        return str(q.relative_to(REPO_ROOT))
     except ValueError:
         return str(p)
 
