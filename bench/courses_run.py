@@ -193,6 +193,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="also write the markdown table here")
     ap.add_argument("--json-dir", type=Path, default=Path("out/courses_run"))
     ap.add_argument("--quick", action="store_true", help="10 m, level 1, 1 pair, no execution")
+    ap.add_argument("--no-plan-climb-limits", action="store_true",
+                    help="plan without the spec's plan-like climb limits (max_climb_running_m, max_climb_short_m): "
+                         "every climb held to max_climb_up_m only, as before them; the A/B on the same requests")
     a = ap.parse_args(argv)
     if a.quick:
         a.sizes, a.levels, a.pairs, a.execute = [10.0], [1], 1, 0
@@ -205,6 +208,9 @@ def main(argv: list[str] | None = None) -> int:
 
     torch.set_num_threads(1)
     cap = load_capability()
+    if a.no_plan_climb_limits:
+        cap = cap.model_copy(update={"max_climb_short_m": None, "max_climb_running_m": None,
+                                     "max_climb_oblique_m": None})
     models = {"predicted": PredictedCostModel.load(), "analytical": AnalyticalCostModel.load(cap=cap)}
     policies = _policies(a.policy) if a.execute > 0 else []
     pnames = [n for n, _ in policies]
@@ -231,7 +237,9 @@ def main(argv: list[str] | None = None) -> int:
     cmd = " ".join(["python bench/courses_run.py", *(argv if argv is not None else sys.argv[1:])])
     text = "\n".join([f"# Course suite ({dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC)", "",
                       f"`{cmd}`; sizes {a.sizes} m, levels {a.levels}, {a.pairs} pairs per course, seed {a.seed}, "
-                      f"K = {a.execute}; {time.perf_counter() - t_start:.0f} s.", "",
+                      f"K = {a.execute}; climb limits {cap.max_climb_up_m} m, reached walking "
+                      f"{cap.max_climb_running_m}, ending near the riser {cap.max_climb_short_m}, off square "
+                      f"{cap.max_climb_oblique_m}; {time.perf_counter() - t_start:.0f} s.", "",
                       *head, *sep, *family_rows(recs, pnames, a.execute)]) + "\n"
     (a.json_dir / "courses_run.json").write_text(json.dumps(recs, indent=1, default=float))
     print(text)

@@ -45,6 +45,19 @@ class CapabilitySpec(BaseModel):
     min_stair_tread_m: float = Field(default=0.25, ge=0.0, description="shortest tread a flight may have")
     max_roughness_m: float = Field(default=0.03, ge=0.0,
                                    description="roughest ground walked: amplitude a of ±a uniform relief")
+    max_climb_short_m: float | None = Field(
+        default=None, ge=0.0,
+        description="highest step up onto a block when the edge ends less than rules.CLIMB_RUN_OUT_M past the "
+                    "riser (eval-policy measures it with the edge ending rules.CLIMB_SHORT_RUN_OUT_M past); None: "
+                    "not measured, such climbs are held to max_climb_up_m")
+    max_climb_running_m: float | None = Field(
+        default=None, ge=0.0,
+        description="highest step up onto a block reached walking, as every climb in a plan is (eval-policy's "
+                    "climb_running cell); None: not measured, climbs are held to max_climb_up_m")
+    max_climb_oblique_m: float | None = Field(
+        default=None, ge=0.0,
+        description="highest step up crossed more than traversal.OBLIQUE_TOL_DEG off square (eval-policy's "
+                    "oblique cell, 25° off square); None: not measured, such climbs are held to the others")
     measured_limits: list[str] = Field(default_factory=list, description="limits measured by eval-policy")
     provisional: bool = True
     source: str = "provisional default (no models/capability.json yet)"
@@ -62,6 +75,9 @@ class CapabilitySpec(BaseModel):
 #: Every limit field of the spec (the ones a report can measure).
 LIMIT_FIELDS = ("max_climb_up_m", "max_climb_down_m", "max_gap_m", "max_hurdle_m", "max_slope_up_deg",
                 "max_slope_down_deg", "max_stair_riser_up_m", "max_stair_riser_down_m", "max_roughness_m")
+
+#: Limits of plan-like cells the planner reads when measured and otherwise leaves out (no provisional value).
+PLAN_LIMIT_FIELDS = ("max_climb_short_m", "max_climb_running_m", "max_climb_oblique_m")
 
 
 PROVISIONAL = CapabilitySpec(
@@ -82,8 +98,8 @@ def load_capability(path: str | Path | None = None) -> CapabilitySpec:
     obj.setdefault("provisional", False)
     obj.setdefault("source", str(p))
     real = obj.get("real_ground") or {}
-    for k in LIMIT_FIELDS:  # eval-policy's real-ground block: a measured limit (None = not even the smallest size)
-        if k in real and k not in obj:
+    for k in LIMIT_FIELDS + PLAN_LIMIT_FIELDS:  # eval-policy's real-ground block: a measured limit (None = not even
+        if k in real and k not in obj:  # the smallest size)
             obj[k] = real[k] if real[k] is not None else 0.0
     obj["measured_limits"] = [k for k in LIMIT_FIELDS if k in obj]
     return CapabilitySpec.model_validate(obj)

@@ -22,6 +22,7 @@ from s3d_shared.patch import in_patch
 
 __all__ = [
     "EDGE_CLEARANCE_M", "MIN_EDGE_M", "MAX_EDGE_M", "MAX_TURN_RAD", "GOAL_HEADING_TOL_RAD",
+    "CLIMB_RUN_OUT_M", "CLIMB_SHORT_RUN_OUT_M",
     "PATCH_LENGTH_M", "PATCH_WIDTH_M", "PATCH_BACK_M", "in_patch",
     "REACH_RADIUS_M", "HEADING_TOL_RAD", "FallLimits", "DEFAULT_FALL", "ExecutionRules",
     "SERVICE", "CAPABILITY", "COLLECT", "PRESETS", "preset",
@@ -37,6 +38,11 @@ MAX_EDGE_M = 2.5
 MAX_TURN_RAD = float(np.deg2rad(120.0))
 #: A plan with an explicit goal heading must arrive facing it within this (the final approach).
 GOAL_HEADING_TOL_RAD = float(np.deg2rad(15.0))
+#: The capability's climb limits are measured with the edge ending this far past the riser (eval-policy's block_up
+#: cell). A climb that ends nearer its riser, as multi-level plans put one, is held to the spec's
+#: ``max_climb_short_m``, measured with the edge ending ``CLIMB_SHORT_RUN_OUT_M`` past it (``traversal``).
+CLIMB_RUN_OUT_M = 1.2
+CLIMB_SHORT_RUN_OUT_M = 0.4
 # The local patch an edge's cost is predicted from (thesis Fig 3.8) is s3d_shared.patch's: PATCH_LENGTH_M ×
 # PATCH_WIDTH_M, PATCH_BACK_M behind the robot; an edge's end must lie inside it (``in_patch``).
 

@@ -22,6 +22,13 @@ What the robot meets along the way, for the traversability test on real ground (
 - ``riser_up_m`` / ``riser_down_m`` = the largest single riser crossed up / down: a run of cells along the centre
   line each steeper than ``STEEP_DEG``, summed, counted when at least ``RISER_MIN_M``. A block's face is one riser
   (its height), a ramp has none, stairs have one per step.
+- ``riser_up_end_m`` = the largest riser up whose top lies less than ``rules.CLIMB_RUN_OUT_M`` before the segment's
+  end (``riser_down_start_m``: down, its top less than that after the start; each is the other direction's
+  ``riser_up_end_m``). The capability's climb limit was measured with the edge ending that far past the riser; a
+  climb that ends nearer is held to the spec's ``max_climb_short_m`` (the robot must stop and turn on the block).
+- ``riser_up_oblique_m`` / ``riser_down_oblique_m`` = the largest riser up / down crossed more than
+  ``OBLIQUE_TOL_DEG`` off square (the surface gradient at the riser's middle against the segment), held to the spec's
+  ``max_climb_oblique_m``.
 - ``stair_up_m`` / ``stair_down_m`` = the largest riser in a flight (two or more risers of the same direction less
   than ``STAIR_SPACING_M`` apart), 0 without one; ``min_tread_m`` = the shortest spacing inside a flight (inf).
 - ``slope_up_deg`` / ``slope_down_deg`` / ``slope_across_deg`` / ``slope_max_deg`` = the steepest local surface (a
@@ -38,6 +45,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from s3d_shared.capability import CapabilitySpec
+from s3d_shared.rules import CLIMB_RUN_OUT_M
 from s3d_shared.semantics import FOOT_RADIUS_M, surface
 from s3d_shared.terrain import TerrainMap
 
@@ -48,6 +56,10 @@ STEEP_DEG = 35.0
 RISER_MIN_M = 0.05
 #: Two risers of the same direction closer than this make a flight of stairs (m).
 STAIR_SPACING_M = 0.6
+#: A riser crossed more than this off square is an oblique climb (deg): the promoted policy climbs 0.3–0.5 m
+#: 0.98–1.00 up to 20° off square and 0.73–0.90 at 25°, the angle eval-policy's oblique cell measures
+#: (``bench/climb_contexts.py``)
+OBLIQUE_TOL_DEG = 20.0
 #: Segments whose footprint spans less height than this get no ground features measured (they are ~0: m).
 FLAT_SPAN_M = 0.04
 #: Margin (m) either side of the footprint kept from walls (and, for the baseline, from every obstacle).
@@ -94,17 +106,26 @@ class GroundFeatures:
     slope_across_deg: np.ndarray
     roughness_m: np.ndarray
     slope_max_deg: np.ndarray  # the steepest surface in any direction (a diagonal walk still stands on it)
+    # the largest riser up whose top lies less than rules.CLIMB_RUN_OUT_M before the end, and the largest riser down
+    # whose top lies less than that after the start (the other direction's riser up near its end); None: not measured
+    riser_up_end_m: np.ndarray | None = None
+    riser_down_start_m: np.ndarray | None = None
+    # the largest riser up / down crossed more than OBLIQUE_TOL_DEG off square (the surface's gradient at the
+    # riser's middle against the segment); None: not measured
+    riser_up_oblique_m: np.ndarray | None = None
+    riser_down_oblique_m: np.ndarray | None = None
 
     @classmethod
     def zeros(cls, n: int) -> GroundFeatures:
-        z = [np.zeros(n, np.float32) for _ in range(10)]
+        z = [np.zeros(n, np.float32) for _ in range(14)]
         z[4] = np.full(n, np.inf, np.float32)
         return cls(*z)
 
     def reversed(self) -> GroundFeatures:
         return GroundFeatures(self.riser_down_m, self.riser_up_m, self.stair_down_m, self.stair_up_m,
                               self.min_tread_m, self.slope_down_deg, self.slope_up_deg, self.slope_across_deg,
-                              self.roughness_m, self.slope_max_deg)
+                              self.roughness_m, self.slope_max_deg, self.riser_down_start_m, self.riser_up_end_m,
+                              self.riser_down_oblique_m, self.riser_up_oblique_m)
 
 
 def step_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
@@ -228,7 +249,8 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
         if nonflat.any():
             k = np.flatnonzero(nonflat)
             zfloor = np.minimum(z_start, z_end)[k, None]
-            near = _risers(terrain, flat_h, a0[k], b0[k], dx[k], dy[k], length[k], zfloor, mc, ground, sel[k])
+            near = _risers(terrain, flat_h, surf, a0[k], b0[k], dx[k], dy[k], length[k], zfloor, mc, ground,
+                           sel[k])
             _slopes(surf, idx[k], near, dx[k, 0], dy[k, 0], length[k], ground, sel[k])
         pit = (hmin < zlo).any(axis=1)
         if pit.any():
@@ -286,8 +308,8 @@ def _surface_flat(terrain: TerrainMap) -> dict[str, np.ndarray]:
     return terrain.cache[key]
 
 
-def _risers(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zfloor, mc: int, g: GroundFeatures,
-            out_idx: np.ndarray) -> np.ndarray:
+def _risers(terrain: TerrainMap, flat_h: np.ndarray, surf: dict[str, np.ndarray], a0, b0, dx, dy, length, zfloor,
+            mc: int, g: GroundFeatures, out_idx: np.ndarray) -> np.ndarray:
     """Risers along the centre lines of K segments (one sample per cell of each segment's own length): fills ``g``
     at ``out_idx`` and returns (K, mc) bool, the coarse samples within a footprint of a riser. The profile is clamped
     at ``zfloor`` (K, 1), the lower end's height: what lies below it is a gap (the gap rule's business), not a climb
@@ -296,12 +318,13 @@ def _risers(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zfl
     order = np.argsort(mf_all, kind="stable")
     near = np.zeros((len(a0), mc), bool)
     for k, mf in _groups(order, mf_all[order], len(order)):
-        near[k] = _risers_m(terrain, flat_h, a0[k], b0[k], dx[k], dy[k], length[k], zfloor[k], mc, g, out_idx[k], mf)
+        near[k] = _risers_m(terrain, flat_h, surf, a0[k], b0[k], dx[k], dy[k], length[k], zfloor[k], mc, g,
+                            out_idx[k], mf)
     return near
 
 
-def _risers_m(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zfloor, mc: int, g: GroundFeatures,
-              out_idx: np.ndarray, mf: int) -> np.ndarray:
+def _risers_m(terrain: TerrainMap, flat_h: np.ndarray, surf: dict[str, np.ndarray], a0, b0, dx, dy, length, zfloor,
+              mc: int, g: GroundFeatures, out_idx: np.ndarray, mf: int) -> np.ndarray:
     """``_risers`` of segments that all take ``mf`` fine samples."""
     res = terrain.resolution
     px, py = _samples(a0, b0, dx, dy, mf)
@@ -320,7 +343,13 @@ def _risers_m(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, z
     d = np.diff(prof[hit], axis=1)  # (H, mf - 1)
     steep = np.abs(d) > tan_steep[hit]
     step, out_idx = step[hit], out_idx[hit]
-    for sign, riser, stair in ((1.0, g.riser_up_m, g.stair_up_m), (-1.0, g.riser_down_m, g.stair_down_m)):
+    n_steps = mf - 1
+    ln = np.maximum(length[hit], 1e-9)
+    ux, uy = dx[hit, 0].astype(np.float64) / ln, dy[hit, 0].astype(np.float64) / ln
+    cos2_tol = np.cos(np.radians(OBLIQUE_TOL_DEG)) ** 2
+    for sign, riser, stair, near_end, oblique in (
+            (1.0, g.riser_up_m, g.stair_up_m, g.riser_up_end_m, g.riser_up_oblique_m),
+            (-1.0, g.riser_down_m, g.stair_down_m, g.riser_down_start_m, g.riser_down_oblique_m)):
         m = steep & (np.sign(d) == sign)
         mp = np.pad(m, ((0, 0), (1, 0)))  # runs never cross rows
         start = mp[:, 1:] & ~mp[:, :-1]
@@ -329,15 +358,33 @@ def _risers_m(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, z
             continue
         nrun = int(lab.max())
         height = np.bincount(lab, weights=np.abs(d).ravel(), minlength=nrun + 1)[1:]
+        count = np.bincount(lab, minlength=nrun + 1)[1:]  # steps per riser
         first = np.flatnonzero(start.ravel())
         row, pos = first // d.shape[1], first % d.shape[1]
         ok = height >= RISER_MIN_M
-        row, pos, height = row[ok], pos[ok], height[ok]
+        row, pos, height, count = row[ok], pos[ok], height[ok], count[ok]
         if row.size == 0:
             continue
         best = np.zeros(len(hit))
         np.maximum.at(best, row, height)
         riser[out_idx] = np.maximum(riser[out_idx], best.astype(np.float32))
+        # the riser's top: up, the sample after its last step (run-out to the end); down, its first sample (from the
+        # start)
+        run_out = (n_steps - (pos + count)) * step[row, 0] if sign > 0 else pos * step[row, 0]
+        close = run_out < CLIMB_RUN_OUT_M
+        if close.any():
+            nb = np.zeros(len(hit))
+            np.maximum.at(nb, row[close], height[close])
+            near_end[out_idx] = np.maximum(near_end[out_idx], nb.astype(np.float32))
+        # off square: the surface gradient at the riser's middle sample against the segment's direction
+        mid = cell[hit[row], pos + count // 2]
+        gx, gy = surf["gx"][mid].astype(np.float64), surf["gy"][mid].astype(np.float64)
+        dot = gx * ux[row] + gy * uy[row]
+        skew = dot * dot < cos2_tol * (gx * gx + gy * gy)
+        if skew.any():
+            ob = np.zeros(len(hit))
+            np.maximum.at(ob, row[skew], height[skew])
+            oblique[out_idx] = np.maximum(oblique[out_idx], ob.astype(np.float32))
         # flights: consecutive risers (same row) closer than STAIR_SPACING_M
         spacing = (pos[1:] - pos[:-1]) * step[row[1:], 0]
         pair = (row[1:] == row[:-1]) & (spacing < STAIR_SPACING_M)
@@ -421,6 +468,12 @@ def traversable(f: SegmentFeatures, cap: CapabilitySpec, baseline: bool = False)
                   & (gr.slope_across_deg <= min(cap.max_slope_up_deg, cap.max_slope_down_deg))
                   & (gr.slope_max_deg <= max(cap.max_slope_up_deg, cap.max_slope_down_deg))
                   & (gr.roughness_m <= cap.max_roughness_m))
+        if cap.max_climb_running_m is not None:  # every climb in a plan is reached walking
+            climbs &= gr.riser_up_m <= cap.max_climb_running_m
+        if cap.max_climb_short_m is not None and gr.riser_up_end_m is not None:  # a climb the edge ends just past
+            climbs &= gr.riser_up_end_m <= cap.max_climb_short_m
+        if cap.max_climb_oblique_m is not None and gr.riser_up_oblique_m is not None:  # crossed off square
+            climbs &= gr.riser_up_oblique_m <= cap.max_climb_oblique_m
     skilled = climbs & (f.gap_m <= cap.max_gap_m) & (f.hurdle_m <= cap.max_hurdle_m)
     if f.clear_rise_m is not None:  # no wall within the clearance margin
         skilled &= f.clear_rise_m <= max(cap.max_climb_up_m, cap.max_hurdle_m)

@@ -151,6 +151,9 @@ def test_real_ground_eval_cells_match_their_spec():
     xs = (np.arange(t.shape[1]) + 0.5) * t.resolution
     assert np.allclose(t.heights[:, xs > 3.0], 0.6) and np.allclose(t.heights[:, xs < 3.0], 0.0)
     assert np.isclose(plan[1, 0] - 3.0, 0.4) and np.allclose(plan[:, 2], 0.0)
+    t, plan = E.real_cell_map_and_plan("climb_running_m", 0.6)  # reached walking: a waypoint 1 m before the riser
+    assert np.allclose(t.heights[:, xs > 3.0], 0.6)
+    assert np.allclose(plan[:3, 0], [0.5, 2.0, 4.2]) and np.allclose(plan[:, 2], 0.0)
 
 
 def test_real_ground_eval_quick_writes_the_limits(tmp_path):
@@ -171,7 +174,8 @@ def test_real_ground_eval_quick_writes_the_limits(tmp_path):
 
 
 def test_capability_png_panels_name_real_curves_and_cover_every_limit():
-    from s3d_trainer.evaluate import REAL_LIMITS, REAL_PANELS, REAL_SIZES
+    from s3d_trainer.evaluate import PANEL_MARKS, REAL_LIMITS, REAL_PANELS, REAL_SIZES
 
     shown = {k for _, series in REAL_PANELS for k, _ in series}
     assert shown <= set(REAL_SIZES) and set(REAL_LIMITS.values()) <= shown
+    assert all(len(series) <= len(PANEL_MARKS) for _, series in REAL_PANELS)  # zip would drop a curve

@@ -36,7 +36,7 @@ from s3d_shared.maps import MapCanvas
 from s3d_shared.observation import quat_yaw, wrap_angle
 from s3d_shared.policy import MLPPolicy
 from s3d_shared.policy import policy_path as resolve_policy_path
-from s3d_shared.rules import CAPABILITY, HEADING_TOL_RAD
+from s3d_shared.rules import CAPABILITY, CLIMB_RUN_OUT_M, CLIMB_SHORT_RUN_OUT_M, HEADING_TOL_RAD
 from s3d_shared.scene import build_scene
 from s3d_shared.terrain import TerrainMap
 
@@ -80,12 +80,17 @@ REAL_SIZES: dict[str, list[float]] = {
     "push_mps": [0.5, 1.0, 1.5, 2.0, 2.5, 3.0],
     "climb_oblique_m": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
     # a step up with the next waypoint CLIMB_SHORT_RUN_OUT_M past the riser, where the course suite's multi-level
-    # plans put it (the block_up cell puts it 1.2 m past); reported, not yet a planner limit
+    # plans put it (the block_up cell puts it CLIMB_RUN_OUT_M past); the planner holds such climbs to its limit
     "climb_short_m": [0.3, 0.4, 0.5, 0.6, 0.7],
+    # a step up reached walking, as every climb in a plan is (the service walks the robot to the start too): a
+    # waypoint CLIMB_RUNNING_RUN_UP_M before the riser, arrived at from 1.5 m further back, the next one
+    # CLIMB_RUN_OUT_M past it. The block_up cell starts standing 2 m before the riser
+    "climb_running_m": [0.3, 0.4, 0.5, 0.6, 0.7],
 }
 #: plan-like cells (a plan's geometry rather than an isolated obstacle's)
-PLAN_LIKE_KINDS = frozenset({"climb_short_m"})
-CLIMB_SHORT_RUN_OUT_M = 0.4
+PLAN_LIKE_KINDS = frozenset({"climb_short_m", "climb_running_m"})
+#: the running climb's last waypoint before the riser (m before it)
+CLIMB_RUNNING_RUN_UP_M = 1.0
 QUICK_REAL_SIZES: dict[str, list[float]] = {
     "slope_up_deg": [20.0], "stairs_up_m": [0.15], "rough_m": [0.05], "hurdle_t0.1_m": [0.3], "friction": [0.4],
     "push_mps": [0.5],
@@ -96,7 +101,7 @@ REAL_LIMITS: dict[str, str] = {
     "max_stair_riser_up_m": "stairs_up_m", "max_stair_riser_down_m": "stairs_down_m",
     "max_roughness_m": "rough_m", "max_hurdle_t0.1_m": "hurdle_t0.1_m", "max_hurdle_t0.2_m": "hurdle_t0.2_m",
     "min_friction": "friction", "max_push_mps": "push_mps", "max_climb_oblique_m": "climb_oblique_m",
-    "max_climb_short_m": "climb_short_m",
+    "max_climb_short_m": "climb_short_m", "max_climb_running_m": "climb_running_m",
 }
 STAIR_TREAD_M = 0.30
 STAIR_RISERS = 5
@@ -164,6 +169,10 @@ def real_cell_map_and_plan(kind: str, size: float, seed: int = 0) -> tuple[Terra
     elif kind == "climb_short_m":  # a step up at x = 3 m, the waypoint just past the riser as plans put it
         can = MapCanvas(6.0, 3.0).rect(3.0, 6.0, 0.0, 3.0, size)
         pts = [(1.0, y), (3.0 + CLIMB_SHORT_RUN_OUT_M, y), (5.4, y)]
+    elif kind == "climb_running_m":  # a step up at x = 3 m reached walking through a waypoint before it
+        can = MapCanvas(6.0, 3.0).rect(3.0, 6.0, 0.0, 3.0, size)
+        w1 = 3.0 - CLIMB_RUNNING_RUN_UP_M
+        pts = [(w1 - 1.5, y), (w1, y), (3.0 + CLIMB_RUN_OUT_M, y), (5.4, y)]
     elif kind == "climb_oblique_m":  # a step up at x = 3 m across the map, run-up and on at OBLIQUE_DEG
         can = MapCanvas(6.0, 4.0).rect(3.0, 6.0, 0.0, 4.0, size)
         t = np.tan(np.deg2rad(OBLIQUE_DEG))
@@ -179,7 +188,7 @@ def cell_map_and_plan(kind: str, size: float) -> tuple[TerrainMap, np.ndarray]:
     y = 1.5
     if kind == "block_up":
         can.rect(3.0, 6.0, 0.0, 3.0, size)
-        pts = [(1.0, y), (4.2, y), (5.4, y)]
+        pts = [(1.0, y), (3.0 + CLIMB_RUN_OUT_M, y), (5.4, y)]
     elif kind == "block_down":
         can.rect(0.0, 2.6, 0.0, 3.0, size)
         pts = [(1.0, y), (3.8, y), (5.3, y)]
@@ -281,8 +290,13 @@ REAL_PANELS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
     ("friction coefficient (hard to the right)", (("friction", "flat, 90° turn"),)),
     ("push (m/s)", (("push_mps", "sideways kicks"),)),
     ("climb height (m)", (("climb_oblique_m", f"{OBLIQUE_DEG:g}° off square"),
-                          ("climb_short_m", f"waypoint {CLIMB_SHORT_RUN_OUT_M} m past"))),
+                          ("climb_short_m", f"waypoint {CLIMB_SHORT_RUN_OUT_M} m past"),
+                          ("climb_running_m", "reached walking"))),
 )
+
+
+#: line styles of a real-ground panel's curves, in order (a panel has at most this many)
+PANEL_MARKS = ("o-", "s--", "^-.")
 
 
 def plot(report: dict[str, Any], path: Path) -> Path:
@@ -299,7 +313,7 @@ def plot(report: dict[str, Any], path: Path) -> Path:
     titles = {"block_up": "block up height (m)", "block_down": "block down height (m)",
               "gap": "gap width (m)", "hurdle": "hurdle height (m)", "turn_deg": "turn angle (deg)"}
     for ax, (xlabel, series) in zip(axes.ravel()[6:], real, strict=False):
-        for (kind, label), mark in zip(series, ("o-", "s--"), strict=False):
+        for (kind, label), mark in zip(series, PANEL_MARKS, strict=False):
             c = curves.get(kind, [])
             ax.plot([p["size"] for p in c], [p["success_rate"] for p in c], mark, label=label)
         ax.axhline(SUCCESS_THRESHOLD, color="grey", lw=0.8, ls=":")
@@ -482,7 +496,9 @@ def _report(curves: dict[str, list[dict[str, Any]]], policy: Any, trials: int, q
             "rough": "uniform ±a on 0.1 m cells + 48 stones to 1.45·a on 9 × 8 m, 8 m of waypoints, 45° turns",
             "friction": "flat, 1.5 m + 1.5 m turned 90°; every geom's friction × value",
             "push": f"5 m straight, sideways kicks at {PUSH_TIMES_S} s ({PUSH_PULSE_S} s gravity pulse)",
-            "climb_short": f"a step up, the next waypoint {CLIMB_SHORT_RUN_OUT_M} m past the riser"}
+            "climb_short": f"a step up, the next waypoint {CLIMB_SHORT_RUN_OUT_M} m past the riser",
+            "climb_running": f"a step up reached walking: waypoints 1.5 m apart, the last {CLIMB_RUNNING_RUN_UP_M} m "
+                             f"before the riser, the next {CLIMB_RUN_OUT_M} m past it"}
     report["complete"] = complete
     return report
 

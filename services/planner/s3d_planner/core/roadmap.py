@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 from s3d_planner.core import kernels
 from s3d_shared import traversal
 from s3d_shared.capability import CapabilitySpec
-from s3d_shared.rules import MAX_EDGE_M, MIN_EDGE_M
+from s3d_shared.rules import CLIMB_RUN_OUT_M, MAX_EDGE_M, MIN_EDGE_M
 from s3d_shared.semantics import FOOT_RADIUS_M
 from s3d_shared.terrain import TerrainMap
 from s3d_shared.traversal import GroundFeatures, SegmentFeatures, footprint_extrema, traversable
@@ -148,8 +148,8 @@ def fast_segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x
     geo = np.array([terrain.origin[0], terrain.origin[1], res], np.float32)
     c32 = np.array([gap_depth_m, traversal.HALF_WIDTH_M, traversal.FLAT_SPAN_M], np.float32)
     c64 = np.array([np.tan(np.radians(traversal.STEEP_DEG)), traversal.RISER_MIN_M, traversal.STAIR_SPACING_M,
-                    FOOT_RADIUS_M + res, res])
-    out = np.zeros((12, n), np.float32)
+                    FOOT_RADIUS_M + res, res, CLIMB_RUN_OUT_M, np.cos(np.radians(traversal.OBLIQUE_TOL_DEG)) ** 2])
+    out = np.zeros((16, n), np.float32)
     slopes = np.zeros((5, n), np.float32)
     nonflat = np.zeros(n, np.bool_)
     kernels.segment_nn(x0, y0, (x1 - x0).astype(np.float32), (y1 - y0).astype(np.float32), length,
@@ -162,7 +162,8 @@ def fast_segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x
         d[k] = np.degrees(np.arctan(raw[k]))
     rough = np.zeros(n, np.float32)
     rough[k] = slopes[4, k]
-    ground = GroundFeatures(out[7], out[8], out[9], out[10], out[11], deg[0], deg[1], deg[2], rough, deg[3])
+    ground = GroundFeatures(out[7], out[8], out[9], out[10], out[11], deg[0], deg[1], deg[2], rough, deg[3],
+                            out[12], out[13], out[14], out[15])
     return SegmentFeatures(out[0], out[1], out[2], out[3], out[4], out[5], out[6], ground=ground)
 
 

@@ -1,0 +1,102 @@
+"""Climb success by the context a plan puts a climb in: the angle off square, a running start, the run-out.
+
+eval-policy measures each climb limit in one geometry (square on, standing 2 m before the riser, the next waypoint
+1.2 m past it). A plan's climbs differ: the robot arrives walking through a waypoint before the riser, crosses the
+face off square, or must stop on the block just past it. This bench measures a policy across those contexts
+(CAPABILITY rules, fixed seeds), the evidence for the planner's plan-like climb limits (``traversal``:
+``OBLIQUE_TOL_DEG``; ``capability``: ``max_climb_running_m``, ``max_climb_short_m``, ``max_climb_oblique_m``).
+
+    .venv/bin/python bench/climb_contexts.py [--policy models/policy/policy.npz] [--trials 60] [--out FILE.md]
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from typing import Any
+
+import numpy as np
+
+ANGLES_DEG = (0.0, 10.0, 15.0, 20.0, 25.0, 30.0)
+ANGLE_HEIGHTS_M = (0.3, 0.4, 0.5)
+#: (label, last waypoint before the riser (m; None = standing start 2 m before it), run-out past the riser (m))
+RUN_UPS: tuple[tuple[str, float | None, float], ...] = (
+    ("standing 2 m before, out 1.2 m (the block_up cell)", None, 1.2),
+    ("walking through 0.4 m before, out 1.2 m", 0.4, 1.2),
+    ("walking through 1.0 m before, out 1.2 m (the climb_running cell)", 1.0, 1.2),
+    ("walking through 1.5 m before, out 1.2 m", 1.5, 1.2),
+    ("walking through 1.5 m before, out 2.0 m", 1.5, 2.0),
+    ("standing 2 m before, out 0.4 m (the climb_short cell)", None, 0.4),
+)
+RUN_UP_HEIGHTS_M = (0.4, 0.5, 0.6)
+
+
+def _plan(pts: list[tuple[float, float]]) -> np.ndarray:
+    p = np.asarray(pts, dtype=np.float64)
+    d = np.diff(p, axis=0)
+    h = np.arctan2(d[:, 1], d[:, 0])
+    return np.column_stack([p, np.concatenate([[h[0]], h])])
+
+
+def run(policy: Any, heights: float, pts: list[tuple[float, float]], trials: int, seed: int,
+        width_m: float = 4.0) -> float:
+    """Success rate of ``trials`` robots on a step up of ``heights`` m at x = 3 m following waypoints ``pts``."""
+    from s3d_shared.executor import ExecConfig, execute_plan
+    from s3d_shared.maps import MapCanvas
+    from s3d_shared.rules import CAPABILITY
+    from s3d_shared.scene import build_scene
+
+    t = MapCanvas(8.0, width_m).rect(3.0, 8.0, 0.0, width_m, heights).build("climb")
+    cfg = ExecConfig.of(CAPABILITY, trials=trials, seed=seed)
+    res = execute_plan(build_scene(t, trials, mode=cfg.terrain_mode), _plan(pts), policy, cfg)
+    return res.n_success / max(res.n_trials, 1)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--policy", default="models/policy/policy.npz")
+    ap.add_argument("--trials", type=int, default=60)
+    ap.add_argument("--out", default=None, help="write the tables as markdown here")
+    a = ap.parse_args()
+    from s3d_shared.policy import MLPPolicy
+
+    pol = MLPPolicy.load(a.policy)
+    t0 = time.time()
+    lines = [f"# Climbs by context ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})", "",
+             f"`python bench/climb_contexts.py --policy {a.policy} --trials {a.trials}`; policy stage "
+             f"{pol.meta.get('stage')}, {pol.meta.get('total_steps')} steps; CAPABILITY rules; a step up at x = 3 m.",
+             "", "## Off square (standing 2 m before the riser along the line, the next waypoint 1.2 m past it)", "",
+             "| height (m) | " + " | ".join(f"{d:g}°" for d in ANGLES_DEG) + " |",
+             "|---|" + "---|" * len(ANGLES_DEG)]
+    seed = 0
+    for h in ANGLE_HEIGHTS_M:
+        row = []
+        for deg in ANGLES_DEG:
+            tn = np.tan(np.radians(deg))
+            seed += 1
+            row.append(run(pol, h, [(1.0, 1.0), (4.2, 1.0 + 3.2 * tn), (5.4, 1.0 + 4.4 * tn)], a.trials, seed))
+        lines.append(f"| {h:g} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
+        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+    lines += ["", "## Run-up and run-out (square on)", "",
+              "| context | " + " | ".join(f"{h:g} m" for h in RUN_UP_HEIGHTS_M) + " |",
+              "|---|" + "---|" * len(RUN_UP_HEIGHTS_M)]
+    y = 2.0
+    for label, before, out in RUN_UPS:
+        row = []
+        for h in RUN_UP_HEIGHTS_M:
+            seed += 1
+            w1 = 3.0 - (before if before is not None else 2.0)
+            pts = ([(w1 - 1.5, y)] if before is not None else []) + [(w1, y), (3.0 + out, y), (3.0 + out + 1.2, y)]
+            row.append(run(pol, h, pts, a.trials, seed))
+        lines.append(f"| {label} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
+        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+    lines += ["", f"{time.time() - t0:.0f} s."]
+    text = "\n".join(lines) + "\n"
+    print(text)
+    if a.out:
+        with open(a.out, "w") as f:
+            f.write(text)
+
+
+if __name__ == "__main__":
+    main()
