@@ -29,6 +29,8 @@ RUN_UPS: tuple[tuple[str, float | None, float], ...] = (
     ("standing 2 m before, out 0.4 m (the climb_short cell)", None, 0.4),
 )
 RUN_UP_HEIGHTS_M = (0.4, 0.5, 0.6)
+#: (eval cell, size, the obstacle's near face x (m)): the largest sizes of the limits with no plan-like variant
+OTHERS = (("gap", 0.9, 2.8), ("hurdle", 0.4, 3.0), ("block_down", 0.6, 2.6))
 
 
 def _plan(pts: list[tuple[float, float]]) -> np.ndarray:
@@ -58,7 +60,11 @@ def main() -> None:
     ap.add_argument("--trials", type=int, default=60)
     ap.add_argument("--out", default=None, help="write the tables as markdown here")
     a = ap.parse_args()
+    from s3d_shared.executor import ExecConfig, execute_plan
     from s3d_shared.policy import MLPPolicy
+    from s3d_shared.rules import CAPABILITY
+    from s3d_shared.scene import build_scene
+    from s3d_trainer.evaluate import cell_map_and_plan
 
     pol = MLPPolicy.load(a.policy)
     t0 = time.time()
@@ -89,6 +95,19 @@ def main() -> None:
             pts = ([(w1 - 1.5, y)] if before is not None else []) + [(w1, y), (3.0 + out, y), (3.0 + out + 1.2, y)]
             row.append(run(pol, h, pts, a.trials, seed))
         lines.append(f"| {label} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
+        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+    lines += ["", "## The other obstacles, standing (the eval cell) and walking through a waypoint 1.0 m before", "",
+              "| cell | standing | walking |", "|---|---|---|"]
+    for kind, size, face in OTHERS:
+        tmap, plan = cell_map_and_plan(kind, size)
+        seed += 1
+        walk = np.vstack([plan[:1], [face - 1.0, plan[0, 1], plan[0, 2]], plan[1:]])
+        rates = []
+        for pl in (plan, walk):
+            cfg = ExecConfig.of(CAPABILITY, trials=a.trials, seed=seed)
+            res = execute_plan(build_scene(tmap, a.trials, mode=cfg.terrain_mode), pl, pol, cfg)
+            rates.append(res.n_success / max(res.n_trials, 1))
+        lines.append(f"| {kind} {size:g} m | {rates[0]:.2f} | {rates[1]:.2f} |")
         print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
     lines += ["", f"{time.time() - t0:.0f} s."]
     text = "\n".join(lines) + "\n"

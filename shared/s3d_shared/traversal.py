@@ -57,7 +57,7 @@ RISER_MIN_M = 0.05
 #: Two risers of the same direction closer than this make a flight of stairs (m).
 STAIR_SPACING_M = 0.6
 #: A riser crossed more than this off square is an oblique climb (deg): the promoted policy climbs 0.3–0.5 m
-#: 0.98–1.00 up to 20° off square and 0.73–0.90 at 25°, the angle eval-policy's oblique cell measures
+#: 0.95–1.00 up to 20° off square and 0.72–0.87 at 25°, the angle eval-policy's oblique cell measures
 #: (``bench/climb_contexts.py``)
 OBLIQUE_TOL_DEG = 20.0
 #: Segments whose footprint spans less height than this get no ground features measured (they are ~0: m).
