@@ -2,9 +2,10 @@
 
 eval-policy measures each climb limit in one geometry (square on, standing 2 m before the riser, the next waypoint
 1.2 m past it). A plan's climbs differ: the robot arrives walking through a waypoint before the riser, crosses the
-face off square, or must stop on the block just past it. This bench measures a policy across those contexts
-(CAPABILITY rules, fixed seeds), the evidence for the planner's plan-like climb limits (``traversal``:
-``OBLIQUE_TOL_DEG``; ``capability``: ``max_climb_running_m``, ``max_climb_short_m``, ``max_climb_oblique_m``).
+face off square (or steps down off square), or must stop on the block just past it. This bench measures a policy
+across those contexts (CAPABILITY rules, fixed seeds), the evidence for the planner's plan-like climb limits
+(``traversal``: ``OBLIQUE_TOL_DEG``; ``capability``: ``max_climb_running_m``, ``max_climb_short_m``,
+``max_climb_oblique_m``, ``max_climb_down_oblique_m``).
 
     .venv/bin/python bench/climb_contexts.py [--policy models/policy/policy.npz] [--trials 60] [--out FILE.md]
 """
@@ -29,6 +30,8 @@ RUN_UPS: tuple[tuple[str, float | None, float], ...] = (
     ("standing 2 m before, out 0.4 m (the climb_short cell)", None, 0.4),
 )
 RUN_UP_HEIGHTS_M = (0.4, 0.5, 0.6)
+DOWN_ANGLES_DEG = (0.0, 20.0, 30.0, 40.0, 50.0)
+DOWN_HEIGHTS_M = (0.2, 0.3, 0.45)
 #: (eval cell, size, the obstacle's near face x (m)): the largest sizes of the limits with no plan-like variant
 OTHERS = (("gap", 0.9, 2.8), ("hurdle", 0.4, 3.0), ("block_down", 0.6, 2.6))
 
@@ -41,14 +44,17 @@ def _plan(pts: list[tuple[float, float]]) -> np.ndarray:
 
 
 def run(policy: Any, heights: float, pts: list[tuple[float, float]], trials: int, seed: int,
-        width_m: float = 4.0) -> float:
-    """Success rate of ``trials`` robots on a step up of ``heights`` m at x = 3 m following waypoints ``pts``."""
+        width_m: float = 4.0, down: bool = False) -> float:
+    """Success rate of ``trials`` robots on a step up (``down``: a step down) of ``heights`` m at x = 3 m following
+    waypoints ``pts``."""
     from s3d_shared.executor import ExecConfig, execute_plan
     from s3d_shared.maps import MapCanvas
     from s3d_shared.rules import CAPABILITY
     from s3d_shared.scene import build_scene
 
-    t = MapCanvas(8.0, width_m).rect(3.0, 8.0, 0.0, width_m, heights).build("climb")
+    t = MapCanvas(8.0, width_m).rect(0.0, 3.0, 0.0, width_m, heights) if down else \
+        MapCanvas(8.0, width_m).rect(3.0, 8.0, 0.0, width_m, heights)
+    t = t.build("climb")
     cfg = ExecConfig.of(CAPABILITY, trials=trials, seed=seed)
     res = execute_plan(build_scene(t, trials, mode=cfg.terrain_mode), _plan(pts), policy, cfg)
     return res.n_success / max(res.n_trials, 1)
@@ -81,6 +87,18 @@ def main() -> None:
             tn = np.tan(np.radians(deg))
             seed += 1
             row.append(run(pol, h, [(1.0, 1.0), (4.2, 1.0 + 3.2 * tn), (5.4, 1.0 + 4.4 * tn)], a.trials, seed))
+        lines.append(f"| {h:g} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
+        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+    lines += ["", "## Steps down off square (standing on the step 2 m before its edge)", "",
+              "| height (m) | " + " | ".join(f"{d:g}°" for d in DOWN_ANGLES_DEG) + " |",
+              "|---|" + "---|" * len(DOWN_ANGLES_DEG)]
+    for h in DOWN_HEIGHTS_M:
+        row = []
+        for deg in DOWN_ANGLES_DEG:
+            tn = np.tan(np.radians(deg))
+            seed += 1
+            row.append(run(pol, h, [(1.0, 1.0), (4.2, 1.0 + 3.2 * tn), (5.4, 1.0 + 4.4 * tn)], a.trials, seed,
+                           width_m=5.5, down=True))
         lines.append(f"| {h:g} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
         print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
     lines += ["", "## Run-up and run-out (square on)", "",

@@ -135,7 +135,8 @@ def main(argv: list[str] | None = None) -> None:
     cap = load_capability()
     caps = {"limits": cap, "no_limits": cap.model_copy(update={"max_climb_running_m": None,
                                                                 "max_climb_short_m": None,
-                                                                "max_climb_oblique_m": None})}
+                                                                "max_climb_oblique_m": None,
+                                                                "max_climb_down_oblique_m": None})}
     model = PredictedCostModel.load()
     (_, policy), = _policies([a.policy])
     jobs = [(f, lv, s, sd, p) for sd in a.seeds for f in a.families for lv in a.levels for s in a.sizes

@@ -210,7 +210,7 @@ def main(argv: list[str] | None = None) -> int:
     cap = load_capability()
     if a.no_plan_climb_limits:
         cap = cap.model_copy(update={"max_climb_short_m": None, "max_climb_running_m": None,
-                                     "max_climb_oblique_m": None})
+                                     "max_climb_oblique_m": None, "max_climb_down_oblique_m": None})
     models = {"predicted": PredictedCostModel.load(), "analytical": AnalyticalCostModel.load(cap=cap)}
     policies = _policies(a.policy) if a.execute > 0 else []
     pnames = [n for n, _ in policies]

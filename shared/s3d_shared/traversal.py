@@ -28,7 +28,7 @@ What the robot meets along the way, for the traversability test on real ground (
   climb that ends nearer is held to the spec's ``max_climb_short_m`` (the robot must stop and turn on the block).
 - ``riser_up_oblique_m`` / ``riser_down_oblique_m`` = the largest riser up / down crossed more than
   ``OBLIQUE_TOL_DEG`` off square (the surface gradient at the riser's middle against the segment), held to the spec's
-  ``max_climb_oblique_m``.
+  ``max_climb_oblique_m`` / ``max_climb_down_oblique_m``.
 - ``stair_up_m`` / ``stair_down_m`` = the largest riser in a flight (two or more risers of the same direction less
   than ``STAIR_SPACING_M`` apart), 0 without one; ``min_tread_m`` = the shortest spacing inside a flight (inf).
 - ``slope_up_deg`` / ``slope_down_deg`` / ``slope_across_deg`` / ``slope_max_deg`` = the steepest local surface (a
@@ -474,6 +474,8 @@ def traversable(f: SegmentFeatures, cap: CapabilitySpec, baseline: bool = False)
             climbs &= gr.riser_up_end_m <= cap.max_climb_short_m
         if cap.max_climb_oblique_m is not None and gr.riser_up_oblique_m is not None:  # crossed off square
             climbs &= gr.riser_up_oblique_m <= cap.max_climb_oblique_m
+        if cap.max_climb_down_oblique_m is not None and gr.riser_down_oblique_m is not None:
+            climbs &= gr.riser_down_oblique_m <= cap.max_climb_down_oblique_m
     skilled = climbs & (f.gap_m <= cap.max_gap_m) & (f.hurdle_m <= cap.max_hurdle_m)
     if f.clear_rise_m is not None:  # no wall within the clearance margin
         skilled &= f.clear_rise_m <= max(cap.max_climb_up_m, cap.max_hurdle_m)

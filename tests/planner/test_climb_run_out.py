@@ -67,9 +67,12 @@ def test_a_riser_crossed_off_square_is_an_oblique_climb(deg, oblique):
     assert back.ground.riser_up_oblique_m[0] == 0.0
     skew = CAP.model_copy(update={"max_climb_oblique_m": 0.3})
     assert traversable(f, skew)[0] == (not oblique) and traversable(f, CAP)[0]
-    assert traversable(back, skew)[0]  # stepping down off square is not held to it
+    assert traversable(back, skew)[0]  # stepping down off square is not held to the climb's limit
+    down = CAP.model_copy(update={"max_climb_down_oblique_m": 0.2})
+    assert traversable(back, down)[0] == (not oblique) and traversable(f, down)[0]
     if oblique:
         assert limit_violations(f, skew)["riser up crossed more than 20° off square"][0][0]
+        assert limit_violations(back, down)["riser down crossed more than 20° off square"][0][0]
 
 
 def test_the_compiled_features_equal_the_numpy_ones_on_run_outs():
@@ -149,5 +152,5 @@ def test_the_spec_reads_the_short_limit_from_the_real_ground_block(tmp_path):
     assert load_capability(p).max_climb_running_m == 0.5 and load_capability(p).max_climb_short_m is None
     p.write_text(json.dumps({"max_climb_up_m": 0.6, "max_climb_down_m": 0.6, "max_gap_m": 0.9, "max_hurdle_m": 0.4}))
     assert load_capability(p).max_climb_short_m is None and load_capability(p).max_climb_running_m is None
-    assert load_capability(p).max_climb_oblique_m is None
+    assert load_capability(p).max_climb_oblique_m is None and load_capability(p).max_climb_down_oblique_m is None
     assert "max_climb_short_m" not in load_capability(p).provisional_limits

@@ -154,6 +154,10 @@ def test_real_ground_eval_cells_match_their_spec():
     t, plan = E.real_cell_map_and_plan("climb_running_m", 0.6)  # reached walking: a waypoint 1 m before the riser
     assert np.allclose(t.heights[:, xs > 3.0], 0.6)
     assert np.allclose(plan[:3, 0], [0.5, 2.0, 4.2]) and np.allclose(plan[:, 2], 0.0)
+    t, plan = E.real_cell_map_and_plan("climb_down_oblique_m", 0.3)  # a step down at x = 3 m, 40° off square
+    xs = (np.arange(t.shape[1]) + 0.5) * t.resolution
+    assert np.allclose(t.heights[:, xs < 3.0], 0.3) and np.allclose(t.heights[:, xs > 3.0], 0.0)
+    assert np.allclose(np.degrees(plan[1:, 2]), 40.0) and (plan[:, 1] < 5.5 - 0.3).all()
 
 
 def test_real_ground_eval_quick_writes_the_limits(tmp_path):

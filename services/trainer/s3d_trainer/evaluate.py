@@ -86,6 +86,9 @@ REAL_SIZES: dict[str, list[float]] = {
     # waypoint CLIMB_RUNNING_RUN_UP_M before the riser, arrived at from 1.5 m further back, the next one
     # CLIMB_RUN_OUT_M past it. The block_up cell starts standing 2 m before the riser
     "climb_running_m": [0.3, 0.4, 0.5, 0.6, 0.7],
+    # a step down crossed DOWN_OBLIQUE_DEG off square (the planner holds every descent more than
+    # traversal.OBLIQUE_TOL_DEG off square to it: square-on and 20–30° descents of 0.45 m succeed 0.95–1.00)
+    "climb_down_oblique_m": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
 }
 #: plan-like cells (a plan's geometry rather than an isolated obstacle's)
 PLAN_LIKE_KINDS = frozenset({"climb_short_m", "climb_running_m"})
@@ -102,6 +105,7 @@ REAL_LIMITS: dict[str, str] = {
     "max_roughness_m": "rough_m", "max_hurdle_t0.1_m": "hurdle_t0.1_m", "max_hurdle_t0.2_m": "hurdle_t0.2_m",
     "min_friction": "friction", "max_push_mps": "push_mps", "max_climb_oblique_m": "climb_oblique_m",
     "max_climb_short_m": "climb_short_m", "max_climb_running_m": "climb_running_m",
+    "max_climb_down_oblique_m": "climb_down_oblique_m",
 }
 STAIR_TREAD_M = 0.30
 STAIR_RISERS = 5
@@ -110,6 +114,9 @@ PUSH_TIMES_S = (1.5, 3.5)
 PUSH_PULSE_S = 0.02
 #: the oblique climb's crossing angle from square on (deg)
 OBLIQUE_DEG = 25.0
+#: the oblique step down's crossing angle (deg): descents hold up to 30° off square and drop from 40°
+#: (bench/climb_contexts.py)
+DOWN_OBLIQUE_DEG = 40.0
 
 
 def _plan(pts: list[tuple[float, float]]) -> np.ndarray:
@@ -176,6 +183,10 @@ def real_cell_map_and_plan(kind: str, size: float, seed: int = 0) -> tuple[Terra
     elif kind == "climb_oblique_m":  # a step up at x = 3 m across the map, run-up and on at OBLIQUE_DEG
         can = MapCanvas(6.0, 4.0).rect(3.0, 6.0, 0.0, 4.0, size)
         t = np.tan(np.deg2rad(OBLIQUE_DEG))
+        pts = [(1.0, 1.0), (4.2, 1.0 + 3.2 * t), (5.4, 1.0 + 4.4 * t)]
+    elif kind == "climb_down_oblique_m":  # a step down at x = 3 m across the map, walked at DOWN_OBLIQUE_DEG
+        can = MapCanvas(6.0, 5.5).rect(0.0, 3.0, 0.0, 5.5, size)
+        t = np.tan(np.deg2rad(DOWN_OBLIQUE_DEG))
         pts = [(1.0, 1.0), (4.2, 1.0 + 3.2 * t), (5.4, 1.0 + 4.4 * t)]
     else:
         raise ValueError(kind)
@@ -292,6 +303,7 @@ REAL_PANELS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
     ("climb height (m)", (("climb_oblique_m", f"{OBLIQUE_DEG:g}° off square"),
                           ("climb_short_m", f"waypoint {CLIMB_SHORT_RUN_OUT_M} m past"),
                           ("climb_running_m", "reached walking"))),
+    ("step down height (m)", (("climb_down_oblique_m", f"{DOWN_OBLIQUE_DEG:g}° off square"),)),
 )
 
 
@@ -498,7 +510,8 @@ def _report(curves: dict[str, list[dict[str, Any]]], policy: Any, trials: int, q
             "push": f"5 m straight, sideways kicks at {PUSH_TIMES_S} s ({PUSH_PULSE_S} s gravity pulse)",
             "climb_short": f"a step up, the next waypoint {CLIMB_SHORT_RUN_OUT_M} m past the riser",
             "climb_running": f"a step up reached walking: waypoints 1.5 m apart, the last {CLIMB_RUNNING_RUN_UP_M} m "
-                             f"before the riser, the next {CLIMB_RUN_OUT_M} m past it"}
+                             f"before the riser, the next {CLIMB_RUN_OUT_M} m past it",
+            "climb_down_oblique": f"a step down crossed {DOWN_OBLIQUE_DEG:g}° off square"}
     report["complete"] = complete
     return report
 

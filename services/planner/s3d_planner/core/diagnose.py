@@ -51,6 +51,9 @@ def limit_violations(f: SegmentFeatures, cap: CapabilitySpec,
         if cap.max_climb_oblique_m is not None and gr.riser_up_oblique_m is not None:
             above(f"riser up crossed more than {OBLIQUE_TOL_DEG:g}° off square", gr.riser_up_oblique_m,
                   cap.max_climb_oblique_m)
+        if cap.max_climb_down_oblique_m is not None and gr.riser_down_oblique_m is not None:
+            above(f"riser down crossed more than {OBLIQUE_TOL_DEG:g}° off square", gr.riser_down_oblique_m,
+                  cap.max_climb_down_oblique_m)
         if cap.max_climb_short_m is not None and gr.riser_up_end_m is not None:
             above(f"riser up less than {CLIMB_RUN_OUT_M:g} m before the edge's end", gr.riser_up_end_m,
                   cap.max_climb_short_m)
