@@ -194,8 +194,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--json-dir", type=Path, default=Path("out/courses_run"))
     ap.add_argument("--quick", action="store_true", help="10 m, level 1, 1 pair, no execution")
     ap.add_argument("--no-plan-climb-limits", action="store_true",
-                    help="plan without the spec's plan-like climb limits (max_climb_running_m, max_climb_short_m): "
-                         "every climb held to max_climb_up_m only, as before them; the A/B on the same requests")
+                    help="plan without the spec's plan-like climb limits (max_climb_running_m, max_climb_short_m, "
+                         "max_climb_oblique_m, max_climb_down_oblique_m): every climb held to max_climb_up_m and "
+                         "max_climb_down_m only, as before them; the A/B on the same requests")
     a = ap.parse_args(argv)
     if a.quick:
         a.sizes, a.levels, a.pairs, a.execute = [10.0], [1], 1, 0

@@ -49,7 +49,7 @@ class CapabilitySpec(BaseModel):
         default=None, ge=0.0,
         description="highest step up onto a block when the edge ends less than rules.CLIMB_RUN_OUT_M past the "
                     "riser (eval-policy measures it with the edge ending rules.CLIMB_SHORT_RUN_OUT_M past); None: "
-                    "not measured, such climbs are held to max_climb_up_m")
+                    "not measured, such climbs are held to the other climb limits")
     max_climb_running_m: float | None = Field(
         default=None, ge=0.0,
         description="highest step up onto a block reached walking, as every climb in a plan is (eval-policy's "
@@ -65,6 +65,12 @@ class CapabilitySpec(BaseModel):
     measured_limits: list[str] = Field(default_factory=list, description="limits measured by eval-policy")
     provisional: bool = True
     source: str = "provisional default (no models/capability.json yet)"
+
+    @property
+    def plan_climb_up_m(self) -> float:
+        """The highest step up a plan can take: ``max_climb_up_m``, or ``max_climb_running_m`` when lower."""
+        run = self.max_climb_running_m
+        return self.max_climb_up_m if run is None else min(self.max_climb_up_m, run)
 
     def report(self) -> dict[str, Any]:
         """The spec as JSON, with ``provisional_limits``: the limits not measured yet (provisional values)."""
@@ -105,5 +111,5 @@ def load_capability(path: str | Path | None = None) -> CapabilitySpec:
     for k in LIMIT_FIELDS + PLAN_LIMIT_FIELDS:  # eval-policy's real-ground block: a measured limit (None = not even
         if k in real and k not in obj:  # the smallest size)
             obj[k] = real[k] if real[k] is not None else 0.0
-    obj["measured_limits"] = [k for k in LIMIT_FIELDS if k in obj]
+    obj["measured_limits"] = [k for k in LIMIT_FIELDS + PLAN_LIMIT_FIELDS if k in obj]
     return CapabilitySpec.model_validate(obj)

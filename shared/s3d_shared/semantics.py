@@ -88,7 +88,7 @@ def standable(terrain: TerrainMap, cap: CapabilitySpec) -> np.ndarray:
 def in_pit(terrain: TerrainMap, cap: CapabilitySpec, x: float, y: float, radius_m: float = PIT_RADIUS_M) -> bool:
     """Whether (x, y) lies in a pit: in each of the four quadrants around it, ground within ``radius_m`` rises
     more than the spec's climb above it (the robot cannot step out on any side)."""
-    return _every_quadrant(terrain, x, y, radius_m, lambda q, z0: q.max() - z0 > cap.max_climb_up_m)
+    return _every_quadrant(terrain, x, y, radius_m, lambda q, z0: q.max() - z0 > cap.plan_climb_up_m)
 
 
 def on_ledge(terrain: TerrainMap, cap: CapabilitySpec, x: float, y: float, radius_m: float = PIT_RADIUS_M) -> bool:
@@ -120,7 +120,7 @@ def why_not_standable(terrain: TerrainMap, cap: CapabilitySpec, x: float, y: flo
     if s["unknown"][r, c]:
         return "unknown: the map has no height there (or within the robot's footprint)"
     if in_pit(terrain, cap, x, y):
-        return f"inside a pit: the ground rises more than {cap.max_climb_up_m:g} m on every side"
+        return f"inside a pit: the ground rises more than {cap.plan_climb_up_m:g} m on every side"
     if on_ledge(terrain, cap, x, y):
         return f"on a wall or ledge: the ground drops more than {cap.max_climb_down_m:g} m on every side"
     slope, rough = float(s["slope_deg"][r, c]), float(s["roughness_m"][r, c])

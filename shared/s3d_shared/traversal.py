@@ -28,7 +28,8 @@ What the robot meets along the way, for the traversability test on real ground (
   climb that ends nearer is held to the spec's ``max_climb_short_m`` (the robot must stop and turn on the block).
 - ``riser_up_oblique_m`` / ``riser_down_oblique_m`` = the largest riser up / down crossed more than
   ``OBLIQUE_TOL_DEG`` off square (the surface gradient at the riser's middle against the segment), held to the spec's
-  ``max_climb_oblique_m`` / ``max_climb_down_oblique_m``.
+  ``max_climb_oblique_m`` / ``max_climb_down_oblique_m``. Near a block's corner, or on a block narrower than the
+  fit, the gradient is diagonal and a square-on climb may read as oblique: the error is on the safe side.
 - ``stair_up_m`` / ``stair_down_m`` = the largest riser in a flight (two or more risers of the same direction less
   than ``STAIR_SPACING_M`` apart), 0 without one; ``min_tread_m`` = the shortest spacing inside a flight (inf).
 - ``slope_up_deg`` / ``slope_down_deg`` / ``slope_across_deg`` / ``slope_max_deg`` = the steepest local surface (a
@@ -370,8 +371,10 @@ def _risers_m(terrain: TerrainMap, flat_h: np.ndarray, surf: dict[str, np.ndarra
         riser[out_idx] = np.maximum(riser[out_idx], best.astype(np.float32))
         # the riser's top: up, the sample after its last step (run-out to the end); down, its first sample (from the
         # start)
+        # (the face lies between that sample and the one before; a half-sample each side, so an edge ending
+        # CLIMB_RUN_OUT_M past the face is never "close" by sampling luck)
         run_out = (n_steps - (pos + count)) * step[row, 0] if sign > 0 else pos * step[row, 0]
-        close = run_out < CLIMB_RUN_OUT_M
+        close = run_out < CLIMB_RUN_OUT_M - step[row, 0]
         if close.any():
             nb = np.zeros(len(hit))
             np.maximum.at(nb, row[close], height[close])
@@ -460,6 +463,8 @@ def traversable(f: SegmentFeatures, cap: CapabilitySpec, baseline: bool = False)
     gr = f.ground
     if gr is None:
         climbs = (f.climb_up_m <= cap.max_climb_up_m) & (f.climb_down_m <= cap.max_climb_down_m)
+        if cap.max_climb_running_m is not None:  # every climb in a plan is reached walking
+            climbs &= f.climb_up_m <= cap.max_climb_running_m
     else:
         climbs = ((gr.riser_up_m <= cap.max_climb_up_m) & (gr.riser_down_m <= cap.max_climb_down_m)
                   & (gr.stair_up_m <= cap.max_stair_riser_up_m) & (gr.stair_down_m <= cap.max_stair_riser_down_m)

@@ -34,12 +34,25 @@ def feats(t, a, b):
     return segment_features(t, np.array([a[0]]), np.array([a[1]]), np.array([b[0]]), np.array([b[1]]), 0.15)
 
 
-def test_the_rule_constants_are_the_measured_geometry():
-    assert CLIMB_RUN_OUT_M == 1.2  # eval-policy's block_up cell: riser at 3.0 m, waypoint at 4.2 m
+def test_the_eval_cells_geometry_is_never_close_by_sampling_luck():
+    """eval-policy's block_up cell ends its climb CLIMB_RUN_OUT_M past the face: that is the measured geometry, so it
+    is not "close" from any start (the face lies between two samples; half a sample either side is allowed)."""
+    t = block()
+    for x0 in np.linspace(0.8, 2.6, 37):
+        for end in (3.0 + CLIMB_RUN_OUT_M, 3.0 + CLIMB_RUN_OUT_M + 0.05):
+            assert feats(t, (x0, 1.5), (end, 1.5)).ground.riser_up_end_m[0] == 0.0, (x0, end)
+    assert feats(t, (2.0, 1.5), (3.0 + CLIMB_RUN_OUT_M - 0.1, 1.5)).ground.riser_up_end_m[0] == pytest.approx(0.6)
     assert OBLIQUE_TOL_DEG == 20.0  # the largest angle off square climbed like square on (bench/climb_contexts.py)
 
 
-@pytest.mark.parametrize(("end_x", "near"), [(3.5, True), (4.0, True), (4.1, True), (4.4, False), (5.0, False)])
+def test_the_plan_climb_limit_is_the_lower_of_the_climb_and_the_running_limit():
+    assert CAP.plan_climb_up_m == 0.6
+    assert CAP.model_copy(update={"max_climb_running_m": 0.5}).plan_climb_up_m == 0.5
+    assert CAP.model_copy(update={"max_climb_running_m": 0.8}).plan_climb_up_m == 0.6
+
+
+@pytest.mark.parametrize(("end_x", "near"), [(3.5, True), (4.0, True), (4.1, True), (4.2, False), (4.25, False),
+                                             (4.4, False), (5.0, False)])
 def test_riser_up_near_the_end_is_measured_from_the_top_of_the_riser(end_x, near):
     t = block()
     f = feats(t, (2.0, 1.5), (end_x, 1.5))

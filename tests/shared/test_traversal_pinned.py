@@ -51,7 +51,8 @@ def test_baseline_keeps_within_the_step_tolerance(dev, ok):
 
 
 def test_reversed_swaps_exactly_the_directed_features():
-    g = GroundFeatures(*[np.array([v], np.float32) for v in (0.1, 0.2, 0.3, 0.4, 0.5, 6.0, 7.0, 8.0, 0.9, 10.0)])
+    g = GroundFeatures(*[np.array([v], np.float32) for v in (0.1, 0.2, 0.3, 0.4, 0.5, 6.0, 7.0, 8.0, 0.9, 10.0,
+                                                                0.11, 0.12, 0.13, 0.14)])
     f = seg(up=0.11, down=0.22, gap=0.33, hurdle=0.044, dev=0.055, dev_end=0.066, rise=0.077, ground=g)
     r = f.reversed()
     assert (r.climb_up_m[0], r.climb_down_m[0]) == (f.climb_down_m[0], f.climb_up_m[0])
@@ -64,6 +65,9 @@ def test_reversed_swaps_exactly_the_directed_features():
     assert (rg.slope_up_deg[0], rg.slope_down_deg[0]) == (g.slope_down_deg[0], g.slope_up_deg[0])
     assert (rg.min_tread_m[0], rg.slope_across_deg[0], rg.roughness_m[0], rg.slope_max_deg[0]) == (
         g.min_tread_m[0], g.slope_across_deg[0], g.roughness_m[0], g.slope_max_deg[0])
+    assert (rg.riser_up_end_m[0], rg.riser_down_start_m[0]) == (g.riser_down_start_m[0], g.riser_up_end_m[0])
+    assert (rg.riser_up_oblique_m[0], rg.riser_down_oblique_m[0]) == (g.riser_down_oblique_m[0],
+                                                                       g.riser_up_oblique_m[0])
     assert seg(rise=0.1).reversed().ground is None
 
 
@@ -130,7 +134,8 @@ def test_a_pit_under_the_centre_line_only_is_a_gap():
 def _at_limit_spec() -> CapabilitySpec:
     return CapabilitySpec(max_climb_up_m=0.25, max_climb_down_m=0.375, max_gap_m=0.5, max_hurdle_m=0.3,
                           max_slope_up_deg=20.0, max_slope_down_deg=12.0, max_stair_riser_up_m=0.125,
-                          max_stair_riser_down_m=0.1875, min_stair_tread_m=0.25, max_roughness_m=0.0625)
+                          max_stair_riser_down_m=0.1875, min_stair_tread_m=0.25, max_roughness_m=0.0625,
+                          max_climb_short_m=0.125, max_climb_oblique_m=0.1875, max_climb_down_oblique_m=0.0625)
 
 
 # (GroundFeatures field, value exactly at the spec above's limit, value just past it)
@@ -145,6 +150,9 @@ AT_LIMIT = [
     ("slope_across_deg", 12.0, 12.01),  # across: the lower of the two slope limits
     ("slope_max_deg", 20.0, 20.01),  # any direction: the higher one
     ("roughness_m", 0.0625, 0.0626),
+    ("riser_up_end_m", 0.125, 0.1251),
+    ("riser_up_oblique_m", 0.1875, 0.1876),
+    ("riser_down_oblique_m", 0.0625, 0.0626),
 ]
 
 
@@ -175,7 +183,8 @@ def test_features_of_a_segment_do_not_depend_on_its_batch():
     shuffled = segment_features(t, x0[perm], y0[perm], x1[perm], y1[perm], 0.15, chunk=37)
     names = ["climb_up_m", "climb_down_m", "gap_m", "hurdle_m", "deviation_m", "deviation_end_m", "clear_rise_m"]
     gnames = ["riser_up_m", "riser_down_m", "stair_up_m", "stair_down_m", "min_tread_m", "slope_up_deg",
-              "slope_down_deg", "slope_across_deg", "roughness_m", "slope_max_deg"]
+              "slope_down_deg", "slope_across_deg", "roughness_m", "slope_max_deg", "riser_up_end_m",
+              "riser_down_start_m", "riser_up_oblique_m", "riser_down_oblique_m"]
     for i in rng.choice(n, 25, replace=False):
         alone = segment_features(t, x0[i:i + 1], y0[i:i + 1], x1[i:i + 1], y1[i:i + 1], 0.15)
         j = int(np.flatnonzero(perm == i)[0])

@@ -12,8 +12,10 @@ down (riser m; 5 risers, 0.30 m treads), rough ground (amplitude m; uniform ±a 
 1.45·a, 8 m of waypoints with ±45° turns), hurdles of 0.1 and 0.2 m thickness (height m), friction (flat with a
 90° turn; every geom's friction scaled), push recovery (m/s; a 5 m straight walk with two sideways kicks of that
 speed, applied as a 20 ms horizontal gravity pulse on the executor's scene), and a step up of height m taken at
-``OBLIQUE_DEG`` from square on, as plans on multi-level maps take a platform's edge. Their limits (``REAL_LIMITS``)
-are written into the report beside the old ones.
+``OBLIQUE_DEG`` from square on, as plans on multi-level maps take a platform's edge. Plan-like cells
+(``PLAN_LIKE_KINDS``): a step up with the next waypoint ``CLIMB_SHORT_RUN_OUT_M`` past the riser, a step up
+reached walking through a waypoint ``CLIMB_RUNNING_RUN_UP_M`` before it, a step down crossed ``DOWN_OBLIQUE_DEG``
+off square. Their limits (``REAL_LIMITS``) are written into the report beside the old ones.
 
 ``models/capability.json`` keeps the four top-level keys the planner reads (``s3d_shared.capability``):
 ``max_climb_up_m``, ``max_climb_down_m``, ``max_gap_m``, ``max_hurdle_m`` = the largest tested size such that it and
@@ -91,7 +93,7 @@ REAL_SIZES: dict[str, list[float]] = {
     "climb_down_oblique_m": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
 }
 #: plan-like cells (a plan's geometry rather than an isolated obstacle's)
-PLAN_LIKE_KINDS = frozenset({"climb_short_m", "climb_running_m"})
+PLAN_LIKE_KINDS = frozenset({"climb_short_m", "climb_running_m", "climb_down_oblique_m"})
 #: the running climb's last waypoint before the riser (m before it)
 CLIMB_RUNNING_RUN_UP_M = 1.0
 QUICK_REAL_SIZES: dict[str, list[float]] = {

@@ -615,7 +615,7 @@ def _run_risers(d: np.ndarray, n: int, tan_steep: np.ndarray, sign: float, step:
             continue
         best = max(best, hgt)
         dist = (n - j) * step if sign > 0 else pos * step
-        if dist < run_out:
+        if dist < run_out - step:
             close = max(close, hgt)
         k = fcell[pos + (j - pos) // 2]
         gx, gy = np.float64(s_gx[k]), np.float64(s_gy[k])
