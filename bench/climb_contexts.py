@@ -32,6 +32,13 @@ RUN_UPS: tuple[tuple[str, float | None, float], ...] = (
 RUN_UP_HEIGHTS_M = (0.4, 0.5, 0.6)
 DOWN_ANGLES_DEG = (0.0, 20.0, 30.0, 40.0, 50.0)
 DOWN_HEIGHTS_M = (0.2, 0.3, 0.45)
+#: (label, waypoints): a straight run-up from standing 2.5 m before a 0.6 m riser, with and without a waypoint on
+#: the line before it (only the waypoint switch differs)
+SWITCHES = (("standing 2.5 m before, no waypoint before the riser", [(0.5, 2.0), (4.2, 2.0), (5.4, 2.0)]),
+            ("standing 2.5 m before, a waypoint on the line 1.0 m before", [(0.5, 2.0), (2.0, 2.0), (4.2, 2.0),
+                                                                          (5.4, 2.0)]),
+            ("standing 2.5 m before, a waypoint on the line 0.5 m before", [(0.5, 2.0), (2.5, 2.0), (4.2, 2.0),
+                                                                          (5.4, 2.0)]))
 #: (eval cell, size, the obstacle's near face x (m)): the largest sizes of the limits with no plan-like variant
 OTHERS = (("gap", 0.9, 2.8), ("hurdle", 0.4, 3.0), ("block_down", 0.6, 2.6))
 
@@ -126,6 +133,12 @@ def main() -> None:
             res = execute_plan(build_scene(tmap, a.trials, mode=cfg.terrain_mode), pl, pol, cfg)
             rates.append(res.n_success / max(res.n_trials, 1))
         lines.append(f"| {kind} {size:g} m | {rates[0]:.2f} | {rates[1]:.2f} |")
+        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+    lines += ["", "## Passing a waypoint before the riser (0.6 m, square on, the same 2.5 m straight run-up)", "",
+              "| context | 0.6 m |", "|---|---|"]
+    for label, pts in SWITCHES:
+        seed += 1
+        lines.append(f"| {label} | {run(pol, 0.6, pts, a.trials, seed):.2f} |")
         print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
     lines += ["", f"{time.time() - t0:.0f} s."]
     text = "\n".join(lines) + "\n"
