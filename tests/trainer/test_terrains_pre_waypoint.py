@@ -73,3 +73,35 @@ def test_stage5_uses_pre_waypoints_on_the_climbs():
     t = stage_config(5, 8).env.terrain
     assert t.pre_waypoint_prob > 0.0
     assert set(t.pre_waypoint_kinds) == {"block", "block_down", "block_up", "rough_block"}
+
+
+def test_a_near_pre_waypoint_lies_on_the_run_up_line_just_before_the_obstacle():
+    """``pre_near_prob`` = 1: the pre-waypoint lies 0.3–1.2 m before the near edge (never within 0.4 m of the
+    start) and within 0.05 m of the straight line from the start to waypoint 0: the robot passes it and climbs."""
+    kinds = ("block", "block_down", "block_up", "rough_block")
+    ct = build_curriculum(TerrainConfig(columns=COLS, n_levels=2, seed=0, distractors=True, plan_offset_m=(0.3, 1.2),
+                                        pre_waypoint_prob=1.0, pre_waypoint_kinds=kinds, pre_near_prob=1.0))
+    rng = np.random.default_rng(4)
+    n = 600
+    level, col = rng.integers(0, 2, n), rng.integers(0, len(COLS), n)
+    start, _, wps, count, _ = ct.sample_tasks(level, col, np.random.default_rng(4))
+    o = np.stack([col * TILE_X_M, level * TILE_Y_M], axis=-1)
+    start, wps = start - o, wps - o[:, None, :]
+    k = np.array(COLS)[col]
+    climb = np.isin(k, kinds)
+    assert (count[climb] == 3).all()
+    s, pre, w0 = start[climb], wps[climb, 0], wps[climb, 1]
+    front = np.array([OBSTACLE_FRONT_M[c] for c in k[climb]])
+    before = front - pre[:, 0]
+    assert (before <= 1.2 + 1e-9).all() and (pre[:, 0] >= s[:, 0] + 0.4 - 1e-9).all()
+    assert ((before >= 0.3 - 1e-9) | np.isclose(pre[:, 0], s[:, 0] + 0.4)).all()
+    assert before.max() > 1.0 and before.min() < 0.5  # the whole range is drawn
+    f = (pre[:, 0] - s[:, 0]) / (w0[:, 0] - s[:, 0])
+    off = pre[:, 1] - (s[:, 1] + f * (w0[:, 1] - s[:, 1]))
+    inside = (pre[:, 1] > 0.75 + 1e-9) & (pre[:, 1] < 2.25 - 1e-9)
+    assert (np.abs(off[inside]) <= 0.05 + 1e-9).all()
+
+
+def test_pre_near_m_must_be_a_positive_range():
+    with pytest.raises(ValueError, match="pre_near_m"):
+        build_curriculum(TerrainConfig(columns=COLS, n_levels=2, pre_near_m=(0.0, 1.0)))

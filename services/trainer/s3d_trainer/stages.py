@@ -75,6 +75,9 @@ OBLIQUE_CLIMBS = ("block", "block_down", "block_up", "rough_block")
 #: 23° onto the run-up (built-in min_energy map; stage IV 20/20), and it fell on multi-level courses (81/160, stage IV
 #: 97/160); training tasks had always started the run-up from a spawn
 STAGE5_PRE_WAYPOINT_PROB = 0.35
+#: of those, on the run-up's line 0.3–1.2 m before the riser (from 214 M steps): stage 5 climbs 0.6 m 1.00 on a
+#: straight 2.5 m run-up but 0.35 with a waypoint on it 1.0 m before the riser, stage IV 1.00 (bench/climb_contexts.py)
+STAGE5_PRE_NEAR_PROB = 0.5
 #: from 171.2 M steps: the 171.2 M checkpoint climbed 0.6 m 0.84 and jumped 0.9 m 0.80 (stage IV 1.00 / 0.98, 100
 #: trials); robots that solved a column's top level had always moved to a random level, so the largest sizes, which
 #: the capability limits rest on, got the least practice. Half of them now stay at the top.
@@ -208,7 +211,7 @@ def _stage5(num_envs: int) -> StageConfig:
         terrain=replace(base.env.terrain, columns=STAGE5_COLUMNS, n_levels=8, seed=5,
                         oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0)), oblique_kinds=OBLIQUE_CLIMBS,
                         pre_waypoint_prob=STAGE5_PRE_WAYPOINT_PROB, pre_waypoint_kinds=OBLIQUE_CLIMBS,
-                        short_run_out_prob=STAGE5_SHORT_RUN_OUT_PROB),
+                        short_run_out_prob=STAGE5_SHORT_RUN_OUT_PROB, pre_near_prob=STAGE5_PRE_NEAR_PROB),
         dr=STAGE5_DR,
         # pooled scandots (from 111.6 M steps): the 0.15 m point grid missed a 0.1 m bar at a third of the robot's
         # positions; with a scan that showed it, the 94.7 M policy crossed the thin hurdle 120/120 instead of 104/120

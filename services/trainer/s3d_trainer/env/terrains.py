@@ -92,6 +92,8 @@ SHORT_RUN_OUT_KINDS = frozenset({"block_up", "rough_block"})
 #: a pre-waypoint lies at least this far past the start and this far before the obstacle's near edge (m)
 PRE_AFTER_START_M = 0.4
 PRE_RUN_UP_M = 0.8
+#: a near pre-waypoint (``TerrainConfig.pre_near_*``) lies within this of the straight run-up's line (m)
+PRE_NEAR_OFFSET_M = 0.05
 
 
 @dataclass(frozen=True)
@@ -132,6 +134,12 @@ class TerrainConfig:
     pre_waypoint_prob: float = 0.0
     pre_offset_m: tuple[float, float] = (0.15, 0.45)
     pre_waypoint_kinds: tuple[str, ...] = ("block", "block_down", "block_up", "rough_block")
+    #: of those pre-waypoints, the fraction put on the run-up's line (within ``PRE_NEAR_OFFSET_M``) only
+    #: ``pre_near_m`` before the obstacle's near edge, as a plan's node just before a climb: the robot passes a
+    #: waypoint and climbs at once (the promoted stage-5 policy climbs 0.6 m 1.00 on a straight 2.5 m run-up and 0.35
+    #: with a waypoint on it 1.0 m before the riser; ``bench/climb_contexts.py``)
+    pre_near_prob: float = 0.0
+    pre_near_m: tuple[float, float] = (0.3, 1.2)
     #: step-up tiles of ``short_run_out_kinds`` (with ``plan_offset_m`` set): probability that waypoint 0 lies only
     #: ``short_run_out_m`` past the riser, where multi-level plans put their node on a platform, instead of a draw
     #: from all of ``plan_offset_m``: the robot must climb and stop (or turn) on a short top
@@ -267,7 +275,9 @@ class CurriculumTerrain:
                 y0 += a
             if (kind in self.cfg.pre_waypoint_kinds and self.cfg.pre_waypoint_prob > 0.0
                     and rng.random() < self.cfg.pre_waypoint_prob):
-                w = _pre_waypoint(w, sx, yc, OBSTACLE_FRONT_M[kind], self.cfg.pre_offset_m, rng)
+                near = self.cfg.pre_near_prob > 0.0 and rng.random() < self.cfg.pre_near_prob
+                w = _pre_waypoint(w, sx, yc, OBSTACLE_FRONT_M[kind], self.cfg.pre_offset_m, rng,
+                                  self.cfg.pre_near_m if near else None)
                 # facing (±0.3 rad) the pre-waypoint it walks to, as a robot arriving from the plan's previous edge
                 y0 = jitter + float(np.arctan2(w[0, 1] - yc, w[0, 0] - sx))
             start[i] = (sx, yc)
@@ -280,12 +290,19 @@ class CurriculumTerrain:
 
 
 def _pre_waypoint(w: np.ndarray, sx: float, sy: float, front: float, offset_m: tuple[float, float],
-                  rng: np.random.Generator) -> np.ndarray:
+                  rng: np.random.Generator, near_m: tuple[float, float] | None = None) -> np.ndarray:
     """``w`` (K, 2) with a waypoint put before it (K + 1, 2), tile frame, m: at x drawn between ``PRE_AFTER_START_M``
     past the start (sx, sy) and ``PRE_RUN_UP_M`` before the obstacle's near edge ``front``, off the straight line
     from the start to waypoint 0 by a distance drawn from ``offset_m`` to either side (kept inside
-    ``OBLIQUE_BAND_M``), so the robot turns onto the run-up there."""
+    ``OBLIQUE_BAND_M``), so the robot turns onto the run-up there. ``near_m``: instead on the line (within
+    ``PRE_NEAR_OFFSET_M``), a distance drawn from ``near_m`` before ``front`` (never nearer the start than
+    ``PRE_AFTER_START_M``)."""
     lo, hi = OBLIQUE_BAND_M
+    if near_m is not None:
+        x = max(front - float(rng.uniform(*near_m)), sx + PRE_AFTER_START_M)
+        f = (x - sx) / max(float(w[0, 0] - sx), 1e-6)
+        y = sy + f * float(w[0, 1] - sy) + float(rng.uniform(-PRE_NEAR_OFFSET_M, PRE_NEAR_OFFSET_M))
+        return np.vstack([[x, float(np.clip(y, lo, hi))], w])
     xa, xb = sx + PRE_AFTER_START_M, front - PRE_RUN_UP_M
     x = float(rng.uniform(xa, max(xa, xb)))
     f = (x - sx) / max(float(w[0, 0] - sx), 1e-6)
@@ -367,6 +384,8 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
     if not set(cfg.oblique_kinds) <= OBLIQUE_KINDS:
         raise ValueError(f"oblique_kinds {sorted(set(cfg.oblique_kinds) - OBLIQUE_KINDS)} cannot run up obliquely "
                          f"(choose from {sorted(OBLIQUE_KINDS)})")
+    if not 0.0 < cfg.pre_near_m[0] <= cfg.pre_near_m[1]:
+        raise ValueError(f"pre_near_m must be 0 < low <= high (m before the obstacle), got {cfg.pre_near_m}")
     if not set(cfg.pre_waypoint_kinds) <= set(OBSTACLE_FRONT_M):
         raise ValueError(f"pre_waypoint_kinds {sorted(set(cfg.pre_waypoint_kinds) - set(OBSTACLE_FRONT_M))} have no "
                          f"run-up to put a waypoint before (choose from {sorted(OBSTACLE_FRONT_M)})")
