@@ -43,13 +43,6 @@ SWITCHES = (("standing 2.5 m before, no waypoint before the riser", [(0.5, 2.0),
 OTHERS = (("gap", 0.9, 2.8), ("hurdle", 0.4, 3.0), ("block_down", 0.6, 2.6))
 
 
-def _plan(pts: list[tuple[float, float]]) -> np.ndarray:
-    p = np.asarray(pts, dtype=np.float64)
-    d = np.diff(p, axis=0)
-    h = np.arctan2(d[:, 1], d[:, 0])
-    return np.column_stack([p, np.concatenate([[h[0]], h])])
-
-
 def run(policy: Any, heights: float, pts: list[tuple[float, float]], trials: int, seed: int,
         width_m: float = 4.0, down: bool = False) -> float:
     """Success rate of ``trials`` robots on a step up (``down``: a step down) of ``heights`` m at x = 3 m following
@@ -58,6 +51,7 @@ def run(policy: Any, heights: float, pts: list[tuple[float, float]], trials: int
     from s3d_shared.maps import MapCanvas
     from s3d_shared.rules import CAPABILITY
     from s3d_shared.scene import build_scene
+    from s3d_trainer.evaluate import _plan
 
     t = MapCanvas(8.0, width_m).rect(0.0, 3.0, 0.0, width_m, heights) if down else \
         MapCanvas(8.0, width_m).rect(3.0, 8.0, 0.0, width_m, heights)

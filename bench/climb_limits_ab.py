@@ -20,7 +20,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
-import collections
 import datetime as dt
 import json
 import sys
@@ -31,7 +30,7 @@ from typing import Any
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from courses.families import make_course  # noqa: E402
-from courses_run import _policies, obstacle_kind, samples_for  # noqa: E402
+from courses_run import _policies, failures, samples_for  # noqa: E402
 
 ARMS = ("limits", "no_limits")
 
@@ -57,14 +56,8 @@ def run_request(course: Any, pair: int, caps: dict[str, Any], model: Any, policy
         key = tuple(tuple(round(v, 6) for v in w) for w in r.waypoints)
         if key not in done:
             res = execute_plan(course.terrain, r.waypoints, policy, ExecConfig.of(SERVICE, trials=k, seed=seed))
-            fails: collections.Counter[str] = collections.Counter()
-            for tr in res.trials:
-                if not tr.success:
-                    e = tr.failed_edge
-                    where = "approach" if e is None or e < 0 else obstacle_kind(
-                        course.terrain, r.waypoints[e][:2], r.waypoints[e + 1][:2], caps["no_limits"])
-                    fails[f"{tr.status}@{where}"] += 1
-            done[key] = {"success": res.n_success, "runs": res.n_trials, "failures": dict(fails)}
+            done[key] = {"success": res.n_success, "runs": res.n_trials,
+                         "failures": failures(course.terrain, r.waypoints, res, caps["no_limits"])}
         rec[arm] = {"planned": True, "waypoints": [list(w) for w in r.waypoints], "energy_j": r.totals["energy_j"],
                     **done[key]}
     a, b = rec[ARMS[0]], rec[ARMS[1]]
@@ -72,7 +65,7 @@ def run_request(course: Any, pair: int, caps: dict[str, Any], model: Any, policy
     return rec
 
 
-def table(recs: list[dict[str, Any]], k: int) -> list[str]:
+def table(recs: list[dict[str, Any]]) -> list[str]:
     rows = ["| family | requests | plans changed | planned (limits / none) | reached the goal (limits / none) | "
             "falls on climbs up (limits / none) |", "|---|---|---|---|---|---|"]
     fams = list(dict.fromkeys(r["family"] for r in recs))
@@ -119,7 +112,7 @@ def main(argv: list[str] | None = None) -> None:
         recs = [r for p in a.from_json for r in json.loads(p.read_text())]
         text = "\n".join([f"# Plan-like climb limits, A/B ({dt.datetime.now(dt.UTC):%Y-%m-%d %H:%M} UTC)", "",
                           "`python bench/climb_limits_ab.py --from-json " + " ".join(map(str, a.from_json))
-                          + f"`; course seeds {sorted({r['seed'] for r in recs})}.", "", *table(recs, a.k)]) + "\n"
+                          + f"`; course seeds {sorted({r['seed'] for r in recs})}.", "", *table(recs)]) + "\n"
         print(text)
         if a.out:
             a.out.parent.mkdir(parents=True, exist_ok=True)
@@ -133,10 +126,7 @@ def main(argv: list[str] | None = None) -> None:
 
     torch.set_num_threads(1)
     cap = load_capability()
-    caps = {"limits": cap, "no_limits": cap.model_copy(update={"max_climb_running_m": None,
-                                                                "max_climb_short_m": None,
-                                                                "max_climb_oblique_m": None,
-                                                                "max_climb_down_oblique_m": None})}
+    caps = {"limits": cap, "no_limits": cap.without_plan_limits()}
     model = PredictedCostModel.load()
     (_, policy), = _policies([a.policy])
     jobs = [(f, lv, s, sd, p) for sd in a.seeds for f in a.families for lv in a.levels for s in a.sizes
@@ -163,7 +153,7 @@ def main(argv: list[str] | None = None) -> None:
                       f"{cap.max_climb_up_m} m, reached walking {cap.max_climb_running_m} m, ending near the riser "
                       f"{cap.max_climb_short_m} m, off square {cap.max_climb_oblique_m} m; none: climb "
                       f"{cap.max_climb_up_m} m only; "
-                      f"{time.perf_counter() - t0:.0f} s.", "", *table(recs, a.k)]) + "\n"
+                      f"{time.perf_counter() - t0:.0f} s.", "", *table(recs)]) + "\n"
     print(text)
     if a.out:
         a.out.parent.mkdir(parents=True, exist_ok=True)

@@ -69,6 +69,20 @@ def obstacle_kind(terrain: Any, a: tuple[float, float], b: tuple[float, float], 
     return k if v >= 0.1 else "flat"
 
 
+def failures(terrain: Any, waypoints: Any, res: Any, cap: Any) -> dict[str, int]:
+    """Failed trials of an execution ``res`` by ``status@obstacle`` on the edge they failed on (``approach`` before
+    the first waypoint)."""
+    fails: collections.Counter[str] = collections.Counter()
+    for tr in res.trials:
+        if tr.success:
+            continue
+        e = tr.failed_edge
+        where = "approach" if e is None or e < 0 else obstacle_kind(terrain, waypoints[e][:2], waypoints[e + 1][:2],
+                                                                    cap)
+        fails[f"{tr.status}@{where}"] += 1
+    return dict(fails)
+
+
 def _policies(names: list[str]) -> list[tuple[str, Any]]:
     """(label, policy) per name: ``default``, a folder under ``models/``, or a ``.npz`` path (the sim's resolver)."""
     from s3d_sim.policies import policy_label, resolve_policy
@@ -104,18 +118,9 @@ def run_course(course: Course, models: dict[str, Any], cap: Any, policies: list[
                 rec["executions"] = {}
                 for pname, pol in policies:
                     res = execute_plan(terrain, r.waypoints, pol, ExecConfig.of(SERVICE, trials=k, seed=seed))
-                    fails: collections.Counter[str] = collections.Counter()
-                    for tr in res.trials:
-                        if tr.success:
-                            continue
-                        if tr.failed_edge is None or tr.failed_edge < 0:
-                            where = "approach"
-                        else:
-                            e = tr.failed_edge
-                            where = obstacle_kind(terrain, r.waypoints[e][:2], r.waypoints[e + 1][:2], cap)
-                        fails[f"{tr.status}@{where}"] += 1
                     rec["executions"][pname] = {"success": res.n_success, "runs": res.n_trials,
-                                                "failures": dict(fails), "energy_j_mean": res.energy_j_mean,
+                                                "failures": failures(terrain, r.waypoints, res, cap),
+                                                "energy_j_mean": res.energy_j_mean,
                                                 "time_s_mean": res.time_s_mean}
             recs.append(rec)
     return recs
@@ -210,8 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     torch.set_num_threads(1)
     cap = load_capability()
     if a.no_plan_climb_limits:
-        cap = cap.model_copy(update={"max_climb_short_m": None, "max_climb_running_m": None,
-                                     "max_climb_oblique_m": None, "max_climb_down_oblique_m": None})
+        cap = cap.without_plan_limits()
     models = {"predicted": PredictedCostModel.load(), "analytical": AnalyticalCostModel.load(cap=cap)}
     policies = _policies(a.policy) if a.execute > 0 else []
     pnames = [n for n, _ in policies]

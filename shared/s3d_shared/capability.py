@@ -72,6 +72,11 @@ class CapabilitySpec(BaseModel):
         run = self.max_climb_running_m
         return self.max_climb_up_m if run is None else min(self.max_climb_up_m, run)
 
+    def without_plan_limits(self) -> CapabilitySpec:
+        """The spec with every plan-like climb limit (``PLAN_LIMIT_FIELDS``) unset: climbs held to ``max_climb_up_m``
+        and ``max_climb_down_m`` only (the A/B of those limits on the same requests)."""
+        return self.model_copy(update=dict.fromkeys(PLAN_LIMIT_FIELDS))
+
     def report(self) -> dict[str, Any]:
         """The spec as JSON, with ``provisional_limits``: the limits not measured yet (provisional values)."""
         return {**self.model_dump(), "provisional_limits": self.provisional_limits}

@@ -167,3 +167,14 @@ def test_the_spec_reads_the_short_limit_from_the_real_ground_block(tmp_path):
     assert load_capability(p).max_climb_short_m is None and load_capability(p).max_climb_running_m is None
     assert load_capability(p).max_climb_oblique_m is None and load_capability(p).max_climb_down_oblique_m is None
     assert "max_climb_short_m" not in load_capability(p).provisional_limits
+
+
+def test_without_plan_limits_unsets_every_plan_like_limit():
+    from s3d_shared.capability import PLAN_LIMIT_FIELDS
+
+    full = CAP.model_copy(update=dict.fromkeys(PLAN_LIMIT_FIELDS, 0.25))
+    bare = full.without_plan_limits()
+    assert all(getattr(bare, k) is None for k in PLAN_LIMIT_FIELDS)
+    assert bare.model_dump(exclude=set(PLAN_LIMIT_FIELDS)) == full.model_dump(exclude=set(PLAN_LIMIT_FIELDS))
+    assert not traversable(feats(block(0.45), (1.0, 1.5), (5.0, 1.5)), full)[0]
+    assert traversable(feats(block(0.45), (1.0, 1.5), (5.0, 1.5)), bare)[0]
