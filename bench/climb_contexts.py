@@ -7,6 +7,9 @@ across those contexts (CAPABILITY rules, fixed seeds), the evidence for the plan
 (``traversal``: ``OBLIQUE_TOL_DEG``; ``capability``: ``max_climb_running_m``, ``max_climb_short_m``,
 ``max_climb_oblique_m``, ``max_climb_down_oblique_m``).
 
+Far off square (``traversal.STEEP_OBLIQUE_DEG``; ``max_climb_steep_m``): single risers crossed 40–75° off square,
+and flights of 5 risers with several treads crossed 0–55° off square, as a plan crosses a DEM's terraces.
+
     .venv/bin/python bench/climb_contexts.py [--policy models/policy/policy.npz] [--trials 60] [--out FILE.md]
 """
 
@@ -39,6 +42,12 @@ SWITCHES = (("standing 2.5 m before, no waypoint before the riser", [(0.5, 2.0),
                                                                           (5.4, 2.0)]),
             ("standing 2.5 m before, a waypoint on the line 0.5 m before", [(0.5, 2.0), (2.5, 2.0), (4.2, 2.0),
                                                                           (5.4, 2.0)]))
+STEEP_ANGLES_DEG = (40.0, 45.0, 55.0, 65.0, 75.0)
+STEEP_HEIGHTS_M = (0.1, 0.12, 0.15, 0.2, 0.3)
+FLIGHT_ANGLES_DEG = (0.0, 25.0, 40.0, 55.0)
+#: (riser m, tread m) of the flights of FLIGHT_RISERS risers
+FLIGHTS = ((0.12, 0.3), (0.15, 0.3), (0.12, 0.5), (0.15, 0.5), (0.15, 0.7))
+FLIGHT_RISERS = 5
 #: (eval cell, size, the obstacle's near face x (m)): the largest sizes of the limits with no plan-like variant
 OTHERS = (("gap", 0.9, 2.8), ("hurdle", 0.4, 3.0), ("block_down", 0.6, 2.6))
 
@@ -58,6 +67,33 @@ def run(policy: Any, heights: float, pts: list[tuple[float, float]], trials: int
     t = t.build("climb")
     cfg = ExecConfig.of(CAPABILITY, trials=trials, seed=seed)
     res = execute_plan(build_scene(t, trials, mode=cfg.terrain_mode), _plan(pts), policy, cfg)
+    return res.n_success / max(res.n_trials, 1)
+
+
+def line(deg: float, run_up_m: float, qs: Any) -> list[tuple[float, float]]:
+    """Points on a straight line ``deg`` off square to the face x = 3 m that starts ``run_up_m`` before the face at
+    y = 1 m, at signed distances ``qs`` (m) along it from the face."""
+    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    return [(3.0 + q * c, 1.0 + (run_up_m + q) * s) for q in qs]
+
+
+def flight(policy: Any, riser: float, tread: float, deg: float, trials: int, seed: int) -> float:
+    """Success rate on ``FLIGHT_RISERS`` risers up from x = 3 m, ``tread`` apart, crossed ``deg`` off square from
+    standing 2 m before the first to 1.2 m past the last (along the line)."""
+    from s3d_shared.executor import ExecConfig, execute_plan
+    from s3d_shared.maps import MapCanvas
+    from s3d_shared.rules import CAPABILITY
+    from s3d_shared.scene import build_scene
+    from s3d_trainer.evaluate import _plan
+
+    length = 3.0 + FLIGHT_RISERS * tread + 4.0
+    can = MapCanvas(length, 12.0)
+    for k in range(FLIGHT_RISERS):
+        can.rect(3.0 + k * tread, length, 0.0, 12.0, riser * (k + 1))
+    end = (FLIGHT_RISERS - 1) * tread / np.cos(np.radians(deg)) + 2.4  # 2.4 m past the last riser
+    pts = line(deg, 2.0, np.linspace(-2.0, end, int(np.ceil((end + 2.0) / 2.0)) + 1))  # edges of at most 2 m
+    cfg = ExecConfig.of(CAPABILITY, trials=trials, seed=seed)
+    res = execute_plan(build_scene(can.build("flight"), trials, mode=cfg.terrain_mode), _plan(pts), policy, cfg)
     return res.n_success / max(res.n_trials, 1)
 
 
@@ -133,6 +169,28 @@ def main() -> None:
     for label, pts in SWITCHES:
         seed += 1
         lines.append(f"| {label} | {run(pol, 0.6, pts, a.trials, seed):.2f} |")
+        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+    lines += ["", "## Far off square (standing 2 m before the riser along the line, waypoints 1.2 and 2.4 m past it)",
+              "", "| height (m) | " + " | ".join(f"{d:g}°" for d in STEEP_ANGLES_DEG) + " |",
+              "|---|" + "---|" * len(STEEP_ANGLES_DEG)]
+    for h in STEEP_HEIGHTS_M:
+        row = []
+        for deg in STEEP_ANGLES_DEG:
+            seed += 1
+            pts = line(deg, 2.0, (-2.0, 1.2, 2.4))  # the start, 1.2 m and 2.4 m past the riser
+            row.append(run(pol, h, pts, a.trials, seed, width_m=7.0))
+        lines.append(f"| {h:g} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
+        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+    lines += ["", f"## Flights of {FLIGHT_RISERS} risers up off square (standing 2 m before the first, waypoints at "
+              "most 2 m apart along the line)", "",
+              "| riser (m), tread (m) | " + " | ".join(f"{d:g}°" for d in FLIGHT_ANGLES_DEG) + " |",
+              "|---|" + "---|" * len(FLIGHT_ANGLES_DEG)]
+    for riser, tread in FLIGHTS:
+        row = []
+        for deg in FLIGHT_ANGLES_DEG:
+            seed += 1
+            row.append(flight(pol, riser, tread, deg, a.trials, seed))
+        lines.append(f"| {riser:g}, {tread:g} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
         print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
     lines += ["", f"{time.time() - t0:.0f} s."]
     text = "\n".join(lines) + "\n"

@@ -5,7 +5,10 @@ plan executed K times.
 
     .venv/bin/python bench/climb_limits_ab.py [--families clutter blocks multilevel dem mixed] [--seeds 0 1 3 4]
         [--levels 0 1 2] [--pairs 2] [--k 10] [--policy default] [--out bench/results/climb_limits_ab.md]
-        [--json out/climb_limits_ab.json]
+        [--json out/climb_limits_ab.json] [--unset max_climb_steep_m]
+
+``--unset`` names the limits the second arm drops (default: every plan-like limit, ``PLAN_LIMIT_FIELDS``), so one
+rule can be judged alone on the same requests.
 
 A plan both arms make alike is executed once and counts for both (the executor's trials depend on the plan and the
 seed only), so the runs go where the rule changed a plan. Per family: requests, plans that changed, plans made
@@ -105,6 +108,8 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--policy", default="default")
     ap.add_argument("--out", type=Path, default=None)
     ap.add_argument("--json", type=Path, default=Path("out/climb_limits_ab.json"))
+    ap.add_argument("--unset", nargs="+", default=None,
+                    help="the limits the second arm drops (default: every plan-like limit)")
     ap.add_argument("--from-json", nargs="+", type=Path, default=None,
                     help="tabulate these runs' records together (e.g. seeds run in two processes); no planning")
     a = ap.parse_args(argv)
@@ -121,12 +126,15 @@ def main(argv: list[str] | None = None) -> None:
 
     import torch
 
-    from s3d_shared.capability import load_capability
+    from s3d_shared.capability import PLAN_LIMIT_FIELDS, load_capability
     from s3d_shared.costs.predicted import PredictedCostModel
 
     torch.set_num_threads(1)
     cap = load_capability()
-    caps = {"limits": cap, "no_limits": cap.without_plan_limits()}
+    unset = tuple(a.unset or PLAN_LIMIT_FIELDS)
+    if set(unset) - set(PLAN_LIMIT_FIELDS):
+        ap.error(f"--unset takes plan-like limits only: {', '.join(PLAN_LIMIT_FIELDS)}")
+    caps = {"limits": cap, "no_limits": cap.model_copy(update=dict.fromkeys(unset))}
     model = PredictedCostModel.load()
     (_, policy), = _policies([a.policy])
     jobs = [(f, lv, s, sd, p) for sd in a.seeds for f in a.families for lv in a.levels for s in a.sizes
@@ -151,8 +159,8 @@ def main(argv: list[str] | None = None) -> None:
                       f"`{cmd}`; S3D, learned costs, objective energy; course seeds {a.seeds}, levels {a.levels}, "
                       f"{a.pairs} pairs, K = {a.k} (SERVICE rules), policy {a.policy}; limits: climb "
                       f"{cap.max_climb_up_m} m, reached walking {cap.max_climb_running_m} m, ending near the riser "
-                      f"{cap.max_climb_short_m} m, off square {cap.max_climb_oblique_m} m; none: climb "
-                      f"{cap.max_climb_up_m} m only; "
+                      f"{cap.max_climb_short_m} m, off square {cap.max_climb_oblique_m} m, far off square "
+                      f"{cap.max_climb_steep_m} m; none: without {', '.join(unset)}; "
                       f"{time.perf_counter() - t0:.0f} s.", "", *table(recs)]) + "\n"
     print(text)
     if a.out:

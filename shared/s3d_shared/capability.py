@@ -62,6 +62,15 @@ class CapabilitySpec(BaseModel):
         default=None, ge=0.0,
         description="highest step down crossed more than traversal.OBLIQUE_TOL_DEG off square (eval-policy's "
                     "oblique step-down cell, 40° off square); None: not measured, held to max_climb_down_m")
+    max_climb_steep_m: float | None = Field(
+        default=None, ge=0.0,
+        description="highest step up crossed more than traversal.STEEP_OBLIQUE_DEG off square (eval-policy's "
+                    "climb_steep cell: three terraces crossed 55° off square); None: not measured, such climbs are "
+                    "held to the others")
+    max_climb_down_steep_m: float | None = Field(
+        default=None, ge=0.0,
+        description="highest step down crossed more than traversal.STEEP_OBLIQUE_DEG off square (eval-policy's "
+                    "climb_down_steep cell: the terraces walked down); None: not measured, held to the others")
     measured_limits: list[str] = Field(default_factory=list, description="limits measured by eval-policy")
     provisional: bool = True
     source: str = "provisional default (no models/capability.json yet)"
@@ -92,7 +101,8 @@ LIMIT_FIELDS = ("max_climb_up_m", "max_climb_down_m", "max_gap_m", "max_hurdle_m
                 "max_slope_down_deg", "max_stair_riser_up_m", "max_stair_riser_down_m", "max_roughness_m")
 
 #: Limits of plan-like cells the planner reads when measured and otherwise leaves out (no provisional value).
-PLAN_LIMIT_FIELDS = ("max_climb_short_m", "max_climb_running_m", "max_climb_oblique_m", "max_climb_down_oblique_m")
+PLAN_LIMIT_FIELDS = ("max_climb_short_m", "max_climb_running_m", "max_climb_oblique_m", "max_climb_down_oblique_m",
+                     "max_climb_steep_m", "max_climb_down_steep_m")
 
 
 PROVISIONAL = CapabilitySpec(

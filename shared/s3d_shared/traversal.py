@@ -30,6 +30,9 @@ What the robot meets along the way, for the traversability test on real ground (
   ``OBLIQUE_TOL_DEG`` off square (the surface gradient at the riser's middle against the segment), held to the spec's
   ``max_climb_oblique_m`` / ``max_climb_down_oblique_m``. Near a block's corner, or on a block narrower than the
   fit, the gradient is diagonal and a square-on climb may read as oblique: the error is on the safe side.
+- ``riser_up_steep_m`` / ``riser_down_steep_m`` = the same for risers crossed more than ``STEEP_OBLIQUE_DEG`` off
+  square, held to the spec's ``max_climb_steep_m`` / ``max_climb_down_steep_m`` (a climb that far off square fails
+  well below the oblique limit: a DEM's terraces crossed diagonally).
 - ``stair_up_m`` / ``stair_down_m`` = the largest riser in a flight (two or more risers of the same direction less
   than ``STAIR_SPACING_M`` apart), 0 without one; ``min_tread_m`` = the shortest spacing inside a flight (inf).
 - ``slope_up_deg`` / ``slope_down_deg`` / ``slope_across_deg`` / ``slope_max_deg`` = the steepest local surface (a
@@ -61,6 +64,11 @@ STAIR_SPACING_M = 0.6
 #: 0.95–1.00 up to 20° off square and 0.72–0.87 at 25°, the angle eval-policy's oblique cell measures
 #: (``bench/climb_contexts.py``)
 OBLIQUE_TOL_DEG = 20.0
+#: A riser crossed more than this off square is a steep oblique climb (deg), held to the spec's
+#: ``max_climb_steep_m`` / ``max_climb_down_steep_m`` (eval-policy's terraces crossed 55° off square): the promoted
+#: policy climbs a lone 0.3 m riser 0.87 at 25° but 0.13 at 40°, 0.2 m 0.75 at 45° and 0.30 at 55°, 0.12 m 0.93–1.00
+#: up to 75° (``bench/climb_contexts.py``); three 0.15 m terraces 0.6 m apart 0.40 at 55° (eval-policy, 200 trials)
+STEEP_OBLIQUE_DEG = 35.0
 #: Segments whose footprint spans less height than this get no ground features measured (they are ~0: m).
 FLAT_SPAN_M = 0.04
 #: Margin (m) either side of the footprint kept from walls (and, for the baseline, from every obstacle).
@@ -115,10 +123,13 @@ class GroundFeatures:
     # riser's middle against the segment); None: not measured
     riser_up_oblique_m: np.ndarray | None = None
     riser_down_oblique_m: np.ndarray | None = None
+    # the same for risers crossed more than STEEP_OBLIQUE_DEG off square; None: not measured
+    riser_up_steep_m: np.ndarray | None = None
+    riser_down_steep_m: np.ndarray | None = None
 
     @classmethod
     def zeros(cls, n: int) -> GroundFeatures:
-        z = [np.zeros(n, np.float32) for _ in range(14)]
+        z = [np.zeros(n, np.float32) for _ in range(16)]
         z[4] = np.full(n, np.inf, np.float32)
         return cls(*z)
 
@@ -126,7 +137,8 @@ class GroundFeatures:
         return GroundFeatures(self.riser_down_m, self.riser_up_m, self.stair_down_m, self.stair_up_m,
                               self.min_tread_m, self.slope_down_deg, self.slope_up_deg, self.slope_across_deg,
                               self.roughness_m, self.slope_max_deg, self.riser_down_start_m, self.riser_up_end_m,
-                              self.riser_down_oblique_m, self.riser_up_oblique_m)
+                              self.riser_down_oblique_m, self.riser_up_oblique_m, self.riser_down_steep_m,
+                              self.riser_up_steep_m)
 
 
 def step_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
@@ -348,9 +360,11 @@ def _risers_m(terrain: TerrainMap, flat_h: np.ndarray, surf: dict[str, np.ndarra
     ln = np.maximum(length[hit], 1e-9)
     ux, uy = dx[hit, 0].astype(np.float64) / ln, dy[hit, 0].astype(np.float64) / ln
     cos2_tol = np.cos(np.radians(OBLIQUE_TOL_DEG)) ** 2
-    for sign, riser, stair, near_end, oblique in (
-            (1.0, g.riser_up_m, g.stair_up_m, g.riser_up_end_m, g.riser_up_oblique_m),
-            (-1.0, g.riser_down_m, g.stair_down_m, g.riser_down_start_m, g.riser_down_oblique_m)):
+    cos2_steep = np.cos(np.radians(STEEP_OBLIQUE_DEG)) ** 2
+    for sign, riser, stair, near_end, oblique, steep_ob in (
+            (1.0, g.riser_up_m, g.stair_up_m, g.riser_up_end_m, g.riser_up_oblique_m, g.riser_up_steep_m),
+            (-1.0, g.riser_down_m, g.stair_down_m, g.riser_down_start_m, g.riser_down_oblique_m,
+             g.riser_down_steep_m)):
         m = steep & (np.sign(d) == sign)
         mp = np.pad(m, ((0, 0), (1, 0)))  # runs never cross rows
         start = mp[:, 1:] & ~mp[:, :-1]
@@ -388,6 +402,11 @@ def _risers_m(terrain: TerrainMap, flat_h: np.ndarray, surf: dict[str, np.ndarra
             ob = np.zeros(len(hit))
             np.maximum.at(ob, row[skew], height[skew])
             oblique[out_idx] = np.maximum(oblique[out_idx], ob.astype(np.float32))
+        skew2 = dot * dot < cos2_steep * (gx * gx + gy * gy)
+        if skew2.any():
+            ob = np.zeros(len(hit))
+            np.maximum.at(ob, row[skew2], height[skew2])
+            steep_ob[out_idx] = np.maximum(steep_ob[out_idx], ob.astype(np.float32))
         # flights: consecutive risers (same row) closer than STAIR_SPACING_M
         spacing = (pos[1:] - pos[:-1]) * step[row[1:], 0]
         pair = (row[1:] == row[:-1]) & (spacing < STAIR_SPACING_M)
@@ -481,6 +500,10 @@ def traversable(f: SegmentFeatures, cap: CapabilitySpec, baseline: bool = False)
             climbs &= gr.riser_up_oblique_m <= cap.max_climb_oblique_m
         if cap.max_climb_down_oblique_m is not None and gr.riser_down_oblique_m is not None:
             climbs &= gr.riser_down_oblique_m <= cap.max_climb_down_oblique_m
+        if cap.max_climb_steep_m is not None and gr.riser_up_steep_m is not None:  # crossed far off square
+            climbs &= gr.riser_up_steep_m <= cap.max_climb_steep_m
+        if cap.max_climb_down_steep_m is not None and gr.riser_down_steep_m is not None:
+            climbs &= gr.riser_down_steep_m <= cap.max_climb_down_steep_m
     skilled = climbs & (f.gap_m <= cap.max_gap_m) & (f.hurdle_m <= cap.max_hurdle_m)
     if f.clear_rise_m is not None:  # no wall within the clearance margin
         skilled &= f.clear_rise_m <= max(cap.max_climb_up_m, cap.max_hurdle_m)

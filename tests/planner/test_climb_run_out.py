@@ -18,7 +18,7 @@ from s3d_shared.capability import PROVISIONAL, load_capability
 from s3d_shared.costs.analytical import AnalyticalCostModel, provisional_spec
 from s3d_shared.maps import MapCanvas
 from s3d_shared.rules import CLIMB_RUN_OUT_M
-from s3d_shared.traversal import OBLIQUE_TOL_DEG, segment_features, traversable
+from s3d_shared.traversal import OBLIQUE_TOL_DEG, STEEP_OBLIQUE_DEG, segment_features, traversable
 
 CAP = PROVISIONAL.model_copy(update={"max_climb_up_m": 0.6, "max_climb_down_m": 0.6, "max_gap_m": 0.9,
                                      "max_hurdle_m": 0.4})
@@ -88,6 +88,39 @@ def test_a_riser_crossed_off_square_is_an_oblique_climb(deg, oblique):
         assert limit_violations(back, down)["riser down crossed more than 20° off square"][0][0]
 
 
+@pytest.mark.parametrize(("deg", "steep"), [(0.0, False), (24.0, False), (31.0, False), (39.0, True), (45.0, True),
+                                           (52.0, True)])
+def test_a_riser_crossed_far_off_square_is_a_steep_oblique_climb(deg, steep):
+    """A DEM terrace crossed diagonally: 0.15 m at 52° off square failed 0/7 in a held-out plan; the steep band holds
+    such climbs to ``max_climb_steep_m`` (eval-policy's 55° cell) on top of the oblique limit."""
+    assert STEEP_OBLIQUE_DEG == 35.0
+    t = MapCanvas(8.0, 8.0, RES).rect(3.0, 8.0, 0.0, 8.0, 0.15).build("terrace")
+    c, s_ = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    a, b = (3.0 - 1.2 * c, 1.0), (3.0 + 1.2 * c, 1.0 + 2.4 * s_)  # across the face at x = 3 m, deg off square
+    f = feats(t, a, b)
+    assert f.ground.riser_up_m[0] == pytest.approx(0.15)
+    assert f.ground.riser_up_oblique_m[0] == (pytest.approx(0.15) if deg > OBLIQUE_TOL_DEG else 0.0)
+    assert f.ground.riser_up_steep_m[0] == (pytest.approx(0.15) if steep else 0.0)
+    back = feats(t, b, a)  # walked down: a steep step down, not a climb
+    assert back.ground.riser_down_steep_m[0] == f.ground.riser_up_steep_m[0]
+    assert back.ground.riser_up_steep_m[0] == 0.0
+    assert back.reversed().ground.riser_up_steep_m[0] == back.ground.riser_down_steep_m[0]
+    capped = CAP.model_copy(update={"max_climb_oblique_m": 0.3, "max_climb_steep_m": 0.12})
+    assert traversable(f, capped)[0] == (not steep)
+    assert traversable(f, CAP.model_copy(update={"max_climb_oblique_m": 0.3}))[0]  # not measured: not held
+    assert traversable(back, capped)[0]  # stepping down is not held to the climb's limit
+    down_capped = CAP.model_copy(update={"max_climb_down_steep_m": 0.12})
+    assert traversable(back, down_capped)[0] == (not steep) and traversable(f, down_capped)[0]
+    if steep:
+        assert limit_violations(back, down_capped)["riser down crossed more than 35° off square"][0][0]
+    fast = fast_segment_features(t, np.array([a[0]]), np.array([a[1]]), np.array([b[0]]), np.array([b[1]]), 0.15)
+    assert fast.ground.riser_up_steep_m[0] == f.ground.riser_up_steep_m[0]
+    viol = limit_violations(f, capped)
+    assert viol["riser up crossed more than 35° off square"][0][0] == steep
+    low = feats(MapCanvas(8.0, 8.0, RES).rect(3.0, 8.0, 0.0, 8.0, 0.1).build("low"), a, b)
+    assert traversable(low, capped)[0]  # within the steep limit at any angle
+
+
 def test_the_compiled_features_equal_the_numpy_ones_on_run_outs():
     t = MapCanvas(8.0, 4.0, RES).rect(3.0, 8.0, 0.0, 4.0, 0.6).rect(5.0, 8.0, 0.0, 2.0, 0.9).build("two")
     rng = np.random.default_rng(0)
@@ -103,6 +136,9 @@ def test_the_compiled_features_equal_the_numpy_ones_on_run_outs():
     assert (slow.riser_up_oblique_m > 0).sum() > 20 and (slow.riser_down_oblique_m > 0).sum() > 20
     assert np.array_equal(slow.riser_up_oblique_m, fast.riser_up_oblique_m)
     assert np.array_equal(slow.riser_down_oblique_m, fast.riser_down_oblique_m)
+    assert (slow.riser_up_steep_m > 0).sum() > 20 and (slow.riser_down_steep_m > 0).sum() > 20
+    assert np.array_equal(slow.riser_up_steep_m, fast.riser_up_steep_m)
+    assert np.array_equal(slow.riser_down_steep_m, fast.riser_down_steep_m)
 
 
 def test_traversable_holds_a_short_run_out_climb_to_the_short_limit():
@@ -163,9 +199,13 @@ def test_the_spec_reads_the_short_limit_from_the_real_ground_block(tmp_path):
     p.write_text(json.dumps({"max_climb_up_m": 0.6, "max_climb_down_m": 0.6, "max_gap_m": 0.9, "max_hurdle_m": 0.4,
                              "real_ground": {"max_climb_running_m": 0.5}}))
     assert load_capability(p).max_climb_running_m == 0.5 and load_capability(p).max_climb_short_m is None
+    p.write_text(json.dumps({"max_climb_up_m": 0.6, "max_climb_down_m": 0.6, "max_gap_m": 0.9, "max_hurdle_m": 0.4,
+                             "real_ground": {"max_climb_steep_m": 0.12}}))
+    assert load_capability(p).max_climb_steep_m == 0.12 and "max_climb_steep_m" in load_capability(p).measured_limits
     p.write_text(json.dumps({"max_climb_up_m": 0.6, "max_climb_down_m": 0.6, "max_gap_m": 0.9, "max_hurdle_m": 0.4}))
     assert load_capability(p).max_climb_short_m is None and load_capability(p).max_climb_running_m is None
     assert load_capability(p).max_climb_oblique_m is None and load_capability(p).max_climb_down_oblique_m is None
+    assert load_capability(p).max_climb_steep_m is None
     assert "max_climb_short_m" not in load_capability(p).provisional_limits
 
 

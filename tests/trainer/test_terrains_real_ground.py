@@ -158,6 +158,22 @@ def test_real_ground_eval_cells_match_their_spec():
     xs = (np.arange(t.shape[1]) + 0.5) * t.resolution
     assert np.allclose(t.heights[:, xs < 3.0], 0.3) and np.allclose(t.heights[:, xs > 3.0], 0.0)
     assert np.allclose(np.degrees(plan[1:, 2]), 40.0) and (plan[:, 1] < 5.5 - 0.3).all()
+    t, plan = E.real_cell_map_and_plan("climb_steep_m", 0.15)  # 3 terraces from x = 3 m, crossed 55° off square
+    xs = (np.arange(t.shape[1]) + 0.5) * t.resolution
+    row = t.heights[t.shape[0] // 2].astype(np.float64)
+    steps = np.flatnonzero(np.diff(row) > 1e-6)
+    assert len(steps) == E.STEEP_RISERS and np.allclose(np.diff(row)[steps], 0.15, atol=1e-5)
+    assert np.allclose(np.diff(xs[steps]), E.STEEP_TREAD_M) and np.isclose(xs[steps[0]] + t.resolution / 2, 3.0)
+    assert np.allclose(np.degrees(plan[1:, 2]), E.STEEP_OBLIQUE_EVAL_DEG)
+    assert (plan[:, 1] > 0.3).all() and (plan[:, 1] < 8.0 - 0.3).all() and (plan[:, 0] < 7.0 - 0.3).all()
+    assert np.hypot(*np.diff(plan[:, :2], axis=0).T).max() <= 2.5  # edges as long as a plan's at most
+    c = np.cos(np.deg2rad(E.STEEP_OBLIQUE_EVAL_DEG))
+    assert np.allclose(plan[0, :2], (3.0 - 2.0 * c, 1.0))  # a 2 m run-up along the line
+    down, dplan = E.real_cell_map_and_plan("climb_down_steep_m", 0.15)  # the same terraces walked down
+    drow = down.heights[down.shape[0] // 2].astype(np.float64)
+    dsteps = np.flatnonzero(np.diff(drow) < -1e-6)
+    assert len(dsteps) == E.STEEP_RISERS and np.allclose(np.diff(drow)[dsteps], -0.15, atol=1e-5)
+    assert np.allclose(xs[dsteps], xs[steps]) and np.allclose(dplan, plan)
 
 
 def test_real_ground_eval_quick_writes_the_limits(tmp_path):

@@ -15,7 +15,8 @@ speed, applied as a 20 ms horizontal gravity pulse on the executor's scene), and
 ``OBLIQUE_DEG`` from square on, as plans on multi-level maps take a platform's edge. Plan-like cells
 (``PLAN_LIKE_KINDS``): a step up with the next waypoint ``CLIMB_SHORT_RUN_OUT_M`` past the riser, a step up
 reached walking through a waypoint ``CLIMB_RUNNING_RUN_UP_M`` before it, a step down crossed ``DOWN_OBLIQUE_DEG``
-off square. Their limits (``REAL_LIMITS``) are written into the report beside the old ones.
+off square, terraces (``STEEP_RISERS`` steps up, and down) crossed ``STEEP_OBLIQUE_EVAL_DEG`` off square. Their limits
+(``REAL_LIMITS``) are written into the report beside the old ones.
 
 ``models/capability.json`` keeps the four top-level keys the planner reads (``s3d_shared.capability``):
 ``max_climb_up_m``, ``max_climb_down_m``, ``max_gap_m``, ``max_hurdle_m`` = the largest tested size such that it and
@@ -91,9 +92,16 @@ REAL_SIZES: dict[str, list[float]] = {
     # a step down crossed DOWN_OBLIQUE_DEG off square (the planner holds every descent more than
     # traversal.OBLIQUE_TOL_DEG off square to it: square-on and 20–30° descents of 0.45 m succeed 0.95–1.00)
     "climb_down_oblique_m": [0.1, 0.2, 0.3, 0.4, 0.5, 0.6],
+    # STEEP_RISERS steps up STEEP_TREAD_M apart crossed STEEP_OBLIQUE_EVAL_DEG off square, as a plan crosses a DEM's
+    # terraces diagonally (the planner holds every riser up crossed more than traversal.STEEP_OBLIQUE_DEG off square
+    # to it; a lone riser does better: 0.15 m at 55° 0.93 in bench/climb_contexts.py, in this series 0.40)
+    "climb_steep_m": [0.05, 0.08, 0.1, 0.12, 0.15, 0.2, 0.3],
+    # the same terraces walked down (every riser down crossed more than traversal.STEEP_OBLIQUE_DEG off square)
+    "climb_down_steep_m": [0.05, 0.1, 0.15, 0.2, 0.3],
 }
 #: plan-like cells (a plan's geometry rather than an isolated obstacle's)
-PLAN_LIKE_KINDS = frozenset({"climb_short_m", "climb_running_m", "climb_down_oblique_m"})
+PLAN_LIKE_KINDS = frozenset({"climb_short_m", "climb_running_m", "climb_down_oblique_m", "climb_steep_m",
+                             "climb_down_steep_m"})
 #: the running climb's last waypoint before the riser (m before it)
 CLIMB_RUNNING_RUN_UP_M = 1.0
 QUICK_REAL_SIZES: dict[str, list[float]] = {
@@ -107,7 +115,8 @@ REAL_LIMITS: dict[str, str] = {
     "max_roughness_m": "rough_m", "max_hurdle_t0.1_m": "hurdle_t0.1_m", "max_hurdle_t0.2_m": "hurdle_t0.2_m",
     "min_friction": "friction", "max_push_mps": "push_mps", "max_climb_oblique_m": "climb_oblique_m",
     "max_climb_short_m": "climb_short_m", "max_climb_running_m": "climb_running_m",
-    "max_climb_down_oblique_m": "climb_down_oblique_m",
+    "max_climb_down_oblique_m": "climb_down_oblique_m", "max_climb_steep_m": "climb_steep_m",
+    "max_climb_down_steep_m": "climb_down_steep_m",
 }
 STAIR_TREAD_M = 0.30
 STAIR_RISERS = 5
@@ -119,6 +128,11 @@ OBLIQUE_DEG = 25.0
 #: the oblique step down's crossing angle (deg): descents hold up to 30° off square and drop from 40°
 #: (bench/climb_contexts.py)
 DOWN_OBLIQUE_DEG = 40.0
+#: the steep oblique climb's crossing angle (deg) and its terraces (the promoted policy: 0.12 m 0.945, 0.15 m 0.40 at
+#: 55°; flights of 5 with 0.3 m treads, 0.15 m: 0.97 square on, 0.47 at 40°, 0.07 at 55°, bench/climb_contexts.py)
+STEEP_OBLIQUE_EVAL_DEG = 55.0
+STEEP_RISERS = 3
+STEEP_TREAD_M = 0.6
 
 
 def _plan(pts: list[tuple[float, float]]) -> np.ndarray:
@@ -186,6 +200,20 @@ def real_cell_map_and_plan(kind: str, size: float, seed: int = 0) -> tuple[Terra
         can = MapCanvas(6.0, 4.0).rect(3.0, 6.0, 0.0, 4.0, size)
         t = np.tan(np.deg2rad(OBLIQUE_DEG))
         pts = [(1.0, 1.0), (4.2, 1.0 + 3.2 * t), (5.4, 1.0 + 4.4 * t)]
+    elif kind in ("climb_steep_m", "climb_down_steep_m"):  # terraces from x = 3 m crossed STEEP_OBLIQUE_EVAL_DEG
+        can = MapCanvas(7.0, 8.0)  # off square, 2 m run-up; up, or down from the top
+        for k in range(STEEP_RISERS):
+            z = (k + 1) * size if kind == "climb_steep_m" else (STEEP_RISERS - 1 - k) * size
+            can.rect(3.0 + k * STEEP_TREAD_M, 7.0, 0.0, 8.0, z)
+        if kind == "climb_down_steep_m":
+            can.heights[:, : int(round(3.0 / can.res))] = STEEP_RISERS * size
+        c, s = np.cos(np.deg2rad(STEEP_OBLIQUE_EVAL_DEG)), np.sin(np.deg2rad(STEEP_OBLIQUE_EVAL_DEG))
+        last = (STEEP_RISERS - 1) * STEEP_TREAD_M / c  # along the line from the first riser to the last
+        # from the start 2 m before the first riser to 1.2 m past the last in equal edges of at most 2 m (a plan's
+        # are at most 2.5 m), then 2.4 m past it
+        n = int(np.ceil((last + 3.2) / 2.0))
+        qs = [*np.linspace(-2.0, last + 1.2, n + 1), last + 2.4]
+        pts = [(3.0 + q * c, 1.0 + (2.0 + q) * s) for q in qs]
     elif kind == "climb_down_oblique_m":  # a step down at x = 3 m across the map, walked at DOWN_OBLIQUE_DEG
         can = MapCanvas(6.0, 5.5).rect(0.0, 3.0, 0.0, 5.5, size)
         t = np.tan(np.deg2rad(DOWN_OBLIQUE_DEG))
@@ -304,13 +332,16 @@ REAL_PANELS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
     ("push (m/s)", (("push_mps", "sideways kicks"),)),
     ("climb height (m)", (("climb_oblique_m", f"{OBLIQUE_DEG:g}° off square"),
                           ("climb_short_m", f"waypoint {CLIMB_SHORT_RUN_OUT_M} m past"),
-                          ("climb_running_m", "reached walking"))),
-    ("step down height (m)", (("climb_down_oblique_m", f"{DOWN_OBLIQUE_DEG:g}° off square"),)),
+                          ("climb_running_m", "reached walking"),
+                          ("climb_steep_m", f"{STEEP_RISERS} terraces {STEEP_OBLIQUE_EVAL_DEG:g}° off square"))),
+    ("step down height (m)", (("climb_down_oblique_m", f"{DOWN_OBLIQUE_DEG:g}° off square"),
+                              ("climb_down_steep_m",
+                               f"{STEEP_RISERS} terraces {STEEP_OBLIQUE_EVAL_DEG:g}° off square"))),
 )
 
 
 #: line styles of a real-ground panel's curves, in order (a panel has at most this many)
-PANEL_MARKS = ("o-", "s--", "^-.")
+PANEL_MARKS = ("o-", "s--", "^-.", "v:")
 
 
 def plot(report: dict[str, Any], path: Path) -> Path:
@@ -513,7 +544,10 @@ def _report(curves: dict[str, list[dict[str, Any]]], policy: Any, trials: int, q
             "climb_short": f"a step up, the next waypoint {CLIMB_SHORT_RUN_OUT_M} m past the riser",
             "climb_running": f"a step up reached walking: waypoints 1.5 m apart, the last {CLIMB_RUNNING_RUN_UP_M} m "
                              f"before the riser, the next {CLIMB_RUN_OUT_M} m past it",
-            "climb_down_oblique": f"a step down crossed {DOWN_OBLIQUE_DEG:g}° off square"}
+            "climb_down_oblique": f"a step down crossed {DOWN_OBLIQUE_DEG:g}° off square",
+            "climb_steep": f"{STEEP_RISERS} steps up {STEEP_TREAD_M} m apart crossed {STEEP_OBLIQUE_EVAL_DEG:g}° "
+                           f"off square, 2 m run-up, waypoints 1.2 and 2.4 m past the last",
+            "climb_down_steep": "the same terraces walked down"}
     report["complete"] = complete
     return report
 

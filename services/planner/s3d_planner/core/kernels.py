@@ -592,13 +592,14 @@ def _mn(cur: float, v: float) -> float:
 @jit
 def _run_risers(d: np.ndarray, n: int, tan_steep: np.ndarray, sign: float, step: float, riser_min: float,
                 stair_spacing: float, run_out: float, fcell: np.ndarray, s_gx: np.ndarray, s_gy: np.ndarray,
-                ux: float, uy: float, cos2_tol: float) -> tuple[float, float, float, float, float]:
+                ux: float, uy: float, cos2_tol: float,
+                cos2_steep: float) -> tuple[float, float, float, float, float, float]:
     """The risers of one sign along a clamped profile's steps ``d[:n]`` (``traversal._risers_m`` for one row), a step
     steep where above ``tan_steep[:n]``: (largest riser, largest riser in a flight, shortest tread in a flight (inf
     without one), largest riser whose top lies less than ``run_out`` m before the end (up) or after the start
     (down), largest riser crossed off square: the surface gradient ``s_gx``, ``s_gy`` at the riser's middle sample
-    ``fcell`` against (``ux``, ``uy``), cos² below ``cos2_tol``)."""
-    best, sb, tb, close, skew = 0.0, 0.0, np.inf, 0.0, 0.0
+    ``fcell`` against (``ux``, ``uy``), cos² below ``cos2_tol``; the same below ``cos2_steep``)."""
+    best, sb, tb, close, skew, skew2 = 0.0, 0.0, np.inf, 0.0, 0.0, 0.0
     in_run, pos, hgt = False, 0, 0.0
     have_prev, prev_pos, prev_h = False, 0, 0.0
     for j in range(n + 1):
@@ -622,13 +623,15 @@ def _run_risers(d: np.ndarray, n: int, tan_steep: np.ndarray, sign: float, step:
         dot = gx * ux + gy * uy
         if dot * dot < cos2_tol * (gx * gx + gy * gy):
             skew = max(skew, hgt)
+        if dot * dot < cos2_steep * (gx * gx + gy * gy):
+            skew2 = max(skew2, hgt)
         if have_prev:
             spacing = (pos - prev_pos) * step
             if spacing < stair_spacing:
                 sb = max(sb, max(hgt, prev_h))
                 tb = min(tb, spacing)
         have_prev, prev_pos, prev_h = True, pos, hgt
-    return best, sb, tb, close, skew
+    return best, sb, tb, close, skew, skew2
 
 
 @jit
@@ -646,10 +649,10 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
     in float32; ``fp_*``: the footprint extrema (``fpw_*``: widened), ``s_*``: the surface grids (gx, gy, |g|,
     roughness), all flat over ``padded()``; ``c32``: gap depth, half width, flat span;
     ``c64``: tan(steep) , riser min, stair spacing, foot radius + resolution, resolution, climb run-out,
-    cos²(oblique tolerance).
-    Writes ``out`` (16, N) float32: climb up, climb down, gap, hurdle, deviation, deviation from the end, clear
+    cos²(oblique tolerance), cos²(steep oblique angle).
+    Writes ``out`` (18, N) float32: climb up, climb down, gap, hurdle, deviation, deviation from the end, clear
     rise, riser up, riser down, stair up, stair down, min tread, riser up near the end, riser down near the start,
-    riser up and riser down crossed off square; ``slopes`` (5, N) float32: the maxima of along,
+    riser up and riser down crossed off square, and far off square; ``slopes`` (5, N) float32: the maxima of along,
     −along, across, |g| and roughness away from risers (before arctan), and ``nonflat`` (N,) (where those and
     the risers were measured)."""
     gap_depth, half_w, flat_span = c32[0], c32[1], c32[2]
@@ -662,7 +665,7 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
     d = np.empty(tt.shape[0])
     thr = np.empty(tt.shape[0])
     fcell = np.empty(tt.shape[0], np.int64)
-    res64, width, run_out, cos2_tol = c64[4], cols + 2, c64[5], c64[6]
+    res64, width, run_out, cos2_tol, cos2_steep = c64[4], cols + 2, c64[5], c64[6], c64[7]
     zero = np.float32(0.0)
     for i in range(n_seg):
         m = mc[i]
@@ -724,6 +727,7 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
                     for q in range(int(lo_j), int(hi_j) + 1):
                         near[q] = True
             riser_up = riser_down = stair_up = stair_down = up_end = down_start = up_skew = down_skew = zero
+            up_steep = down_steep = zero
             tread = np.float32(np.inf)
             ln = max(length[i], 1e-9)
             ux = np.float64(ddx) / ln
@@ -732,10 +736,11 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
                 zf = np.float64(zfloor)
                 for j in range(nf - 1):
                     d[j] = max(raw[j + 1], zf) - max(raw[j], zf)
-                bu, su, tu, cu, ku = _run_risers(d, nf - 1, thr, 1.0, step, riser_min, stair_spacing, run_out,
-                                                 fcell, s_gx, s_gy, ux, uy, cos2_tol)
-                bd, sd, td, cd, kd = _run_risers(d, nf - 1, thr, -1.0, step, riser_min, stair_spacing, run_out,
-                                                 fcell, s_gx, s_gy, ux, uy, cos2_tol)
+                bu, su, tu, cu, ku, vu = _run_risers(d, nf - 1, thr, 1.0, step, riser_min, stair_spacing, run_out,
+                                                     fcell, s_gx, s_gy, ux, uy, cos2_tol, cos2_steep)
+                bd, sd, td, cd, kd, vd = _run_risers(d, nf - 1, thr, -1.0, step, riser_min, stair_spacing,
+                                                     run_out, fcell, s_gx, s_gy, ux, uy, cos2_tol, cos2_steep)
+                up_steep, down_steep = np.float32(vu), np.float32(vd)
                 riser_up, stair_up, up_end, up_skew = np.float32(bu), np.float32(su), np.float32(cu), np.float32(ku)
                 riser_down, stair_down = np.float32(bd), np.float32(sd)
                 down_start, down_skew = np.float32(cd), np.float32(kd)
@@ -743,6 +748,7 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
             out[7, i], out[8, i], out[9, i], out[10, i], out[11, i] = riser_up, riser_down, stair_up, stair_down, \
                 tread
             out[12, i], out[13, i], out[14, i], out[15, i] = up_end, down_start, up_skew, down_skew
+            out[16, i], out[17, i] = up_steep, down_steep
             m_up, m_down, m_across = -np.inf, -np.inf, -np.inf
             m_mag = m_rough = np.float32(-np.inf)
             for j in range(m):
@@ -769,6 +775,7 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
             slopes[4, i] = m_rough
         else:
             out[7, i] = out[8, i] = out[9, i] = out[10, i] = out[12, i] = out[13, i] = out[14, i] = out[15, i] = zero
+            out[16, i] = out[17, i] = zero
             out[11, i] = np.float32(np.inf)
         if pit:
             ln32 = np.float32(max(length[i], 1e-9))
