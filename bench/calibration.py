@@ -20,7 +20,9 @@ every plan is executed K times under the rulebook's ``SERVICE`` preset. Written 
   deviation), overall and per family;
 - ``calibration_plans.png`` (plan reliability diagram), ``calibration_costs.png`` (predicted vs measured totals).
 
-``--write-plan-model`` also fits the aggregation on all plans and writes ``models/predictors/plan_calibration.json``.
+``--write-plan-model`` also fits, on all plans, the relief calibration (``models/predictors/relief_calibration.json``:
+the executed plans' edges that cross relief, their edge-calibrated p against what they measured) and then the
+aggregation over the edges so served (``models/predictors/plan_calibration.json``).
 ``--log-edges DIR`` logs every execution's edges as cost data (``s3d_shared.edgelog``; world ``plans``).
 Executed plans are cached in ``--json`` and reused when the same plan comes up again (``--fresh`` ignores them).
 """
@@ -88,8 +90,10 @@ def _key(t: dict[str, Any], k: int, seed: int) -> str:
     return h.hexdigest()[:16]
 
 
-def edge_ps(terrain: Any, waypoints: np.ndarray, model: Any, gap_depth_m: float) -> tuple[np.ndarray, np.ndarray]:
-    """(raw, calibrated) success p of a plan's edges, evaluated on its waypoints."""
+def edge_ps(terrain: Any, waypoints: np.ndarray, model: Any, gap_depth_m: float) -> dict[str, np.ndarray]:
+    """A plan's edges evaluated on its waypoints: success p ``raw``, ``base`` (the edge calibration), ``served``
+    (with the relief calibration too, as the planner uses it) and ``relief_m`` (the largest obstacle feature)."""
+    from s3d_shared.costs.calibration import edge_relief_m
     from s3d_shared.edgelog import path_inputs
 
     inp = path_inputs(terrain, waypoints, gap_depth_m)
@@ -99,7 +103,11 @@ def edge_ps(terrain: Any, waypoints: np.ndarray, model: Any, gap_depth_m: float)
         raw = model.costs(inp["patch"], inp["features"], inp["obstacles"]).success_p
     finally:
         model.calibration = cal
-    return raw, (cal.apply(raw) if cal is not None else raw)
+    relief = edge_relief_m(inp["obstacles"])
+    base = cal.apply(raw) if cal is not None else raw
+    rc = getattr(model, "relief_calibration", None)
+    served = rc.apply(base, relief) if (rc is not None and cal is not None) else base
+    return {"raw": raw, "base": base, "served": served, "relief_m": relief}
 
 
 def _success_map(model: Any) -> tuple[float, float] | None:
@@ -130,9 +138,10 @@ def run_one(t: dict[str, Any], model: Any, cap: Any, policy: Any, k: int, seed: 
         return {**rec, "planned": False, "code": exc.code, "detail": exc.detail, **getattr(exc, "extra", {}),
                 "plan_s": time.perf_counter() - t0}
     wp = np.asarray(r.waypoints, np.float64)
-    raw, calp = edge_ps(t["terrain"], wp, model, cap.gap_depth_m)
+    ps = edge_ps(t["terrain"], wp, model, cap.gap_depth_m)
     rec.update(planned=True, plan_s=time.perf_counter() - t0, waypoints=wp.tolist(), predicted=r.totals,
-               edge_p_raw=raw.tolist(), edge_p_cal=calp.tolist(), edge_p_planner=list(r.success_p))
+               edge_p_raw=ps["raw"].tolist(), edge_p_base=ps["base"].tolist(), edge_p_cal=ps["served"].tolist(),
+               edge_relief_m=ps["relief_m"].tolist(), edge_p_planner=list(r.success_p))
     if "chance" in r.stats:
         rec["chance"] = r.stats["chance"]
     cfg = ExecConfig.of(SERVICE, trials=k, seed=seed)
@@ -237,8 +246,51 @@ def course_fold(name: str) -> int:
     return int(hashlib.sha1(name.encode()).hexdigest(), 16) % 2
 
 
+def base_p(r: dict[str, Any]) -> np.ndarray:
+    """A record's edge p under the edge calibration alone (records made before the relief calibration carry only
+    ``edge_p_cal``, which was that)."""
+    return np.asarray(r.get("edge_p_base", r["edge_p_cal"]), np.float64)
+
+
+def relief_edges(recs: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """The executed plans' attempted edges that cross relief: base p, measured rate, attempts, the record index."""
+    from s3d_shared.costs.calibration import RELIEF_MIN_M
+
+    p, rate, w, idx = [], [], [], []
+    for i, r in enumerate(executed(recs)):
+        for pb, h, n, s in zip(base_p(r), r.get("edge_relief_m", [0.0] * len(r["edge_p_cal"])), r["edge_attempts"],
+                               r["edge_successes"], strict=True):
+            if n > 0 and h >= RELIEF_MIN_M:
+                p.append(pb), rate.append(s / n), w.append(float(n)), idx.append(i)
+    return {"p": np.array(p), "rate": np.array(rate), "w": np.array(w), "plan": np.array(idx, np.int64)}
+
+
+#: fewest relief edges a relief calibration is fitted on
+RELIEF_MIN_EDGES = 30
+
+
+def fit_relief(recs: list[dict[str, Any]], plans: np.ndarray | None = None, source: str = "") -> Any:
+    """A ``ReliefCalibration`` fitted on the relief edges of the executed plans (only those indexed by ``plans``),
+    or None with fewer than ``RELIEF_MIN_EDGES``."""
+    from s3d_shared.costs.calibration import ReliefCalibration
+
+    e = relief_edges(recs)
+    m = np.ones(len(e["p"]), bool) if plans is None else np.isin(e["plan"], plans)
+    if m.sum() < RELIEF_MIN_EDGES:
+        return None
+    return ReliefCalibration.fit(e["p"][m], e["rate"][m], e["w"][m], source=source)
+
+
+def served_p(r: dict[str, Any], relief: Any) -> np.ndarray:
+    """A record's edge p with ``relief`` (a ``ReliefCalibration`` or None) applied to its base p."""
+    pb = base_p(r)
+    return pb if relief is None else relief.apply(pb, np.asarray(r.get("edge_relief_m", np.zeros(len(pb)))))
+
+
 def plan_predictions(recs: list[dict[str, Any]]) -> dict[str, np.ndarray]:
-    """Per executed plan: Π p raw, Π p calibrated, min p calibrated, learned aggregation (cross-fitted)."""
+    """Per executed plan: Π p raw, Π p calibrated, min p calibrated, and cross-fitted over courses (each fold
+    predicted by what the other fitted): Π p with the relief calibration, the learned aggregation and the product
+    map (both over relief-calibrated edges, as served)."""
     from s3d_shared.costs.calibration import PlanCalibration
 
     ex = executed(recs)
@@ -246,8 +298,9 @@ def plan_predictions(recs: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     w = np.array([float(r["k"]) for r in ex])
     fold = np.array([course_fold(r["course"]) for r in ex])
     out = {"prod_raw": np.array([float(np.prod(r["edge_p_raw"])) for r in ex]),
-           "prod_cal": np.array([float(np.prod(r["edge_p_cal"])) for r in ex]),
-           "min_cal": np.array([float(np.min(r["edge_p_cal"])) for r in ex]),
+           "prod_cal": np.array([float(np.prod(base_p(r))) for r in ex]),
+           "min_cal": np.array([float(np.min(base_p(r))) for r in ex]),
+           "prod_relief": np.full(len(ex), np.nan),
            "learned": np.full(len(ex), np.nan), "product_map": np.full(len(ex), np.nan),
            "base_rate": np.full(len(ex), np.nan), "rate": rate, "w": w, "fold": fold}
     for f in (0, 1):
@@ -255,13 +308,17 @@ def plan_predictions(recs: list[dict[str, Any]]) -> dict[str, np.ndarray]:
         if fit.any():  # the other fold's success rate for every plan: calibrated, with no resolution at all
             out["base_rate"][fold == f] = float(np.sum(w[fit] * rate[fit]) / np.sum(w[fit]))
         if fit.sum() >= 4 and (fold == f).any():
-            pc = PlanCalibration.fit([np.array(ex[i]["edge_p_cal"]) for i in np.flatnonzero(fit)], rate[fit], w[fit])
+            rel = fit_relief(recs, np.flatnonzero(fit))
+            sp = [served_p(r, rel) for r in ex]
             for i in np.flatnonzero(fold == f):
-                out["learned"][i] = pc.predict(np.array(ex[i]["edge_p_cal"]))
-            pm = PlanCalibration(pc.coef, product_map=PlanCalibration.fit_product_map(
-                out["prod_cal"][fit], rate[fit], w[fit]))
+                out["prod_relief"][i] = float(np.prod(sp[i]))
+            pc = PlanCalibration.fit([sp[i] for i in np.flatnonzero(fit)], rate[fit], w[fit])
             for i in np.flatnonzero(fold == f):
-                out["product_map"][i] = pm.success_of_product(out["prod_cal"][i])
+                out["learned"][i] = pc.predict(sp[i])
+            prod = np.array([float(np.prod(v)) for v in sp])
+            pm = PlanCalibration(pc.coef, product_map=PlanCalibration.fit_product_map(prod[fit], rate[fit], w[fit]))
+            for i in np.flatnonzero(fold == f):
+                out["product_map"][i] = pm.success_of_product(prod[i])
     return out
 
 
@@ -284,23 +341,41 @@ def cost_bias(recs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
 
 def edge_level(recs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     """Edge-level calibration on the executed plans' edges (attempts, successes per edge), raw and calibrated."""
-    from s3d_shared.costs.calibration import calibration_metrics
+    from s3d_shared.costs.calibration import RELIEF_MIN_M, calibration_metrics
 
-    p_raw, p_cal, rate, w = [], [], [], []
-    for r in executed(recs):
-        for pr, pc, n, s in zip(r["edge_p_raw"], r["edge_p_cal"], r["edge_attempts"], r["edge_successes"],
-                                strict=True):
+    ex = executed(recs)
+    fold = np.array([course_fold(r["course"]) for r in ex])
+    cross = {}  # each plan's edges with the relief calibration fitted on the other fold
+    for f in (0, 1):
+        rel = fit_relief(recs, np.flatnonzero(fold != f))
+        for i in np.flatnonzero(fold == f):
+            cross[i] = served_p(ex[i], rel)
+    p_raw, p_cal, p_rel, relief, rate, w = [], [], [], [], [], []
+    for i, r in enumerate(ex):
+        hs = r.get("edge_relief_m", [0.0] * len(r["edge_p_cal"]))
+        for pr, pc, pq, h, n, s in zip(r["edge_p_raw"], base_p(r), cross[i], hs, r["edge_attempts"],
+                                       r["edge_successes"], strict=True):
             if n > 0:
-                p_raw.append(pr), p_cal.append(pc), rate.append(s / n), w.append(n)
+                p_raw.append(pr), p_cal.append(pc), p_rel.append(pq), relief.append(h >= RELIEF_MIN_M)
+                rate.append(s / n), w.append(n)
     if not w:
         return {}
-    return {"raw": calibration_metrics(np.array(p_raw), np.array(rate), np.array(w, float)),
-            "calibrated": calibration_metrics(np.array(p_cal), np.array(rate), np.array(w, float))}
+    rate_a, w_a, hit = np.array(rate), np.array(w, float), np.array(relief)
+    out = {"raw": calibration_metrics(np.array(p_raw), rate_a, w_a),
+           "calibrated": calibration_metrics(np.array(p_cal), rate_a, w_a),
+           "relief-calibrated (cross-fitted)": calibration_metrics(np.array(p_rel), rate_a, w_a)}
+    for name, m in (("relief", hit), ("flat", ~hit)):
+        if m.any():
+            out[f"calibrated, {name} edges"] = calibration_metrics(np.array(p_cal)[m], rate_a[m], w_a[m])
+            out[f"relief-calibrated (cross-fitted), {name} edges"] = calibration_metrics(np.array(p_rel)[m],
+                                                                                       rate_a[m], w_a[m])
+    return out
 
 
 PRED_LABELS = {"prod_raw": "Π p, raw edges", "prod_cal": "Π p, calibrated edges", "min_cal": "min p, calibrated",
-               "learned": "learned aggregation (cross-fitted)",
-               "product_map": "σ(a + b·logit Π p), calibrated edges (cross-fitted; min_success uses it)",
+               "prod_relief": "Π p, relief-calibrated edges (cross-fitted)",
+               "learned": "learned aggregation over relief-calibrated edges (cross-fitted)",
+               "product_map": "σ(a + b·logit Π p), relief-calibrated edges (cross-fitted; min_success uses it)",
                "base_rate": "base rate of the other fold (reference)"}
 
 
@@ -343,8 +418,8 @@ def plot(recs: list[dict[str, Any]], res: dict[str, Any], out_dir: Path) -> None
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5.6, 5.2))
-    for key, col in zip(PRED_LABELS, ("tab:red", "tab:orange", "tab:green", "tab:blue", "tab:purple", "0.5"),
-                        strict=True):
+    for key, col in zip(PRED_LABELS, ("tab:red", "tab:orange", "tab:green", "tab:brown", "tab:blue", "tab:purple",
+                                      "0.5"), strict=True):
         if key not in res["plan_level"]:
             continue
         m = res["plan_level"][key]
@@ -404,8 +479,10 @@ def markdown(res: dict[str, Any], command: str, a: argparse.Namespace, wall_s: f
         lines.append(f"| {PRED_LABELS[key]} | {m['n']} | {f(m['ece'])} | {f(m['brier'])} | {f(m.get('roc_auc'))} | "
                      f"{f(m['p_mean'])} | {f(m['rate'])} |")
     lines += ["", "ECE over 10 equal-width bins of predicted plan success, weighted by executions; Brier per "
-              "execution. The learned aggregation is cross-fitted: plans of half the courses (by a hash of the "
-              "course name) fit it, the other half are predicted, and back.", "",
+              "execution. \"Calibrated\" edges carry the edge calibration alone; the relief calibration (edges "
+              "crossing relief, `s3d_shared.costs.calibration.ReliefCalibration`), the learned aggregation and the "
+              "product map are cross-fitted: plans of half the courses (by a hash of the course name) fit them, the "
+              "other half are predicted, and back.", "",
               "![plan reliability](calibration_plans.png)", "", "## Edge success on the executed plans", "",
               "| edges' p | edges | attempts | ECE | Brier |", "|---|---|---|---|---|"]
     for key, m in res.get("edge_level_on_plans", {}).items():
@@ -424,35 +501,50 @@ def markdown(res: dict[str, Any], command: str, a: argparse.Namespace, wall_s: f
 
 def write_plan_model(recs: list[dict[str, Any]], res: dict[str, Any], command: str) -> Path:
     from s3d_shared.capability import models_dir
-    from s3d_shared.costs.calibration import PLAN_FILE, PlanCalibration, plan_reliability
+    from s3d_shared.costs.calibration import PLAN_FILE, RELIEF_FILE, PlanCalibration, plan_reliability
 
     ex = executed(recs)
-    pc = PlanCalibration.fit([np.array(r["edge_p_cal"]) for r in ex], np.array([r["success"] / r["k"] for r in ex]),
+    pdir = models_dir() / "predictors"
+    rel = fit_relief(recs, source=command)
+    if rel is not None:  # the relief calibration first: the plan model is fitted on the edges as they are served
+        e = relief_edges(recs)
+        el = res.get("edge_level_on_plans", {})
+        rel = type(rel)(rel.knots_logit, rel.knots_p, rel.relief_min_m,
+                        {"edges": int(len(e["p"])), "attempts": int(e["w"].sum()),
+                         "cross_fitted": {k: {m: el[k][m] for m in ("n", "trials", "ece", "brier")}
+                                          for k in el if "relief edges" in k}}, command)
+        (pdir / RELIEF_FILE).write_text(json.dumps(rel.to_json(), indent=1) + "\n")
+    sp = [served_p(r, rel) for r in ex]
+    pc = PlanCalibration.fit(sp, np.array([r["success"] / r["k"] for r in ex]),
                              np.array([float(r["k"]) for r in ex]), source=command)
     slim = {k: {m: v[m] for m in ("n", "trials", "ece", "brier")} for k, v in res["plan_level"].items()}
     pp = res["_pp"]  # the served interval: per bin of the cross-fitted prediction, the plans' measured rate
     ok = np.isfinite(pp["learned"])
     rel = plan_reliability(pp["learned"][ok], pp["rate"][ok], pp["w"][ok])
-    prod = np.array([float(np.prod(r["edge_p_cal"])) for r in ex])
+    prod = np.array([float(np.prod(v)) for v in sp])
     pmap = PlanCalibration.fit_product_map(prod, np.array([r["success"] / r["k"] for r in ex]),
                                            np.array([float(r["k"]) for r in ex]))
     pc = PlanCalibration(pc.coef, pc.features, {"plans": len(ex), "cross_fitted": slim, "reliability": rel}, command,
                          pmap)
-    path = models_dir() / "predictors" / PLAN_FILE
+    path = pdir / PLAN_FILE
     path.write_text(json.dumps(pc.to_json(), indent=1) + "\n")
     return path
 
 
 def recalibrate(recs: list[dict[str, Any]]) -> None:
-    """Replace each record's calibrated edge p by the loaded calibration applied to its raw edge p."""
+    """Replace each record's calibrated edge p by the loaded calibrations applied to its raw edge p (base: the edge
+    calibration; served: the relief calibration on top, where the record knows its edges' relief)."""
     from s3d_shared.capability import models_dir
-    from s3d_shared.costs.calibration import load_edge_calibration
+    from s3d_shared.costs.calibration import load_edge_calibration, load_relief_calibration
 
     cal = load_edge_calibration(models_dir() / "predictors")
+    rel = load_relief_calibration(models_dir() / "predictors") if cal is not None else None
     for r in recs:
         if r.get("planned"):
             raw = np.asarray(r["edge_p_raw"], np.float64)
-            r["edge_p_cal"] = (cal.apply(raw) if cal is not None else raw).tolist()
+            base = cal.apply(raw) if cal is not None else raw
+            r["edge_p_base"] = base.tolist()
+            r["edge_p_cal"] = served_p(r, rel).tolist()
 
 
 def _run_command(json_path: Path) -> str:

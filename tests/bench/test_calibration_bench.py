@@ -73,3 +73,29 @@ def test_analysis_cross_fits_by_course_and_measures_bias():
     assert b["energy_bias"] == pytest.approx(0.25) and b["time_bias"] == pytest.approx(-0.2)
     assert b["energy_spread"] == pytest.approx(0.0, abs=1e-12)
     assert res["edge_level_on_plans"]["raw"]["n"] == sum(len(r["edge_p_raw"]) for r in recs[:-1])
+
+
+def test_relief_calibration_is_cross_fitted_and_fixes_what_relief_edges_do():
+    """Plans whose relief edges (p 0.99 stated) succeed 80 %: the relief calibration, fitted on the other fold,
+    brings both the edges and the plans near what they measured; flat edges keep their p."""
+    rng = np.random.default_rng(2)
+    recs = []
+    for i in range(60):
+        n = int(rng.integers(3, 7))
+        relief = [0.2 if j % 2 else 0.0 for j in range(n)]
+        ok_edges = [int(rng.binomial(10, 0.8 if h else 0.99)) for h in relief]
+        r = _rec(f"c{i}", [0.99] * n, int(min(ok_edges)))
+        r.update(edge_relief_m=relief, edge_successes=ok_edges, edge_p_base=[0.99] * n)
+        recs.append(r)
+    e = bench.relief_edges(recs)
+    assert len(e["p"]) == sum(len(r["edge_p_cal"]) // 2 for r in recs)
+    rel = bench.fit_relief(recs)
+    assert abs(float(rel.apply(np.array([0.99]), np.array([0.2]))[0]) - 0.8) < 0.03
+    assert bench.served_p(recs[0], rel)[0] == 0.99  # a flat edge
+    assert bench.fit_relief(recs[:3]) is None  # too few relief edges
+    res = bench.analyse(recs)
+    el = res["edge_level_on_plans"]
+    assert el["relief-calibrated (cross-fitted), relief edges"]["ece"] < 0.05
+    assert el["calibrated, relief edges"]["ece"] > 0.15
+    pl = res["plan_level"]
+    assert pl["prod_relief"]["ece"] < pl["prod_cal"]["ece"]

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from s3d_shared.capability import load_capability
-from s3d_shared.costs.calibration import EDGE_FILE, load_edge_calibration
+from s3d_shared.costs.calibration import EDGE_FILE, edge_relief_m, load_edge_calibration, load_relief_calibration
 from s3d_shared.costs.predicted import PredictedCostModel
 from s3d_shared.edgelog import path_inputs
 from s3d_shared.maps import builtin_maps
@@ -33,6 +33,11 @@ def test_models_report_the_calibration_and_its_ece(client):
     assert got["loaded"] is True and got["method"] == cal["method"]
     assert got["ece"] == pytest.approx(cal["metrics"]["test_after"]["ece"])
     assert got["ece_before"] == pytest.approx(cal["metrics"]["test_before"]["ece"])
+    rel = load_relief_calibration(PRED)
+    got_rel = client.get("/v1/models").json()["cost_models"]["predicted"]["relief_calibration"]
+    assert got_rel["loaded"] is (rel is not None)
+    if rel is not None:
+        assert got_rel["knots_p"] == list(rel.knots_p) and got_rel["relief_min_m"] == rel.relief_min_m
 
 
 @pytest.mark.parametrize("objective", ["success", "energy"])
@@ -47,7 +52,10 @@ def test_plan_success_p_is_calibrated(client, objective):
     raw.calibration = None
     inp = path_inputs(builtin_maps(load_capability())["min_energy"], wp, 0.15)
     p_raw = raw.costs(inp["patch"], inp["features"]).success_p
-    cal = load_edge_calibration(PRED)
-    np.testing.assert_allclose(plan["success_p"], cal.apply(p_raw), rtol=1e-4, atol=1e-6)
+    cal, rel = load_edge_calibration(PRED), load_relief_calibration(PRED)
+    want = cal.apply(p_raw)
+    if rel is not None:  # edges that cross relief: what executed plans' relief edges measured
+        want = rel.apply(want, edge_relief_m(inp["obstacles"]))
+    np.testing.assert_allclose(plan["success_p"], want, rtol=1e-4, atol=1e-6)
     assert min(plan["success_p"]) >= 0.05  # the threshold reads calibrated p
     assert plan["totals"]["success_p"] == pytest.approx(float(np.prod(plan["success_p"])), rel=1e-6)

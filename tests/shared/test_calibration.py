@@ -185,3 +185,76 @@ def test_product_threshold_never_refuses_what_every_plan_is_stated_to_reach():
     assert floor > 1e-3
     assert pc.product_threshold(floor * 0.5) == 0.0 and pc.product_threshold(floor) == 0.0
     assert pc.product_threshold(floor * 2) > 0.0
+
+
+def test_relief_calibration_maps_only_edges_that_cross_relief_and_round_trips(tmp_path):
+    from s3d_shared.costs.calibration import (
+        RELIEF_FILE,
+        RELIEF_MIN_M,
+        ReliefCalibration,
+        edge_relief_m,
+        load_relief_calibration,
+    )
+
+    rng = np.random.default_rng(4)
+    p = rng.uniform(0.9, 0.999, 4000)
+    rate = (rng.random(4000) < 0.95 * p).astype(float)  # relief edges: 95 % of what the edge calibration says
+    rel = ReliefCalibration.fit(p, rate, np.ones(4000))
+    obst = np.zeros((4, 4))
+    obst[1, 0], obst[2, 3], obst[3, 2] = RELIEF_MIN_M, 0.3, RELIEF_MIN_M - 1e-3  # climb up, hurdle, a small gap
+    relief = edge_relief_m(obst)
+    assert relief.tolist() == [0.0, RELIEF_MIN_M, 0.3, RELIEF_MIN_M - 1e-3]
+    q = np.full(4, 0.99)
+    out = rel.apply(q, relief)
+    assert out[0] == out[3] == 0.99  # flat edges (and relief below the threshold) keep their p
+    assert out[1] == out[2] and abs(out[1] - 0.95 * 0.99) < 0.02  # relief edges: what the data measured
+    assert np.all(np.diff(rel.apply(np.linspace(0.5, 0.999, 50), np.ones(50))) >= 0)  # increasing in p
+    assert rel.apply(q, None).tolist() == q.tolist()
+    back = ReliefCalibration.from_json(json.loads(json.dumps(rel.to_json())))
+    np.testing.assert_allclose(back.apply(q, relief), out)
+    with pytest.raises(ValueError, match="schema"):
+        ReliefCalibration.from_json({**rel.to_json(), "schema": "other"})
+    with pytest.raises(ValueError, match="increasing"):
+        ReliefCalibration.from_json({**rel.to_json(), "knots_p": list(rel.knots_p)[::-1]})
+    with pytest.raises(ValueError, match="one length"):
+        ReliefCalibration.from_json({**rel.to_json(), "knots_p": [0.5]})
+    assert load_relief_calibration(tmp_path) is None
+    (tmp_path / RELIEF_FILE).write_text(json.dumps(rel.to_json()))
+    assert load_relief_calibration(tmp_path).knots_p == rel.knots_p
+
+
+def test_the_predictor_applies_the_relief_calibration_with_the_obstacles(tmp_path):
+    from s3d_shared.costs.calibration import RELIEF_FILE, ReliefCalibration
+
+    src = models_dir() / "predictors"
+    if not (src / "predictors.json").is_file():
+        pytest.skip("no trained predictors committed")
+    for f in ("predictors.json", "energy.pt", "time.pt", "success.pt"):
+        shutil.copy(src / f, tmp_path / f)
+    rel = ReliefCalibration((-5.0, 0.0, 8.0), (0.001, 0.3, 0.9))
+    (tmp_path / RELIEF_FILE).write_text(json.dumps(rel.to_json()))
+    assert PredictedCostModel.load(tmp_path).relief_calibration is None  # only on top of an edge calibration
+    cal = EdgeCalibration("platt", a=0.6, b=-0.4)
+    (tmp_path / EDGE_FILE).write_text(json.dumps(cal.to_json()))
+    model = PredictedCostModel.load(tmp_path)
+    assert model.relief_calibration is not None and model.info()["relief_calibration"]["loaded"]
+    rng = np.random.default_rng(1)
+    patches = rng.uniform(-0.2, 0.4, (16, ROWS, COLS)).astype(np.float32)
+    feats = edge_features(rng.uniform(0.5, 2.5, 16), rng.uniform(-2, 2, 16))
+    obst = np.zeros((16, 4), np.float32)
+    obst[::2, 0] = 0.2  # every other edge climbs 0.2 m
+    flat, mixed = model.costs(patches, feats), model.costs(patches, feats, obst)
+    np.testing.assert_allclose(mixed.success_p[1::2], flat.success_p[1::2])
+    np.testing.assert_allclose(mixed.success_p[::2], rel.apply(flat.success_p[::2], np.full(8, 0.2)), rtol=1e-6)
+    assert np.all(mixed.success_p[::2] < flat.success_p[::2])
+    np.testing.assert_allclose(model.forward_reference(patches, feats, obst)["success_p"], mixed.success_p,
+                               rtol=1e-4)
+
+
+def test_isotonic_pools_equal_p_before_fitting():
+    from s3d_shared.costs.calibration import fit_isotonic
+
+    xs, ys = fit_isotonic(np.full(4, 0.99), np.array([0.2, 0.6, 0.8, 1.0]), np.array([1.0, 1.0, 1.0, 2.0]))
+    assert len(xs) == 1 and ys[0] == pytest.approx((0.2 + 0.6 + 0.8 + 2.0) / 5)
+    xs, ys = fit_isotonic(np.array([0.5, 0.9, 0.9]), np.array([0.3, 1.0, 0.0]), np.ones(3))
+    assert len(xs) == 2 and ys == pytest.approx([0.3, 0.5])

@@ -150,7 +150,7 @@ def test_real_plan_is_bit_identical_to_the_unflushed_weights(shipped, cap, monke
     monkeypatch.setattr(predicted, "_flush_subnormal",
                         lambda a, order="C": np.array(a, np.float32, order=order, copy=True))
     raw_weights = PredictedCostModel(shipped.config, shipped.nets)
-    raw_weights.calibration = shipped.calibration
+    raw_weights.calibration, raw_weights.relief_calibration = shipped.calibration, shipped.relief_calibration
     m = clutter(3)
     q = PlanQuery(start=(0.6, 0.6, 0.3), goal=(7.4, 7.4), samples=250, seed=1, objective="energy")
     a, b = plan(m, cap, shipped, q), plan(m, cap, raw_weights, q)

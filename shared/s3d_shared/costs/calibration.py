@@ -9,6 +9,13 @@ ranks edges well but is no probability that one execution of the edge succeeds. 
   interpolated linearly in logit(raw p) between the blocks' centres (monotone, so edge rankings do not change);
   ``platt``: σ(a·logit(p) + b). ``PredictedCostModel.load`` applies it at the success output, so the planner's
   ``success`` objective (Σ −log p) and ``success_threshold`` read calibrated probabilities.
+- ``ReliefCalibration`` (``models/predictors/relief_calibration.json``, schema ``s3d.relief_calibration/1``): the
+  cost datasets' edges are isolated obstacles, a plan's are not (a riser reached walking, crossed off square,
+  terraces in series): on executed plans, edges that cross relief (an obstacle feature ≥ ``RELIEF_MIN_M``: net
+  climb up or down, gap or hurdle) succeed less often than ``EdgeCalibration`` says (0.91 measured against 0.955
+  predicted on issue 15's plans; flat edges 0.991 against 0.989). A second isotonic map, fitted on executed plans'
+  relief edges (``bench/calibration.py --write-plan-model``), takes their calibrated p to what plans measured;
+  flat edges keep theirs. It is per edge and increasing in p, so ``min_success`` stays a Σ −log p budget.
 - ``PlanCalibration`` (``models/predictors/plan_calibration.json``, schema ``s3d.plan_calibration/1``): Π p of
   calibrated edges assumes independent edges; executed plans fail in correlated ways (one hard obstacle decides
   the run, or a policy that is bad on the whole course). A logistic model over plan features
@@ -36,6 +43,10 @@ EDGE_SCHEMA = "s3d.calibration/1"
 PLAN_SCHEMA = "s3d.plan_calibration/1"
 EDGE_FILE = "success_calibration.json"
 PLAN_FILE = "plan_calibration.json"
+RELIEF_SCHEMA = "s3d.relief_calibration/1"
+RELIEF_FILE = "relief_calibration.json"
+#: an edge whose largest obstacle feature (climb up, climb down, gap, hurdle; m) reaches this crosses relief
+RELIEF_MIN_M = 0.05
 #: calibrated probabilities stay inside this range (no edge is certain; −log p stays finite and ≥ 0)
 P_MIN, P_MAX = 1e-6, 1.0 - 1e-6
 PLAN_FEATURES = ("logit_prod_p", "n_edges", "logit_min_p")
@@ -113,10 +124,18 @@ def pav(y: np.ndarray, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
 
 
 def fit_isotonic(p: np.ndarray, rate: np.ndarray, weight: np.ndarray) -> tuple[list[float], list[float]]:
-    """Knots (logit raw p at each PAV block's weighted centre, calibrated p) of the isotonic fit."""
+    """Knots (logit raw p at each PAV block's weighted centre, calibrated p) of the isotonic fit. Samples of equal p
+    are pooled first (they must get one value; an edge calibration's flat top gives many)."""
     z = logit(p)
     order = np.argsort(z, kind="stable")
     z, r, w = z[order], np.asarray(rate, np.float64)[order], np.asarray(weight, np.float64)[order]
+    if len(z):
+        z, first = np.unique(z, return_index=True)  # (z sorted, so groups of equal z are runs)
+        wsum = np.add.reduceat(w, first)
+        rw = np.add.reduceat(r * w, first)
+        cnt = np.diff(np.append(first, len(r)))
+        r = np.where(wsum > 0, rw / np.where(wsum > 0, wsum, 1.0), np.add.reduceat(r, first) / cnt)
+        w = wsum
     vals, wts, ends = pav(r, w)
     starts = np.concatenate([[0], ends[:-1]])
     xs = [float(np.sum(z[s:e] * w[s:e]) / max(np.sum(w[s:e]), 1e-12)) for s, e in zip(starts, ends, strict=True)]
@@ -213,6 +232,79 @@ def load_edge_calibration(directory: str | Path) -> EdgeCalibration | None:
     """``<directory>/success_calibration.json``, or None when absent."""
     f = Path(directory) / EDGE_FILE
     return EdgeCalibration.from_json(json.loads(f.read_text())) if f.is_file() else None
+
+
+def edge_relief_m(obstacles: np.ndarray | None) -> np.ndarray | None:
+    """(N,) the largest of each edge's obstacle features (climb up, climb down, gap, hurdle; m) from
+    ``obstacles`` (N, ≥ 4); None for None."""
+    if obstacles is None:
+        return None
+    o = np.asarray(obstacles, np.float64)
+    return o[:, :4].max(axis=1) if o.ndim == 2 and o.shape[1] >= 4 and len(o) else np.zeros(len(o))
+
+
+@dataclass(frozen=True)
+class ReliefCalibration:
+    """Calibrated p of edges that cross relief → what executed plans measured (module docstring); isotonic in
+    logit p like ``EdgeCalibration``; ``apply`` leaves the other edges as they are."""
+
+    knots_logit: tuple[float, ...]
+    knots_p: tuple[float, ...]
+    relief_min_m: float = RELIEF_MIN_M
+    metrics: dict[str, Any] = field(default_factory=dict)
+    source: str = ""
+
+    def apply(self, p: np.ndarray, relief_m: np.ndarray | None) -> np.ndarray:
+        """``p`` (N,) with the edges whose ``relief_m`` (N,) reaches ``relief_min_m`` mapped; None: unchanged."""
+        p = np.asarray(p, np.float64)
+        if relief_m is None or not len(p):
+            return p
+        hit = np.asarray(relief_m, np.float64) >= self.relief_min_m
+        if not hit.any():
+            return p
+        out = p.copy()
+        out[hit] = np.clip(np.interp(logit(p[hit]), np.asarray(self.knots_logit), np.asarray(self.knots_p)),
+                           P_MIN, P_MAX)
+        return out
+
+    @classmethod
+    def fit(cls, p: np.ndarray, rate: np.ndarray, weight: np.ndarray, source: str = "",
+            relief_min_m: float = RELIEF_MIN_M) -> ReliefCalibration:
+        """Fit on relief edges only: their calibrated p, measured success rate, attempts."""
+        xs, ys = fit_isotonic(p, rate, weight)
+        return cls(tuple(xs), tuple(ys), relief_min_m, source=source)
+
+    def to_json(self) -> dict[str, Any]:
+        return {"schema": RELIEF_SCHEMA, "relief_min_m": self.relief_min_m, "knots_logit": list(self.knots_logit),
+                "knots_p": list(self.knots_p), "source": self.source, "metrics": self.metrics}
+
+    @classmethod
+    def from_json(cls, d: dict[str, Any]) -> ReliefCalibration:
+        if d.get("schema") != RELIEF_SCHEMA:
+            raise ValueError(f"not a relief calibration file (schema {d.get('schema')!r}, expected {RELIEF_SCHEMA})")
+        xs, ys = d.get("knots_logit", []), d.get("knots_p", [])
+        if not xs or len(xs) != len(ys):
+            raise ValueError("relief calibration needs knots_logit and knots_p of one length")
+        vals = [float(v) for v in (*xs, *ys, d.get("relief_min_m", RELIEF_MIN_M))]
+        if not all(math.isfinite(v) for v in vals) or any(not 0.0 <= float(v) <= 1.0 for v in ys):
+            raise ValueError("relief calibration knots must be finite, knots_p in [0, 1]")
+        if any(b < a for a, b in zip(xs, xs[1:], strict=False)) or any(b < a for a, b in zip(ys, ys[1:], strict=False)):
+            raise ValueError("relief calibration knots must be increasing")
+        return cls(tuple(float(v) for v in xs), tuple(float(v) for v in ys),
+                   float(d.get("relief_min_m", RELIEF_MIN_M)), dict(d.get("metrics", {})), str(d.get("source", "")))
+
+    def info(self) -> dict[str, Any]:
+        """What ``GET /v1/models`` shows (the knots too: the planner's cache fingerprints ``info()``)."""
+        return {"loaded": True, "relief_min_m": self.relief_min_m, "source": self.source,
+                "knots_logit": list(self.knots_logit), "knots_p": list(self.knots_p),
+                "edges": self.metrics.get("edges"), "attempts": self.metrics.get("attempts"),
+                "cross_fitted": self.metrics.get("cross_fitted")}
+
+
+def load_relief_calibration(directory: str | Path) -> ReliefCalibration | None:
+    """``<directory>/relief_calibration.json``, or None when absent."""
+    f = Path(directory) / RELIEF_FILE
+    return ReliefCalibration.from_json(json.loads(f.read_text())) if f.is_file() else None
 
 
 # ---- the plan-level aggregation -----------------------------------------------------------------------------------

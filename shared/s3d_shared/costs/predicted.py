@@ -27,7 +27,13 @@ from torch import nn
 
 from s3d_shared.capability import models_dir
 from s3d_shared.costs.base import OUTPUTS, EdgeCostModel, EdgeCosts
-from s3d_shared.costs.calibration import EdgeCalibration, load_edge_calibration
+from s3d_shared.costs.calibration import (
+    EdgeCalibration,
+    ReliefCalibration,
+    edge_relief_m,
+    load_edge_calibration,
+    load_relief_calibration,
+)
 from s3d_shared.patch import COLS, ROWS
 
 SCHEMA = "s3d.predictors/1"
@@ -162,6 +168,8 @@ class PredictedCostModel(EdgeCostModel):
         self._encoders = {k: _inference_copy(n) for k, n in self.nets.items()}
         #: raw σ(raw) → calibrated success p (``calibration.py``); None = raw
         self.calibration: EdgeCalibration | None = None
+        #: calibrated p of edges crossing relief → what executed plans measured (``calibration.py``); None = as is
+        self.relief_calibration: ReliefCalibration | None = None
 
     # ---- artifacts -----------------------------------------------------------------------------------------
     @classmethod
@@ -180,6 +188,7 @@ class PredictedCostModel(EdgeCostModel):
             nets[k] = net
         model = cls(config, nets)
         model.calibration = load_edge_calibration(d)
+        model.relief_calibration = load_relief_calibration(d) if model.calibration is not None else None
         return model
 
     def save(self, directory: str | Path) -> None:
@@ -222,13 +231,14 @@ class PredictedCostModel(EdgeCostModel):
                 continue
             raw = self._heads[k].raw(ctx[:, i * HEAD_HIDDEN:(i + 1) * HEAD_HIDDEN], fn).astype(np.float64)
             if k == "success_p":
-                out[k] = self._success(raw)
+                out[k] = self._success(raw, obstacles)
             else:
                 out[k] = self.lb[k] * d + self.scale[k] * _softplus(raw)
         return out
 
     @torch.no_grad()
-    def forward_reference(self, patches: np.ndarray, features: np.ndarray) -> dict[str, np.ndarray]:
+    def forward_reference(self, patches: np.ndarray, features: np.ndarray,
+                          obstacles: np.ndarray | None = None) -> dict[str, np.ndarray]:
         """The plain torch forward pass (the exact reference the factored form is tested against)."""
         p = torch.from_numpy(np.asarray(patches, np.float32) / self.patch_scale)
         f = torch.from_numpy(self.normalise_features(features))
@@ -236,15 +246,23 @@ class PredictedCostModel(EdgeCostModel):
         out = {}
         for k in OUTPUTS:
             raw = self.nets[k](p, f).numpy().astype(np.float64)
-            out[k] = self._success(raw) if k == "success_p" else self.lb[k] * d + self.scale[k] * _softplus(raw)
+            out[k] = self._success(raw, obstacles) if k == "success_p" else \
+                self.lb[k] * d + self.scale[k] * _softplus(raw)
         return out
 
-    def _success(self, raw: np.ndarray) -> np.ndarray:
+    def _success(self, raw: np.ndarray, obstacles: np.ndarray | None = None) -> np.ndarray:
+        """σ(raw), calibrated when a calibration is loaded; then, with ``obstacles`` (N, 4) given, the edges that
+        cross relief mapped by the relief calibration (without ``obstacles`` they keep the edge calibration's p)."""
         p = np.clip(_sigmoid(raw), 1e-12, 1.0)
-        return p if self.calibration is None else self.calibration.apply(p)
+        if self.calibration is None:
+            return p
+        p = self.calibration.apply(p)
+        if self.relief_calibration is not None and obstacles is not None:
+            p = self.relief_calibration.apply(p, edge_relief_m(np.asarray(obstacles)[: len(p)]))
+        return p
 
     def costs(self, patches: np.ndarray, features: np.ndarray, obstacles: np.ndarray | None = None) -> EdgeCosts:
-        o = self.transition_costs(self.encode(patches), features)
+        o = self.transition_costs(self.encode(patches), features, obstacles)
         return EdgeCosts(o["energy_j"], o["time_s"], o["success_p"])
 
     def info(self) -> dict[str, Any]:
@@ -253,7 +271,8 @@ class PredictedCostModel(EdgeCostModel):
                 "source": c.get("source"), "policy": c.get("policy"),
                 "lb_energy_per_m": self.lb_energy_per_m, "lb_time_per_m": self.lb_time_per_m,
                 "metrics": {k: c["outputs"][k].get("metrics", {}) for k in OUTPUTS},
-                "calibration": self.calibration.info() if self.calibration else {"loaded": False}}
+                "calibration": self.calibration.info() if self.calibration else {"loaded": False},
+                "relief_calibration": self.relief_calibration.info() if self.relief_calibration else {"loaded": False}}
 
 
 def default_config(provisional: bool, source: str, lb_energy_per_m: float, lb_time_per_m: float,
