@@ -71,6 +71,10 @@ class CapabilitySpec(BaseModel):
         default=None, ge=0.0,
         description="highest step down crossed more than traversal.STEEP_OBLIQUE_DEG off square (eval-policy's "
                     "climb_down_steep cell: the terraces walked down); None: not measured, held to the others")
+    max_gap_oblique_m: float | None = Field(
+        default=None, ge=0.0,
+        description="widest gap crossed more than traversal.GAP_OBLIQUE_TOL_DEG off square (eval-policy's "
+                    "gap_oblique cell, 35° off square); None: not measured, such gaps are held to max_gap_m")
     measured_limits: list[str] = Field(default_factory=list, description="limits measured by eval-policy")
     provisional: bool = True
     source: str = "provisional default (no models/capability.json yet)"
@@ -102,7 +106,7 @@ LIMIT_FIELDS = ("max_climb_up_m", "max_climb_down_m", "max_gap_m", "max_hurdle_m
 
 #: Limits of plan-like cells the planner reads when measured and otherwise leaves out (no provisional value).
 PLAN_LIMIT_FIELDS = ("max_climb_short_m", "max_climb_running_m", "max_climb_oblique_m", "max_climb_down_oblique_m",
-                     "max_climb_steep_m", "max_climb_down_steep_m")
+                     "max_climb_steep_m", "max_climb_down_steep_m", "max_gap_oblique_m")
 
 
 PROVISIONAL = CapabilitySpec(

@@ -33,6 +33,11 @@ What the robot meets along the way, for the traversability test on real ground (
 - ``riser_up_steep_m`` / ``riser_down_steep_m`` = the same for risers crossed more than ``STEEP_OBLIQUE_DEG`` off
   square, held to the spec's ``max_climb_steep_m`` / ``max_climb_down_steep_m`` (a climb that far off square fails
   well below the oblique limit: a DEM's terraces crossed diagonally).
+- ``gap_oblique_m`` = the longest gap (``gap_m``'s run) when it is crossed more than ``GAP_OBLIQUE_TOL_DEG`` off
+  square, else 0: the angle from where the footprint's two edge lines first drop into it (their offset along the
+  segment against the footprint's width, read to one sample: about ±5°; a gap only one edge line meets, or
+  neither, reads square on). Held to
+  the spec's ``max_gap_oblique_m``: a 0.2 m trench crossed 35° off square fails half the time.
 - ``stair_up_m`` / ``stair_down_m`` = the largest riser in a flight (two or more risers of the same direction less
   than ``STAIR_SPACING_M`` apart), 0 without one; ``min_tread_m`` = the shortest spacing inside a flight (inf).
 - ``slope_up_deg`` / ``slope_down_deg`` / ``slope_across_deg`` / ``slope_max_deg`` = the steepest local surface (a
@@ -69,6 +74,11 @@ OBLIQUE_TOL_DEG = 20.0
 #: policy climbs a lone 0.3 m riser 0.87 at 25° but 0.13 at 40°, 0.2 m 0.75 at 45° and 0.30 at 55°, 0.12 m 0.93–1.00
 #: up to 75° (``bench/climb_contexts.py``); three 0.15 m terraces 0.6 m apart 0.40 at 55° (eval-policy, 200 trials)
 STEEP_OBLIQUE_DEG = 35.0
+#: A gap crossed more than this off square is an oblique gap (deg): the promoted policy crosses a 1 m deep trench of
+#: 0.2–0.6 m 0.95–1.00 up to 20° off square, and 0.2 m 0.55, 0.4 m 0.00 at 35° (``bench/climb_contexts.py``); a
+#: 0.75 m trench crossed 23° off square failed 10 of 10 in a course plan. The angle is read to one sample (about
+#: ±5°), so the line sits at 15°: every crossing beyond 20° is caught, some at 10–20° are held too (the safe side)
+GAP_OBLIQUE_TOL_DEG = 15.0
 #: Segments whose footprint spans less height than this get no ground features measured (they are ~0: m).
 FLAT_SPAN_M = 0.04
 #: Margin (m) either side of the footprint kept from walls (and, for the baseline, from every obstacle).
@@ -126,10 +136,13 @@ class GroundFeatures:
     # the same for risers crossed more than STEEP_OBLIQUE_DEG off square; None: not measured
     riser_up_steep_m: np.ndarray | None = None
     riser_down_steep_m: np.ndarray | None = None
+    # the longest gap when crossed more than GAP_OBLIQUE_TOL_DEG off square, else 0 (either direction); None: not
+    # measured
+    gap_oblique_m: np.ndarray | None = None
 
     @classmethod
     def zeros(cls, n: int) -> GroundFeatures:
-        z = [np.zeros(n, np.float32) for _ in range(16)]
+        z = [np.zeros(n, np.float32) for _ in range(17)]
         z[4] = np.full(n, np.inf, np.float32)
         return cls(*z)
 
@@ -138,7 +151,7 @@ class GroundFeatures:
                               self.min_tread_m, self.slope_down_deg, self.slope_up_deg, self.slope_across_deg,
                               self.roughness_m, self.slope_max_deg, self.riser_down_start_m, self.riser_up_end_m,
                               self.riser_down_oblique_m, self.riser_up_oblique_m, self.riser_down_steep_m,
-                              self.riser_up_steep_m)
+                              self.riser_up_steep_m, self.gap_oblique_m)
 
 
 def step_edges(terrain: TerrainMap, step_tol_m: float) -> np.ndarray:
@@ -268,7 +281,8 @@ def segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x1: np
         pit = (hmin < zlo).any(axis=1)
         if pit.any():
             k = np.flatnonzero(pit)
-            outs[2][sel[k]] = _gaps(terrain, flat_h, a0[k], b0[k], dx[k], dy[k], length[k], zs[k], zlo[k])
+            outs[2][sel[k]], ground.gap_oblique_m[sel[k]] = _gaps(terrain, flat_h, a0[k], b0[k], dx[k], dy[k],
+                                                                  length[k], zs[k], zlo[k])
     return SegmentFeatures(*outs, ground=ground)
 
 
@@ -285,15 +299,17 @@ def _groups(idx: np.ndarray, m: np.ndarray, chunk: int):
             yield idx[lo:min(lo + chunk, b)], int(m[a])
 
 
-def _gaps(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zs, zlo) -> np.ndarray:
+def _gaps(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zs, zlo) -> tuple[np.ndarray, np.ndarray]:
     """Longest run (m) below ``zlo`` along the centre line and the footprint's two edge lines of K segments (one
-    sample per cell of each segment's own length)."""
+    sample per cell of each segment's own length), and that run again where the gap is crossed more than
+    ``GAP_OBLIQUE_TOL_DEG`` off square (else 0)."""
     mf_all = _sample_count(length, terrain.resolution)
     order = np.argsort(mf_all, kind="stable")
     gap = np.zeros(len(a0), np.float64)
+    oblique = np.zeros(len(a0), np.float64)
     for k, mf in _groups(order, mf_all[order], len(order)):
-        gap[k] = _gaps_m(terrain, flat_h, a0[k], b0[k], dx[k], dy[k], length[k], zs[k], zlo[k], mf)
-    return gap
+        gap[k], oblique[k] = _gaps_m(terrain, flat_h, a0[k], b0[k], dx[k], dy[k], length[k], zs[k], zlo[k], mf)
+    return gap, oblique
 
 
 def _gaps_m(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zs, zlo, mf: int) -> np.ndarray:
@@ -302,11 +318,19 @@ def _gaps_m(terrain: TerrainMap, flat_h: np.ndarray, a0, b0, dx, dy, length, zs,
     ln = np.maximum(length, 1e-9).astype(np.float32)[:, None]
     ux, uy = dx / ln, dy / ln
     gap = np.zeros(len(a0), np.float32)
+    first = []
     for side in (-HALF_WIDTH_M, 0.0, HALF_WIDTH_M):
         prof = flat_h[terrain.lookup_index(px - uy * side, py + ux * side)]
         prof = np.where(np.isnan(prof), zs, prof)
-        gap = np.maximum(gap, _longest_run(prof < zlo))
-    return gap * (length / (mf - 1))
+        low = prof < zlo
+        gap = np.maximum(gap, _longest_run(low))
+        first.append(np.where(low.any(axis=1), np.argmax(low, axis=1), -1))
+    step = length / (mf - 1)
+    both = (first[0] >= 0) & (first[2] >= 0)
+    offset = np.abs(first[0] - first[2]) * step  # along the segment, between the edge lines' first drops
+    skew = both & (offset > 2.0 * HALF_WIDTH_M * np.tan(np.radians(GAP_OBLIQUE_TOL_DEG)))
+    out = gap * step
+    return out, np.where(skew, out, 0.0)
 
 
 def _surface_flat(terrain: TerrainMap) -> dict[str, np.ndarray]:
@@ -505,6 +529,8 @@ def traversable(f: SegmentFeatures, cap: CapabilitySpec, baseline: bool = False)
         if cap.max_climb_down_steep_m is not None and gr.riser_down_steep_m is not None:
             climbs &= gr.riser_down_steep_m <= cap.max_climb_down_steep_m
     skilled = climbs & (f.gap_m <= cap.max_gap_m) & (f.hurdle_m <= cap.max_hurdle_m)
+    if gr is not None and cap.max_gap_oblique_m is not None and gr.gap_oblique_m is not None:  # off square
+        skilled &= gr.gap_oblique_m <= cap.max_gap_oblique_m
     if f.clear_rise_m is not None:  # no wall within the clearance margin
         skilled &= f.clear_rise_m <= max(cap.max_climb_up_m, cap.max_hurdle_m)
     if baseline:  # the conjunction makes the baseline's roadmap a subgraph of the skilled one by construction

@@ -267,7 +267,7 @@ def test_chunked_features_equal_one_call(cap, monkeypatch):
     assert np.array_equal(parts.ground.slope_max_deg, whole.ground.slope_max_deg)
     assert np.array_equal(parts.ground.riser_up_m, whole.ground.riser_up_m)
     for name in ("riser_up_end_m", "riser_down_start_m", "riser_up_oblique_m", "riser_down_oblique_m",
-                 "riser_up_steep_m", "riser_down_steep_m"):
+                 "riser_up_steep_m", "riser_down_steep_m", "gap_oblique_m"):
         assert np.array_equal(getattr(parts.ground, name), getattr(whole.ground, name)), name
 
     def near():  # a deadline under 1 s away: single segment_features chunks, the same features

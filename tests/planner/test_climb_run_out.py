@@ -18,7 +18,13 @@ from s3d_shared.capability import PROVISIONAL, load_capability
 from s3d_shared.costs.analytical import AnalyticalCostModel, provisional_spec
 from s3d_shared.maps import MapCanvas
 from s3d_shared.rules import CLIMB_RUN_OUT_M
-from s3d_shared.traversal import OBLIQUE_TOL_DEG, STEEP_OBLIQUE_DEG, segment_features, traversable
+from s3d_shared.traversal import (
+    GAP_OBLIQUE_TOL_DEG,
+    OBLIQUE_TOL_DEG,
+    STEEP_OBLIQUE_DEG,
+    segment_features,
+    traversable,
+)
 
 CAP = PROVISIONAL.model_copy(update={"max_climb_up_m": 0.6, "max_climb_down_m": 0.6, "max_gap_m": 0.9,
                                      "max_hurdle_m": 0.4})
@@ -121,6 +127,30 @@ def test_a_riser_crossed_far_off_square_is_a_steep_oblique_climb(deg, steep):
     assert traversable(low, capped)[0]  # within the steep limit at any angle
 
 
+@pytest.mark.parametrize(("deg", "oblique"), [(0.0, False), (3.0, False), (5.0, False), (21.0, True), (25.0, True),
+                                             (35.0, True), (55.0, True)])
+def test_a_gap_crossed_off_square_is_an_oblique_gap(deg, oblique):
+    """A 0.2 m trench crossed 37° off square failed 9 of 10 robots in a held-out plan (issue 15): the footprint's
+    edge lines drop into it 0.3·tan(angle) m apart along the edge, read to a sample (one cell), so the 15° line is
+    sharp to about ±5° (5° and below always square, beyond 20°, where the policy fails, always oblique)."""
+    assert GAP_OBLIQUE_TOL_DEG == 15.0
+    t = MapCanvas(9.0, 9.0, RES).rect(3.0, 3.2, 0.0, 9.0, -1.0).build("trench")
+    c, s_ = np.cos(np.radians(deg)), np.sin(np.radians(deg))
+    a, b = (3.0 - 1.2 * c, 2.0), (3.0 + 1.2 * c, 2.0 + 2.4 * s_)
+    f = feats(t, a, b)
+    assert f.gap_m[0] == pytest.approx(0.2 / c, abs=0.06)
+    assert f.ground.gap_oblique_m[0] == (f.gap_m[0] if oblique else 0.0)
+    assert feats(t, b, a).ground.gap_oblique_m[0] == f.ground.gap_oblique_m[0]  # either way
+    fast = fast_segment_features(t, np.array([a[0]]), np.array([a[1]]), np.array([b[0]]), np.array([b[1]]), 0.15)
+    assert fast.ground.gap_oblique_m[0] == f.ground.gap_oblique_m[0] and fast.gap_m[0] == f.gap_m[0]
+    capped = CAP.model_copy(update={"max_gap_oblique_m": 0.1})
+    assert traversable(f, CAP)[0] and traversable(f, capped)[0] == (not oblique)
+    if oblique:
+        assert limit_violations(f, capped)["gap crossed more than 15° off square"][0][0]
+    pit = feats(MapCanvas(9.0, 9.0, RES).rect(3.0, 3.1, 2.9, 3.1, -1.0).build("hole"), (2.0, 3.0), (4.0, 3.0))
+    assert pit.gap_m[0] > 0 and pit.ground.gap_oblique_m[0] == 0.0  # a hole narrower than the footprint
+
+
 def test_the_compiled_features_equal_the_numpy_ones_on_run_outs():
     t = MapCanvas(8.0, 4.0, RES).rect(3.0, 8.0, 0.0, 4.0, 0.6).rect(5.0, 8.0, 0.0, 2.0, 0.9).build("two")
     rng = np.random.default_rng(0)
@@ -139,6 +169,21 @@ def test_the_compiled_features_equal_the_numpy_ones_on_run_outs():
     assert (slow.riser_up_steep_m > 0).sum() > 20 and (slow.riser_down_steep_m > 0).sum() > 20
     assert np.array_equal(slow.riser_up_steep_m, fast.riser_up_steep_m)
     assert np.array_equal(slow.riser_down_steep_m, fast.riser_down_steep_m)
+
+
+def test_the_compiled_oblique_gaps_equal_the_numpy_ones():
+    c = MapCanvas(8.0, 8.0, RES).rect(2.0, 2.3, 0.0, 8.0, -1.0).rect(4.5, 5.5, 4.0, 5.0, -0.8)
+    t = c.rect(6.0, 6.6, 0.0, 3.0, -1.0).build("trenches_and_pits")
+    rng = np.random.default_rng(5)
+    x0, y0 = rng.uniform(0.3, 7.7, 600), rng.uniform(0.3, 7.7, 600)
+    a, ln = rng.uniform(-np.pi, np.pi, 600), rng.uniform(0.5, 2.5, 600)
+    x1, y1 = np.clip(x0 + ln * np.cos(a), 0.1, 7.9), np.clip(y0 + ln * np.sin(a), 0.1, 7.9)
+    slow = segment_features(t, x0, y0, x1, y1, 0.15)
+    fast = fast_segment_features(t, x0, y0, x1, y1, 0.15)
+    square = (slow.gap_m > 0) & (slow.ground.gap_oblique_m == 0)
+    assert (slow.ground.gap_oblique_m > 0).sum() > 30 and square.sum() > 5
+    assert np.array_equal(slow.ground.gap_oblique_m, fast.ground.gap_oblique_m)
+    assert np.array_equal(slow.gap_m, fast.gap_m)
 
 
 def test_traversable_holds_a_short_run_out_climb_to_the_short_limit():
@@ -205,7 +250,7 @@ def test_the_spec_reads_the_short_limit_from_the_real_ground_block(tmp_path):
     p.write_text(json.dumps({"max_climb_up_m": 0.6, "max_climb_down_m": 0.6, "max_gap_m": 0.9, "max_hurdle_m": 0.4}))
     assert load_capability(p).max_climb_short_m is None and load_capability(p).max_climb_running_m is None
     assert load_capability(p).max_climb_oblique_m is None and load_capability(p).max_climb_down_oblique_m is None
-    assert load_capability(p).max_climb_steep_m is None
+    assert load_capability(p).max_climb_steep_m is None and load_capability(p).max_gap_oblique_m is None
     assert "max_climb_short_m" not in load_capability(p).provisional_limits
 
 

@@ -52,7 +52,7 @@ def test_baseline_keeps_within_the_step_tolerance(dev, ok):
 
 def test_reversed_swaps_exactly_the_directed_features():
     g = GroundFeatures(*[np.array([v], np.float32) for v in (0.1, 0.2, 0.3, 0.4, 0.5, 6.0, 7.0, 8.0, 0.9, 10.0,
-                                                                0.11, 0.12, 0.13, 0.14, 0.15, 0.16)])
+                                                                0.11, 0.12, 0.13, 0.14, 0.15, 0.16, 0.17)])
     f = seg(up=0.11, down=0.22, gap=0.33, hurdle=0.044, dev=0.055, dev_end=0.066, rise=0.077, ground=g)
     r = f.reversed()
     assert (r.climb_up_m[0], r.climb_down_m[0]) == (f.climb_down_m[0], f.climb_up_m[0])
@@ -69,6 +69,7 @@ def test_reversed_swaps_exactly_the_directed_features():
     assert (rg.riser_up_oblique_m[0], rg.riser_down_oblique_m[0]) == (g.riser_down_oblique_m[0],
                                                                        g.riser_up_oblique_m[0])
     assert (rg.riser_up_steep_m[0], rg.riser_down_steep_m[0]) == (g.riser_down_steep_m[0], g.riser_up_steep_m[0])
+    assert rg.gap_oblique_m[0] == g.gap_oblique_m[0]  # a gap is crossed at the same angle either way
     assert seg(rise=0.1).reversed().ground is None
 
 
@@ -137,7 +138,7 @@ def _at_limit_spec() -> CapabilitySpec:
                           max_slope_up_deg=20.0, max_slope_down_deg=12.0, max_stair_riser_up_m=0.125,
                           max_stair_riser_down_m=0.1875, min_stair_tread_m=0.25, max_roughness_m=0.0625,
                           max_climb_short_m=0.125, max_climb_oblique_m=0.1875, max_climb_down_oblique_m=0.0625,
-                          max_climb_steep_m=0.125, max_climb_down_steep_m=0.125)
+                          max_climb_steep_m=0.125, max_climb_down_steep_m=0.125, max_gap_oblique_m=0.125)
 
 
 # (GroundFeatures field, value exactly at the spec above's limit, value just past it)
@@ -157,6 +158,7 @@ AT_LIMIT = [
     ("riser_down_oblique_m", 0.0625, 0.0626),
     ("riser_up_steep_m", 0.125, 0.1251),
     ("riser_down_steep_m", 0.125, 0.1251),
+    ("gap_oblique_m", 0.125, 0.1251),
 ]
 
 
@@ -189,7 +191,7 @@ def test_features_of_a_segment_do_not_depend_on_its_batch():
     gnames = ["riser_up_m", "riser_down_m", "stair_up_m", "stair_down_m", "min_tread_m", "slope_up_deg",
               "slope_down_deg", "slope_across_deg", "roughness_m", "slope_max_deg", "riser_up_end_m",
               "riser_down_start_m", "riser_up_oblique_m", "riser_down_oblique_m", "riser_up_steep_m",
-              "riser_down_steep_m"]
+              "riser_down_steep_m", "gap_oblique_m"]
     for i in rng.choice(n, 25, replace=False):
         alone = segment_features(t, x0[i:i + 1], y0[i:i + 1], x1[i:i + 1], y1[i:i + 1], 0.15)
         j = int(np.flatnonzero(perm == i)[0])

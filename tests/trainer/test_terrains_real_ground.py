@@ -174,6 +174,11 @@ def test_real_ground_eval_cells_match_their_spec():
     dsteps = np.flatnonzero(np.diff(drow) < -1e-6)
     assert len(dsteps) == E.STEEP_RISERS and np.allclose(np.diff(drow)[dsteps], -0.15, atol=1e-5)
     assert np.allclose(xs[dsteps], xs[steps]) and np.allclose(dplan, plan)
+    t, plan = E.real_cell_map_and_plan("gap_oblique_m", 0.2)  # a 1 m deep trench at x = 3-3.2 m, 35° off square
+    xs = (np.arange(t.shape[1]) + 0.5) * t.resolution
+    assert np.allclose(t.heights[:, (xs > 3.0) & (xs < 3.2)], -1.0) and np.allclose(t.heights[:, xs > 3.2], 0.0)
+    assert np.allclose(np.degrees(plan[1:, 2]), E.GAP_OBLIQUE_EVAL_DEG) and (plan[:, 1] < 6.0 - 0.3).all()
+    assert plan[0, 0] < 3.0 < plan[1, 0] and plan[-1, 0] < 7.0 - 0.3
 
 
 def test_real_ground_eval_quick_writes_the_limits(tmp_path):

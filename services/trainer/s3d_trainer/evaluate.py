@@ -15,7 +15,8 @@ speed, applied as a 20 ms horizontal gravity pulse on the executor's scene), and
 ``OBLIQUE_DEG`` from square on, as plans on multi-level maps take a platform's edge. Plan-like cells
 (``PLAN_LIKE_KINDS``): a step up with the next waypoint ``CLIMB_SHORT_RUN_OUT_M`` past the riser, a step up
 reached walking through a waypoint ``CLIMB_RUNNING_RUN_UP_M`` before it, a step down crossed ``DOWN_OBLIQUE_DEG``
-off square, terraces (``STEEP_RISERS`` steps up, and down) crossed ``STEEP_OBLIQUE_EVAL_DEG`` off square. Their limits
+off square, terraces (``STEEP_RISERS`` steps up, and down) crossed ``STEEP_OBLIQUE_EVAL_DEG`` off square, a trench
+crossed ``GAP_OBLIQUE_EVAL_DEG`` off square. Their limits
 (``REAL_LIMITS``) are written into the report beside the old ones.
 
 ``models/capability.json`` keeps the four top-level keys the planner reads (``s3d_shared.capability``):
@@ -98,10 +99,13 @@ REAL_SIZES: dict[str, list[float]] = {
     "climb_steep_m": [0.05, 0.08, 0.1, 0.12, 0.15, 0.2, 0.3],
     # the same terraces walked down (every riser down crossed more than traversal.STEEP_OBLIQUE_DEG off square)
     "climb_down_steep_m": [0.05, 0.1, 0.15, 0.2, 0.3],
+    # a 1 m deep trench crossed GAP_OBLIQUE_EVAL_DEG off square (the planner holds every gap crossed more than
+    # traversal.GAP_OBLIQUE_TOL_DEG off square to it: a 0.2 m trench at 35° fails half the time)
+    "gap_oblique_m": [0.1, 0.15, 0.2, 0.3, 0.4, 0.6],
 }
 #: plan-like cells (a plan's geometry rather than an isolated obstacle's)
 PLAN_LIKE_KINDS = frozenset({"climb_short_m", "climb_running_m", "climb_down_oblique_m", "climb_steep_m",
-                             "climb_down_steep_m"})
+                             "climb_down_steep_m", "gap_oblique_m"})
 #: the running climb's last waypoint before the riser (m before it)
 CLIMB_RUNNING_RUN_UP_M = 1.0
 QUICK_REAL_SIZES: dict[str, list[float]] = {
@@ -116,7 +120,7 @@ REAL_LIMITS: dict[str, str] = {
     "min_friction": "friction", "max_push_mps": "push_mps", "max_climb_oblique_m": "climb_oblique_m",
     "max_climb_short_m": "climb_short_m", "max_climb_running_m": "climb_running_m",
     "max_climb_down_oblique_m": "climb_down_oblique_m", "max_climb_steep_m": "climb_steep_m",
-    "max_climb_down_steep_m": "climb_down_steep_m",
+    "max_climb_down_steep_m": "climb_down_steep_m", "max_gap_oblique_m": "gap_oblique_m",
 }
 STAIR_TREAD_M = 0.30
 STAIR_RISERS = 5
@@ -133,6 +137,8 @@ DOWN_OBLIQUE_DEG = 40.0
 STEEP_OBLIQUE_EVAL_DEG = 55.0
 STEEP_RISERS = 3
 STEEP_TREAD_M = 0.6
+#: the oblique gap's crossing angle (deg): trenches of 0.2-0.6 m hold 0.95-1.00 to 20° and drop at 35°
+GAP_OBLIQUE_EVAL_DEG = 35.0
 
 
 def _plan(pts: list[tuple[float, float]]) -> np.ndarray:
@@ -214,6 +220,11 @@ def real_cell_map_and_plan(kind: str, size: float, seed: int = 0) -> tuple[Terra
         n = int(np.ceil((last + 3.2) / 2.0))
         qs = [*np.linspace(-2.0, last + 1.2, n + 1), last + 2.4]
         pts = [(3.0 + q * c, 1.0 + (2.0 + q) * s) for q in qs]
+    elif kind == "gap_oblique_m":  # a trench from x = 3 m across the map, crossed GAP_OBLIQUE_EVAL_DEG off square
+        can = MapCanvas(7.0, 6.0).rect(3.0, 3.0 + size, 0.0, 6.0, GAP_DEPTH_M)
+        c, s = np.cos(np.deg2rad(GAP_OBLIQUE_EVAL_DEG)), np.sin(np.deg2rad(GAP_OBLIQUE_EVAL_DEG))
+        across = size / c  # along the line, over the trench
+        pts = [(3.0 + q * c, 1.0 + (2.0 + q) * s) for q in (-2.0, across + 1.2, across + 2.4)]
     elif kind == "climb_down_oblique_m":  # a step down at x = 3 m across the map, walked at DOWN_OBLIQUE_DEG
         can = MapCanvas(6.0, 5.5).rect(0.0, 3.0, 0.0, 5.5, size)
         t = np.tan(np.deg2rad(DOWN_OBLIQUE_DEG))
@@ -334,6 +345,7 @@ REAL_PANELS: tuple[tuple[str, tuple[tuple[str, str], ...]], ...] = (
                           ("climb_short_m", f"waypoint {CLIMB_SHORT_RUN_OUT_M} m past"),
                           ("climb_running_m", "reached walking"),
                           ("climb_steep_m", f"{STEEP_RISERS} terraces {STEEP_OBLIQUE_EVAL_DEG:g}° off square"))),
+    ("gap width (m)", (("gap_oblique_m", f"1 m deep trench, {GAP_OBLIQUE_EVAL_DEG:g}° off square"),)),
     ("step down height (m)", (("climb_down_oblique_m", f"{DOWN_OBLIQUE_DEG:g}° off square"),
                               ("climb_down_steep_m",
                                f"{STEEP_RISERS} terraces {STEEP_OBLIQUE_EVAL_DEG:g}° off square"))),
@@ -547,7 +559,9 @@ def _report(curves: dict[str, list[dict[str, Any]]], policy: Any, trials: int, q
             "climb_down_oblique": f"a step down crossed {DOWN_OBLIQUE_DEG:g}° off square",
             "climb_steep": f"{STEEP_RISERS} steps up {STEEP_TREAD_M} m apart crossed {STEEP_OBLIQUE_EVAL_DEG:g}° "
                            f"off square, 2 m run-up, waypoints 1.2 and 2.4 m past the last",
-            "climb_down_steep": "the same terraces walked down"}
+            "climb_down_steep": "the same terraces walked down",
+            "gap_oblique": f"a 1 m deep trench crossed {GAP_OBLIQUE_EVAL_DEG:g}° off square, 2 m run-up, waypoints "
+                           f"1.2 and 2.4 m past it"}
     report["complete"] = complete
     return report
 

@@ -16,7 +16,13 @@ from s3d_planner.core.roadmap import Roadmap
 from s3d_shared.capability import CapabilitySpec
 from s3d_shared.rules import CLIMB_RUN_OUT_M, MAX_EDGE_M, MIN_EDGE_M
 from s3d_shared.terrain import TerrainMap
-from s3d_shared.traversal import OBLIQUE_TOL_DEG, STEEP_OBLIQUE_DEG, SegmentFeatures, segment_features
+from s3d_shared.traversal import (
+    GAP_OBLIQUE_TOL_DEG,
+    OBLIQUE_TOL_DEG,
+    STEEP_OBLIQUE_DEG,
+    SegmentFeatures,
+    segment_features,
+)
 
 #: Most cut segments measured for the detail (the ones nearest the goal).
 MAX_CUT = 20000
@@ -57,6 +63,8 @@ def limit_violations(f: SegmentFeatures, cap: CapabilitySpec,
         if cap.max_climb_steep_m is not None and gr.riser_up_steep_m is not None:
             above(f"riser up crossed more than {STEEP_OBLIQUE_DEG:g}° off square", gr.riser_up_steep_m,
                   cap.max_climb_steep_m)
+        if cap.max_gap_oblique_m is not None and gr.gap_oblique_m is not None:
+            above(f"gap crossed more than {GAP_OBLIQUE_TOL_DEG:g}° off square", gr.gap_oblique_m, cap.max_gap_oblique_m)
         if cap.max_climb_down_steep_m is not None and gr.riser_down_steep_m is not None:
             above(f"riser down crossed more than {STEEP_OBLIQUE_DEG:g}° off square", gr.riser_down_steep_m,
                   cap.max_climb_down_steep_m)

@@ -649,11 +649,12 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
     in float32; ``fp_*``: the footprint extrema (``fpw_*``: widened), ``s_*``: the surface grids (gx, gy, |g|,
     roughness), all flat over ``padded()``; ``c32``: gap depth, half width, flat span;
     ``c64``: tan(steep) , riser min, stair spacing, foot radius + resolution, resolution, climb run-out,
-    cos²(oblique tolerance), cos²(steep oblique angle).
-    Writes ``out`` (18, N) float32: climb up, climb down, gap, hurdle, deviation, deviation from the end, clear
+    cos²(oblique tolerance), cos²(steep oblique angle), the edge lines' offset beyond which a gap is oblique (m).
+    Writes ``out`` (19, N) float32: climb up, climb down, gap, hurdle, deviation, deviation from the end, clear
     rise, riser up, riser down, stair up, stair down, min tread, riser up near the end, riser down near the start,
-    riser up and riser down crossed off square, and far off square; ``slopes`` (5, N) float32: the maxima of along,
-    −along, across, |g| and roughness away from risers (before arctan), and ``nonflat`` (N,) (where those and
+    riser up and riser down crossed off square, and far off square, gap crossed off square; ``slopes`` (5, N)
+    float32: the maxima of along, −along, across, |g| and roughness away from risers (before arctan), and
+    ``nonflat`` (N,) (where those and
     the risers were measured)."""
     gap_depth, half_w, flat_span = c32[0], c32[1], c32[2]
     ox, oy, res = geo[0], geo[1], geo[2]
@@ -665,7 +666,7 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
     d = np.empty(tt.shape[0])
     thr = np.empty(tt.shape[0])
     fcell = np.empty(tt.shape[0], np.int64)
-    res64, width, run_out, cos2_tol, cos2_steep = c64[4], cols + 2, c64[5], c64[6], c64[7]
+    res64, width, run_out, cos2_tol, cos2_steep, gap_skew = c64[4], cols + 2, c64[5], c64[6], c64[7], c64[8]
     zero = np.float32(0.0)
     for i in range(n_seg):
         m = mc[i]
@@ -782,6 +783,7 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
             ux32 = ddx / ln32
             uy32 = ddy / ln32
             longest = 0
+            first_l = first_r = -1
             for side in (-half_w, zero, half_w):
                 run = 0
                 for j in range(nf):
@@ -794,8 +796,17 @@ def segment_nn(x0: np.ndarray, y0: np.ndarray, dx: np.ndarray, dy: np.ndarray, l
                     if h < zlo:
                         run += 1
                         longest = max(longest, run)
+                        if side < zero and first_l < 0:
+                            first_l = j
+                        elif side > zero and first_r < 0:
+                            first_r = j
                     else:
                         run = 0
-            out[2, i] = np.float32(longest * (length[i] / (nf - 1)))
+            step_g = length[i] / (nf - 1)
+            out[2, i] = np.float32(longest * step_g)
+            out[18, i] = zero
+            if first_l >= 0 and first_r >= 0 and abs(first_l - first_r) * step_g > gap_skew:
+                out[18, i] = out[2, i]
         else:
             out[2, i] = zero
+            out[18, i] = zero

@@ -149,8 +149,9 @@ def fast_segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x
     c32 = np.array([gap_depth_m, traversal.HALF_WIDTH_M, traversal.FLAT_SPAN_M], np.float32)
     c64 = np.array([np.tan(np.radians(traversal.STEEP_DEG)), traversal.RISER_MIN_M, traversal.STAIR_SPACING_M,
                     FOOT_RADIUS_M + res, res, CLIMB_RUN_OUT_M, np.cos(np.radians(traversal.OBLIQUE_TOL_DEG)) ** 2,
-                    np.cos(np.radians(traversal.STEEP_OBLIQUE_DEG)) ** 2])
-    out = np.zeros((18, n), np.float32)
+                    np.cos(np.radians(traversal.STEEP_OBLIQUE_DEG)) ** 2,
+                    2.0 * traversal.HALF_WIDTH_M * np.tan(np.radians(traversal.GAP_OBLIQUE_TOL_DEG))])
+    out = np.zeros((19, n), np.float32)
     slopes = np.zeros((5, n), np.float32)
     nonflat = np.zeros(n, np.bool_)
     kernels.segment_nn(x0, y0, (x1 - x0).astype(np.float32), (y1 - y0).astype(np.float32), length,
@@ -164,7 +165,7 @@ def fast_segment_features(terrain: TerrainMap, x0: np.ndarray, y0: np.ndarray, x
     rough = np.zeros(n, np.float32)
     rough[k] = slopes[4, k]
     ground = GroundFeatures(out[7], out[8], out[9], out[10], out[11], deg[0], deg[1], deg[2], rough, deg[3],
-                            out[12], out[13], out[14], out[15], out[16], out[17])
+                            out[12], out[13], out[14], out[15], out[16], out[17], out[18])
     return SegmentFeatures(out[0], out[1], out[2], out[3], out[4], out[5], out[6], ground=ground)
 
 
