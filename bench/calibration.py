@@ -514,6 +514,8 @@ def write_plan_model(recs: list[dict[str, Any]], res: dict[str, Any], command: s
                          "cross_fitted": {k: {m: el[k][m] for m in ("n", "trials", "ece", "brier")}
                                           for k in el if "relief edges" in k}}, command)
         (pdir / RELIEF_FILE).write_text(json.dumps(rel.to_json(), indent=1) + "\n")
+    else:  # too few relief edges: no relief map (an old one would not match the plan model fitted below)
+        (pdir / RELIEF_FILE).unlink(missing_ok=True)
     sp = [served_p(r, rel) for r in ex]
     pc = PlanCalibration.fit(sp, np.array([r["success"] / r["k"] for r in ex]),
                              np.array([float(r["k"]) for r in ex]), source=command)

@@ -99,3 +99,23 @@ def test_relief_calibration_is_cross_fitted_and_fixes_what_relief_edges_do():
     assert el["calibrated, relief edges"]["ece"] > 0.15
     pl = res["plan_level"]
     assert pl["prod_relief"]["ece"] < pl["prod_cal"]["ece"]
+
+
+def test_write_plan_model_writes_the_relief_map_or_removes_a_stale_one(tmp_path, monkeypatch):
+    from s3d_shared.costs.calibration import PLAN_FILE, RELIEF_FILE, load_relief_calibration
+
+    monkeypatch.setenv("S3D_MODELS_DIR", str(tmp_path))
+    (tmp_path / "predictors").mkdir()
+    rng = np.random.default_rng(3)
+    recs = []
+    for i in range(40):
+        r = _rec(f"c{i}", [0.99] * 4, int(rng.binomial(10, 0.8)))
+        r.update(edge_relief_m=[0.2, 0.0, 0.2, 0.0], edge_successes=[8, 10, 8, 10], edge_p_base=[0.99] * 4)
+        recs.append(r)
+    res = bench.analyse(recs)
+    bench.write_plan_model(recs, res, "test")
+    rel = load_relief_calibration(tmp_path / "predictors")
+    assert rel is not None and rel.metrics["edges"] == 80 and (tmp_path / "predictors" / PLAN_FILE).is_file()
+    flat = [_rec(f"c{i}", [0.99] * 4, 9) for i in range(10)]  # no relief edges: no relief map
+    bench.write_plan_model(flat, bench.analyse(flat), "test")
+    assert not (tmp_path / "predictors" / RELIEF_FILE).exists()

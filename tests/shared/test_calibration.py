@@ -258,3 +258,24 @@ def test_isotonic_pools_equal_p_before_fitting():
     assert len(xs) == 1 and ys[0] == pytest.approx((0.2 + 0.6 + 0.8 + 2.0) / 5)
     xs, ys = fit_isotonic(np.array([0.5, 0.9, 0.9]), np.array([0.3, 1.0, 0.0]), np.ones(3))
     assert len(xs) == 2 and ys == pytest.approx([0.3, 0.5])
+
+
+@pytest.mark.parametrize("bad", [{"knots_p": "01"}, {"knots_logit": "12"}, {"knots_p": [True, 0.5]},
+                                 {"relief_min_m": 0.0}, {"relief_min_m": "0.05"}, {"metrics": [1]},
+                                 {"knots_p": [0.2, 1.5]}, {"knots_logit": [0.0, float("nan")]}])
+def test_relief_calibration_rejects_malformed_files(bad):
+    from s3d_shared.costs.calibration import ReliefCalibration
+
+    good = ReliefCalibration((0.0, 2.0), (0.5, 0.9)).to_json()
+    ReliefCalibration.from_json(good)
+    with pytest.raises(ValueError):
+        ReliefCalibration.from_json({**good, **bad})
+
+
+def test_edge_relief_needs_four_obstacle_columns():
+    from s3d_shared.costs.calibration import edge_relief_m
+
+    assert edge_relief_m(np.zeros((0, 4))).shape == (0,)
+    for shape in ((4,), (3, 3)):
+        with pytest.raises(ValueError, match="obstacles"):
+            edge_relief_m(np.zeros(shape))

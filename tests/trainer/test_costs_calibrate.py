@@ -66,3 +66,17 @@ def test_calibration_is_fitted_on_validation_layouts_only(predictors):
     assert ov["before"]["n"] == ov["after"]["n"] == rep["samples"]["test"]
     assert ov["after"]["roc_auc"] == pytest.approx(ov["before"]["roc_auc"])  # Platt is monotone
     assert EDGE_FILE == "success_calibration.json"
+
+
+def test_a_new_edge_calibration_drops_the_relief_map_fitted_on_the_old_one(predictors):
+    from s3d_shared.costs.calibration import RELIEF_FILE, ReliefCalibration
+    from s3d_trainer.costs.calibrate import run_calibrate
+
+    data = load_datasets([DATA])
+    relief = json.dumps(ReliefCalibration((0.0, 2.0), (0.5, 0.9)).to_json())
+    (predictors / RELIEF_FILE).write_text(relief)
+    run_calibrate(data, predictors, method="platt")  # a new edge calibration: the relief map is stale
+    assert not (predictors / RELIEF_FILE).exists()
+    (predictors / RELIEF_FILE).write_text(relief)
+    run_calibrate(data, predictors, method="platt")  # the same one again: the relief map still holds
+    assert (predictors / RELIEF_FILE).read_text() == relief

@@ -240,7 +240,9 @@ def edge_relief_m(obstacles: np.ndarray | None) -> np.ndarray | None:
     if obstacles is None:
         return None
     o = np.asarray(obstacles, np.float64)
-    return o[:, :4].max(axis=1) if o.ndim == 2 and o.shape[1] >= 4 and len(o) else np.zeros(len(o))
+    if o.ndim != 2 or o.shape[1] < 4:
+        raise ValueError(f"obstacles must be (N, >= 4), got shape {o.shape}")
+    return o[:, :4].max(axis=1) if len(o) else np.zeros(0)
 
 
 @dataclass(frozen=True)
@@ -282,12 +284,19 @@ class ReliefCalibration:
     def from_json(cls, d: dict[str, Any]) -> ReliefCalibration:
         if d.get("schema") != RELIEF_SCHEMA:
             raise ValueError(f"not a relief calibration file (schema {d.get('schema')!r}, expected {RELIEF_SCHEMA})")
-        xs, ys = d.get("knots_logit", []), d.get("knots_p", [])
-        if not xs or len(xs) != len(ys):
-            raise ValueError("relief calibration needs knots_logit and knots_p of one length")
-        vals = [float(v) for v in (*xs, *ys, d.get("relief_min_m", RELIEF_MIN_M))]
-        if not all(math.isfinite(v) for v in vals) or any(not 0.0 <= float(v) <= 1.0 for v in ys):
-            raise ValueError("relief calibration knots must be finite, knots_p in [0, 1]")
+        xs, ys, lo = d.get("knots_logit", []), d.get("knots_p", []), d.get("relief_min_m", RELIEF_MIN_M)
+
+        def real(v: Any) -> bool:
+            return isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+
+        if not isinstance(xs, list) or not isinstance(ys, list) or not xs or len(xs) != len(ys):
+            raise ValueError("relief calibration needs knots_logit and knots_p: lists of one length")
+        if not all(real(v) for v in (*xs, *ys)) or any(not 0.0 <= v <= 1.0 for v in ys):
+            raise ValueError("relief calibration knots must be finite numbers, knots_p in [0, 1]")
+        if not real(lo) or lo <= 0.0:
+            raise ValueError("relief calibration relief_min_m must be a finite number > 0")
+        if not isinstance(d.get("metrics", {}), dict):
+            raise ValueError("relief calibration metrics must be an object")
         if any(b < a for a, b in zip(xs, xs[1:], strict=False)) or any(b < a for a, b in zip(ys, ys[1:], strict=False)):
             raise ValueError("relief calibration knots must be increasing")
         return cls(tuple(float(v) for v in xs), tuple(float(v) for v in ys),

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from s3d_shared.costs.calibration import EDGE_FILE, EdgeCalibration, calibration_metrics
+from s3d_shared.costs.calibration import EDGE_FILE, RELIEF_FILE, EdgeCalibration, calibration_metrics
 
 from .predictors import roc_auc, split_by_layout
 
@@ -169,7 +169,11 @@ def run_calibrate(data: dict[str, np.ndarray], predictors_dir: Path, method: str
         raise ValueError(f"{predictors_dir} holds no trained success predictor: run predictors first")
     res = calibrate(data, model, method=method, source=command)
     predictors_dir.mkdir(parents=True, exist_ok=True)
-    (predictors_dir / EDGE_FILE).write_text(json.dumps(res["calibration"].to_json(), indent=1) + "\n")
+    text = json.dumps(res["calibration"].to_json(), indent=1) + "\n"
+    old = predictors_dir / EDGE_FILE
+    if not old.is_file() or old.read_text() != text:  # the relief map was fitted on top of the old edge calibration
+        (predictors_dir / RELIEF_FILE).unlink(missing_ok=True)
+    old.write_text(text)
     plot_reliability(res["arrays"], predictors_dir / "calibration_reliability.png")
     (predictors_dir / "calibration.md").write_text(report_markdown(res["report"], command))
     return res["report"]

@@ -33,7 +33,7 @@ import torch
 from torch import nn
 
 from s3d_shared.capability import CapabilitySpec, load_capability
-from s3d_shared.costs.calibration import EDGE_FILE
+from s3d_shared.costs.calibration import EDGE_FILE, RELIEF_FILE
 from s3d_shared.costs.predicted import CostNet, PredictedCostModel, default_config
 from s3d_shared.traversal import SegmentFeatures, traversable
 
@@ -328,6 +328,7 @@ def train_predictors(data: dict[str, np.ndarray], out_dir: Path, minutes: float 
         cfg["plots"] = plot_predictions(preds, out_dir)
     model.save(out_dir)
     (out_dir / EDGE_FILE).unlink(missing_ok=True)  # fitted to the old nets: `calibrate` refits it
+    (out_dir / RELIEF_FILE).unlink(missing_ok=True)  # and the relief map on top (bench/calibration.py refits it)
     (out_dir / "predictors.json").write_text(json.dumps(cfg, indent=2))
     return cfg
 
