@@ -36,6 +36,7 @@ os.environ.setdefault("OMP_NUM_THREADS", "1")
 
 import argparse
 import collections
+import dataclasses
 import datetime as dt
 import hashlib
 import json
@@ -287,7 +288,13 @@ def served_p(r: dict[str, Any], relief: Any) -> np.ndarray:
     return pb if relief is None else relief.apply(pb, np.asarray(r.get("edge_relief_m", np.zeros(len(pb)))))
 
 
-def plan_predictions(recs: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+def fold_reliefs(recs: list[dict[str, Any]]) -> dict[int, Any]:
+    """Per course fold f: the relief calibration fitted on the other fold's executed plans (None: too few edges)."""
+    fold = np.array([course_fold(r["course"]) for r in executed(recs)])
+    return {f: fit_relief(recs, np.flatnonzero(fold != f)) for f in (0, 1)}
+
+
+def plan_predictions(recs: list[dict[str, Any]], reliefs: dict[int, Any] | None = None) -> dict[str, np.ndarray]:
     """Per executed plan: Π p raw, Π p calibrated, min p calibrated, and cross-fitted over courses (each fold
     predicted by what the other fitted): Π p with the relief calibration, the learned aggregation and the product
     map (both over relief-calibrated edges, as served)."""
@@ -297,6 +304,7 @@ def plan_predictions(recs: list[dict[str, Any]]) -> dict[str, np.ndarray]:
     rate = np.array([r["success"] / r["k"] for r in ex])
     w = np.array([float(r["k"]) for r in ex])
     fold = np.array([course_fold(r["course"]) for r in ex])
+    reliefs = fold_reliefs(recs) if reliefs is None else reliefs
     out = {"prod_raw": np.array([float(np.prod(r["edge_p_raw"])) for r in ex]),
            "prod_cal": np.array([float(np.prod(base_p(r))) for r in ex]),
            "min_cal": np.array([float(np.min(base_p(r))) for r in ex]),
@@ -308,8 +316,7 @@ def plan_predictions(recs: list[dict[str, Any]]) -> dict[str, np.ndarray]:
         if fit.any():  # the other fold's success rate for every plan: calibrated, with no resolution at all
             out["base_rate"][fold == f] = float(np.sum(w[fit] * rate[fit]) / np.sum(w[fit]))
         if fit.sum() >= 4 and (fold == f).any():
-            rel = fit_relief(recs, np.flatnonzero(fit))
-            sp = [served_p(r, rel) for r in ex]
+            sp = [served_p(r, reliefs[f]) for r in ex]
             for i in np.flatnonzero(fold == f):
                 out["prod_relief"][i] = float(np.prod(sp[i]))
             pc = PlanCalibration.fit([sp[i] for i in np.flatnonzero(fit)], rate[fit], w[fit])
@@ -339,17 +346,17 @@ def cost_bias(recs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
-def edge_level(recs: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+def edge_level(recs: list[dict[str, Any]], reliefs: dict[int, Any] | None = None) -> dict[str, dict[str, Any]]:
     """Edge-level calibration on the executed plans' edges (attempts, successes per edge), raw and calibrated."""
     from s3d_shared.costs.calibration import RELIEF_MIN_M, calibration_metrics
 
     ex = executed(recs)
     fold = np.array([course_fold(r["course"]) for r in ex])
+    reliefs = fold_reliefs(recs) if reliefs is None else reliefs
     cross = {}  # each plan's edges with the relief calibration fitted on the other fold
     for f in (0, 1):
-        rel = fit_relief(recs, np.flatnonzero(fold != f))
         for i in np.flatnonzero(fold == f):
-            cross[i] = served_p(ex[i], rel)
+            cross[i] = served_p(ex[i], reliefs[f])
     p_raw, p_cal, p_rel, relief, rate, w = [], [], [], [], [], []
     for i, r in enumerate(ex):
         hs = r.get("edge_relief_m", [0.0] * len(r["edge_p_cal"]))
@@ -398,14 +405,15 @@ def analyse(recs: list[dict[str, Any]]) -> dict[str, Any]:
     if not ex:
         return res
     res["k"] = "/".join(str(k) for k in sorted({r["k"] for r in ex}))
-    pp = plan_predictions(recs)
+    reliefs = fold_reliefs(recs)  # fitted once, read by both analyses
+    pp = plan_predictions(recs, reliefs)
     res["plan_level"] = {}
     for key in PRED_LABELS:
         m = np.isfinite(pp[key])
         if m.any():
             res["plan_level"][key] = calibration_metrics(pp[key][m], pp["rate"][m], pp["w"][m])
             res["plan_level"][key]["roc_auc"] = _auc(pp["rate"][m] >= 0.5, pp[key][m])
-    res["edge_level_on_plans"] = edge_level(recs)
+    res["edge_level_on_plans"] = edge_level(recs, reliefs)
     res["cost_bias"] = cost_bias(recs)
     res["_pp"] = pp
     return res
@@ -509,10 +517,10 @@ def write_plan_model(recs: list[dict[str, Any]], res: dict[str, Any], command: s
     if rel is not None:  # the relief calibration first: the plan model is fitted on the edges as they are served
         e = relief_edges(recs)
         el = res.get("edge_level_on_plans", {})
-        rel = type(rel)(rel.knots_logit, rel.knots_p, rel.relief_min_m,
-                        {"edges": int(len(e["p"])), "attempts": int(e["w"].sum()),
-                         "cross_fitted": {k: {m: el[k][m] for m in ("n", "trials", "ece", "brier")}
-                                          for k in el if "relief edges" in k}}, command)
+        rel = dataclasses.replace(rel, metrics={
+            "edges": int(len(e["p"])), "attempts": int(e["w"].sum()),
+            "cross_fitted": {k: {m: el[k][m] for m in ("n", "trials", "ece", "brier")} for k in el
+                             if "relief edges" in k}})
         (pdir / RELIEF_FILE).write_text(json.dumps(rel.to_json(), indent=1) + "\n")
     else:  # too few relief edges: no relief map (an old one would not match the plan model fitted below)
         (pdir / RELIEF_FILE).unlink(missing_ok=True)

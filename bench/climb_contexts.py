@@ -8,7 +8,8 @@ across those contexts (CAPABILITY rules, fixed seeds), the evidence for the plan
 ``max_climb_oblique_m``, ``max_climb_down_oblique_m``).
 
 Far off square (``traversal.STEEP_OBLIQUE_DEG``; ``max_climb_steep_m``): single risers crossed 40–75° off square,
-and flights of 5 risers with several treads crossed 0–55° off square, as a plan crosses a DEM's terraces.
+and flights of 5 risers with several treads crossed 0–55° off square, as a plan crosses a DEM's terraces; trenches
+crossed 0–50° off square (``traversal.GAP_OBLIQUE_TOL_DEG``; ``max_gap_oblique_m``).
 
     .venv/bin/python bench/climb_contexts.py [--policy models/policy/policy.npz] [--trials 60] [--out FILE.md]
 """
@@ -20,6 +21,8 @@ import time
 from typing import Any
 
 import numpy as np
+
+from s3d_trainer.evaluate import crossing_line as line  # points along a line crossing the face at x = 3 m
 
 ANGLES_DEG = (0.0, 10.0, 15.0, 20.0, 25.0, 30.0)
 ANGLE_HEIGHTS_M = (0.3, 0.4, 0.5)
@@ -48,6 +51,9 @@ FLIGHT_ANGLES_DEG = (0.0, 25.0, 40.0, 55.0)
 #: (riser m, tread m) of the flights of FLIGHT_RISERS risers
 FLIGHTS = ((0.12, 0.3), (0.15, 0.3), (0.12, 0.5), (0.15, 0.5), (0.15, 0.7))
 FLIGHT_RISERS = 5
+#: trenches (1 m deep) crossed off square: widths (m) and angles (deg)
+TRENCH_WIDTHS_M = (0.2, 0.4, 0.6)
+TRENCH_ANGLES_DEG = (0.0, 20.0, 35.0, 50.0)
 #: (eval cell, size, the obstacle's near face x (m)): the largest sizes of the limits with no plan-like variant
 OTHERS = (("gap", 0.9, 2.8), ("hurdle", 0.4, 3.0), ("block_down", 0.6, 2.6))
 
@@ -70,13 +76,6 @@ def run(policy: Any, heights: float, pts: list[tuple[float, float]], trials: int
     return res.n_success / max(res.n_trials, 1)
 
 
-def line(deg: float, run_up_m: float, qs: Any) -> list[tuple[float, float]]:
-    """Points on a straight line ``deg`` off square to the face x = 3 m that starts ``run_up_m`` before the face at
-    y = 1 m, at signed distances ``qs`` (m) along it from the face."""
-    c, s = np.cos(np.radians(deg)), np.sin(np.radians(deg))
-    return [(3.0 + q * c, 1.0 + (run_up_m + q) * s) for q in qs]
-
-
 def flight(policy: Any, riser: float, tread: float, deg: float, trials: int, seed: int) -> float:
     """Success rate on ``FLIGHT_RISERS`` risers up from x = 3 m, ``tread`` apart, crossed ``deg`` off square from
     standing 2 m before the first to 1.2 m past the last (along the line)."""
@@ -94,6 +93,23 @@ def flight(policy: Any, riser: float, tread: float, deg: float, trials: int, see
     pts = line(deg, 2.0, np.linspace(-2.0, end, int(np.ceil((end + 2.0) / 2.0)) + 1))  # edges of at most 2 m
     cfg = ExecConfig.of(CAPABILITY, trials=trials, seed=seed)
     res = execute_plan(build_scene(can.build("flight"), trials, mode=cfg.terrain_mode), _plan(pts), policy, cfg)
+    return res.n_success / max(res.n_trials, 1)
+
+
+def trench(policy: Any, width: float, deg: float, trials: int, seed: int) -> float:
+    """Success rate across a 1 m deep trench from x = 3 m, ``width`` wide, crossed ``deg`` off square from standing
+    2 m before it to 1.2 and 2.4 m past it (along the line)."""
+    from s3d_shared.executor import ExecConfig, execute_plan
+    from s3d_shared.maps import MapCanvas
+    from s3d_shared.rules import CAPABILITY
+    from s3d_shared.scene import build_scene
+    from s3d_trainer.evaluate import _plan
+
+    can = MapCanvas(9.0, 9.0).rect(3.0, 3.0 + width, 0.0, 9.0, -1.0)
+    across = width / np.cos(np.radians(deg))
+    pts = line(deg, 2.0, (-2.0, across + 1.2, across + 2.4))
+    cfg = ExecConfig.of(CAPABILITY, trials=trials, seed=seed)
+    res = execute_plan(build_scene(can.build("trench"), trials, mode=cfg.terrain_mode), _plan(pts), policy, cfg)
     return res.n_success / max(res.n_trials, 1)
 
 
@@ -191,6 +207,16 @@ def main() -> None:
             seed += 1
             row.append(flight(pol, riser, tread, deg, a.trials, seed))
         lines.append(f"| {riser:g}, {tread:g} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
+        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+    lines += ["", "## Trenches (1 m deep) off square (standing 2 m before, waypoints 1.2 and 2.4 m past it)", "",
+              "| width (m) | " + " | ".join(f"{d:g}°" for d in TRENCH_ANGLES_DEG) + " |",
+              "|---|" + "---|" * len(TRENCH_ANGLES_DEG)]
+    for w in TRENCH_WIDTHS_M:
+        row = []
+        for deg in TRENCH_ANGLES_DEG:
+            seed += 1
+            row.append(trench(pol, w, deg, a.trials, seed))
+        lines.append(f"| {w:g} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
         print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
     lines += ["", f"{time.time() - t0:.0f} s."]
     text = "\n".join(lines) + "\n"

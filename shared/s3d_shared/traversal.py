@@ -36,8 +36,8 @@ What the robot meets along the way, for the traversability test on real ground (
 - ``gap_oblique_m`` = the longest gap (``gap_m``'s run) when it is crossed more than ``GAP_OBLIQUE_TOL_DEG`` off
   square, else 0: the angle from where the footprint's two edge lines first drop into it (their offset along the
   segment against the footprint's width, read to one sample: about ±5°; a gap only one edge line meets, or
-  neither, reads square on). Held to
-  the spec's ``max_gap_oblique_m``: a 0.2 m trench crossed 35° off square fails half the time.
+  neither, reads square on). Held to the spec's ``max_gap_oblique_m``: a 0.2 m trench crossed 35° off square
+  succeeds 0.62 (eval-policy, 200 trials: 0.515).
 - ``stair_up_m`` / ``stair_down_m`` = the largest riser in a flight (two or more risers of the same direction less
   than ``STAIR_SPACING_M`` apart), 0 without one; ``min_tread_m`` = the shortest spacing inside a flight (inf).
 - ``slope_up_deg`` / ``slope_down_deg`` / ``slope_across_deg`` / ``slope_max_deg`` = the steepest local surface (a
@@ -75,7 +75,7 @@ OBLIQUE_TOL_DEG = 20.0
 #: up to 75° (``bench/climb_contexts.py``); three 0.15 m terraces 0.6 m apart 0.40 at 55° (eval-policy, 200 trials)
 STEEP_OBLIQUE_DEG = 35.0
 #: A gap crossed more than this off square is an oblique gap (deg): the promoted policy crosses a 1 m deep trench of
-#: 0.2–0.6 m 0.95–1.00 up to 20° off square, and 0.2 m 0.55, 0.4 m 0.00 at 35° (``bench/climb_contexts.py``); a
+#: 0.2–0.6 m 0.95–1.00 up to 20° off square, and 0.2 m 0.62, 0.4 m 0.05 at 35° (``bench/climb_contexts.py``); a
 #: 0.75 m trench crossed 23° off square failed 10 of 10 in a course plan. The angle is read to one sample (about
 #: ±5°), so the line sits at 15°: every crossing beyond 20° is caught, some at 10–20° are held too (the safe side)
 GAP_OBLIQUE_TOL_DEG = 15.0
@@ -497,6 +497,32 @@ def _longest_run(mask: np.ndarray) -> np.ndarray:
     return (idx - last_false).max(axis=1).astype(np.float64)
 
 
+#: The plan-like limits: (what ``no_valid_path`` calls it, ``GroundFeatures`` field, spec field). Each applies where
+#: the spec measured it and the features hold it (``plan_limits``); ``traversable`` and the planner's diagnosis read
+#: this one table. The spec fields are ``capability.PLAN_LIMIT_FIELDS``.
+PLAN_LIMIT_RULES: tuple[tuple[str, str, str], ...] = (
+    ("riser up reached walking", "riser_up_m", "max_climb_running_m"),
+    (f"riser up crossed more than {OBLIQUE_TOL_DEG:g}° off square", "riser_up_oblique_m", "max_climb_oblique_m"),
+    (f"riser down crossed more than {OBLIQUE_TOL_DEG:g}° off square", "riser_down_oblique_m",
+     "max_climb_down_oblique_m"),
+    (f"riser up crossed more than {STEEP_OBLIQUE_DEG:g}° off square", "riser_up_steep_m", "max_climb_steep_m"),
+    (f"gap crossed more than {GAP_OBLIQUE_TOL_DEG:g}° off square", "gap_oblique_m", "max_gap_oblique_m"),
+    (f"riser down crossed more than {STEEP_OBLIQUE_DEG:g}° off square", "riser_down_steep_m",
+     "max_climb_down_steep_m"),
+    (f"riser up less than {CLIMB_RUN_OUT_M:g} m before the edge's end", "riser_up_end_m", "max_climb_short_m"),
+)
+
+
+def plan_limits(gr: GroundFeatures, cap: CapabilitySpec) -> list[tuple[str, np.ndarray, float]]:
+    """The ``PLAN_LIMIT_RULES`` that apply to ``gr`` under ``cap``: (name, feature (N,), limit)."""
+    out = []
+    for name, feature, field in PLAN_LIMIT_RULES:
+        limit, value = getattr(cap, field), getattr(gr, feature)
+        if limit is not None and value is not None:
+            out.append((name, value, float(limit)))
+    return out
+
+
 def traversable(f: SegmentFeatures, cap: CapabilitySpec, baseline: bool = False) -> np.ndarray:
     """(N,) bool: the skill-aware test against ``cap``, or (``baseline``) flat ground only within the step tolerance.
 
@@ -516,21 +542,9 @@ def traversable(f: SegmentFeatures, cap: CapabilitySpec, baseline: bool = False)
                   & (gr.slope_across_deg <= min(cap.max_slope_up_deg, cap.max_slope_down_deg))
                   & (gr.slope_max_deg <= max(cap.max_slope_up_deg, cap.max_slope_down_deg))
                   & (gr.roughness_m <= cap.max_roughness_m))
-        if cap.max_climb_running_m is not None:  # every climb in a plan is reached walking
-            climbs &= gr.riser_up_m <= cap.max_climb_running_m
-        if cap.max_climb_short_m is not None and gr.riser_up_end_m is not None:  # a climb the edge ends just past
-            climbs &= gr.riser_up_end_m <= cap.max_climb_short_m
-        if cap.max_climb_oblique_m is not None and gr.riser_up_oblique_m is not None:  # crossed off square
-            climbs &= gr.riser_up_oblique_m <= cap.max_climb_oblique_m
-        if cap.max_climb_down_oblique_m is not None and gr.riser_down_oblique_m is not None:
-            climbs &= gr.riser_down_oblique_m <= cap.max_climb_down_oblique_m
-        if cap.max_climb_steep_m is not None and gr.riser_up_steep_m is not None:  # crossed far off square
-            climbs &= gr.riser_up_steep_m <= cap.max_climb_steep_m
-        if cap.max_climb_down_steep_m is not None and gr.riser_down_steep_m is not None:
-            climbs &= gr.riser_down_steep_m <= cap.max_climb_down_steep_m
+        for _, feature, limit in plan_limits(gr, cap):
+            climbs &= feature <= limit
     skilled = climbs & (f.gap_m <= cap.max_gap_m) & (f.hurdle_m <= cap.max_hurdle_m)
-    if gr is not None and cap.max_gap_oblique_m is not None and gr.gap_oblique_m is not None:  # off square
-        skilled &= gr.gap_oblique_m <= cap.max_gap_oblique_m
     if f.clear_rise_m is not None:  # no wall within the clearance margin
         skilled &= f.clear_rise_m <= max(cap.max_climb_up_m, cap.max_hurdle_m)
     if baseline:  # the conjunction makes the baseline's roadmap a subgraph of the skilled one by construction

@@ -263,3 +263,13 @@ def test_without_plan_limits_unsets_every_plan_like_limit():
     assert bare.model_dump(exclude=set(PLAN_LIMIT_FIELDS)) == full.model_dump(exclude=set(PLAN_LIMIT_FIELDS))
     assert not traversable(feats(block(0.45), (1.0, 1.5), (5.0, 1.5)), full)[0]
     assert traversable(feats(block(0.45), (1.0, 1.5), (5.0, 1.5)), bare)[0]
+
+
+def test_every_plan_like_spec_limit_has_one_rule_and_a_ground_feature():
+    from dataclasses import fields
+
+    from s3d_shared.capability import PLAN_LIMIT_FIELDS
+    from s3d_shared.traversal import PLAN_LIMIT_RULES, GroundFeatures
+
+    assert sorted(field for _, _, field in PLAN_LIMIT_RULES) == sorted(PLAN_LIMIT_FIELDS)
+    assert {feature for _, feature, _ in PLAN_LIMIT_RULES} <= {f.name for f in fields(GroundFeatures)}

@@ -106,12 +106,17 @@ def test_calibration_json_round_trip_and_schema(tmp_path):
     assert load_edge_calibration(tmp_path) is None and load_plan_calibration(tmp_path) is None
 
 
-def test_the_predictor_applies_a_calibration_next_to_it_at_the_success_output(tmp_path):
+def _uncalibrated_predictors(d):
+    """The committed predictors' nets, without any calibration file, copied into ``d`` (skips when none)."""
     src = models_dir() / "predictors"
     if not (src / "predictors.json").is_file():
         pytest.skip("no trained predictors committed")
     for f in ("predictors.json", "energy.pt", "time.pt", "success.pt"):
-        shutil.copy(src / f, tmp_path / f)
+        shutil.copy(src / f, d / f)
+
+
+def test_the_predictor_applies_a_calibration_next_to_it_at_the_success_output(tmp_path):
+    _uncalibrated_predictors(tmp_path)
     raw = PredictedCostModel.load(tmp_path)
     assert raw.calibration is None and raw.info()["calibration"] == {"loaded": False}
     cal = EdgeCalibration("platt", a=0.6, b=-0.4, metrics={"test_after": {"ece": 0.03}, "test_before": {"ece": 0.1}})
@@ -226,11 +231,7 @@ def test_relief_calibration_maps_only_edges_that_cross_relief_and_round_trips(tm
 def test_the_predictor_applies_the_relief_calibration_with_the_obstacles(tmp_path):
     from s3d_shared.costs.calibration import RELIEF_FILE, ReliefCalibration
 
-    src = models_dir() / "predictors"
-    if not (src / "predictors.json").is_file():
-        pytest.skip("no trained predictors committed")
-    for f in ("predictors.json", "energy.pt", "time.pt", "success.pt"):
-        shutil.copy(src / f, tmp_path / f)
+    _uncalibrated_predictors(tmp_path)
     rel = ReliefCalibration((-5.0, 0.0, 8.0), (0.001, 0.3, 0.9))
     (tmp_path / RELIEF_FILE).write_text(json.dumps(rel.to_json()))
     assert PredictedCostModel.load(tmp_path).relief_calibration is None  # only on top of an edge calibration

@@ -100,7 +100,7 @@ REAL_SIZES: dict[str, list[float]] = {
     # the same terraces walked down (every riser down crossed more than traversal.STEEP_OBLIQUE_DEG off square)
     "climb_down_steep_m": [0.05, 0.1, 0.15, 0.2, 0.3],
     # a 1 m deep trench crossed GAP_OBLIQUE_EVAL_DEG off square (the planner holds every gap crossed more than
-    # traversal.GAP_OBLIQUE_TOL_DEG off square to it: a 0.2 m trench at 35° fails half the time)
+    # traversal.GAP_OBLIQUE_TOL_DEG off square to it: a 0.2 m trench at 35° succeeds 0.62, bench/climb_contexts.py)
     "gap_oblique_m": [0.1, 0.15, 0.2, 0.3, 0.4, 0.6],
 }
 #: plan-like cells (a plan's geometry rather than an isolated obstacle's)
@@ -139,6 +139,13 @@ STEEP_RISERS = 3
 STEEP_TREAD_M = 0.6
 #: the oblique gap's crossing angle (deg): trenches of 0.2-0.6 m hold 0.95-1.00 to 20° and drop at 35°
 GAP_OBLIQUE_EVAL_DEG = 35.0
+
+
+def crossing_line(deg: float, run_up_m: float, qs: Any) -> list[tuple[float, float]]:
+    """Points on a straight line ``deg`` off square to a face at x = 3 m that starts ``run_up_m`` before the face at
+    y = 1 m, at signed distances ``qs`` (m) along it from the face."""
+    c, s = np.cos(np.deg2rad(deg)), np.sin(np.deg2rad(deg))
+    return [(3.0 + q * c, 1.0 + (run_up_m + q) * s) for q in qs]
 
 
 def _plan(pts: list[tuple[float, float]]) -> np.ndarray:
@@ -213,18 +220,15 @@ def real_cell_map_and_plan(kind: str, size: float, seed: int = 0) -> tuple[Terra
             can.rect(3.0 + k * STEEP_TREAD_M, 7.0, 0.0, 8.0, z)
         if kind == "climb_down_steep_m":
             can.heights[:, : int(round(3.0 / can.res))] = STEEP_RISERS * size
-        c, s = np.cos(np.deg2rad(STEEP_OBLIQUE_EVAL_DEG)), np.sin(np.deg2rad(STEEP_OBLIQUE_EVAL_DEG))
-        last = (STEEP_RISERS - 1) * STEEP_TREAD_M / c  # along the line from the first riser to the last
+        last = (STEEP_RISERS - 1) * STEEP_TREAD_M / np.cos(np.deg2rad(STEEP_OBLIQUE_EVAL_DEG))  # first → last riser
         # from the start 2 m before the first riser to 1.2 m past the last in equal edges of at most 2 m (a plan's
         # are at most 2.5 m), then 2.4 m past it
         n = int(np.ceil((last + 3.2) / 2.0))
-        qs = [*np.linspace(-2.0, last + 1.2, n + 1), last + 2.4]
-        pts = [(3.0 + q * c, 1.0 + (2.0 + q) * s) for q in qs]
+        pts = crossing_line(STEEP_OBLIQUE_EVAL_DEG, 2.0, [*np.linspace(-2.0, last + 1.2, n + 1), last + 2.4])
     elif kind == "gap_oblique_m":  # a trench from x = 3 m across the map, crossed GAP_OBLIQUE_EVAL_DEG off square
         can = MapCanvas(7.0, 6.0).rect(3.0, 3.0 + size, 0.0, 6.0, GAP_DEPTH_M)
-        c, s = np.cos(np.deg2rad(GAP_OBLIQUE_EVAL_DEG)), np.sin(np.deg2rad(GAP_OBLIQUE_EVAL_DEG))
-        across = size / c  # along the line, over the trench
-        pts = [(3.0 + q * c, 1.0 + (2.0 + q) * s) for q in (-2.0, across + 1.2, across + 2.4)]
+        across = size / np.cos(np.deg2rad(GAP_OBLIQUE_EVAL_DEG))  # along the line, over the trench
+        pts = crossing_line(GAP_OBLIQUE_EVAL_DEG, 2.0, (-2.0, across + 1.2, across + 2.4))
     elif kind == "climb_down_oblique_m":  # a step down at x = 3 m across the map, walked at DOWN_OBLIQUE_DEG
         can = MapCanvas(6.0, 5.5).rect(0.0, 3.0, 0.0, 5.5, size)
         t = np.tan(np.deg2rad(DOWN_OBLIQUE_DEG))

@@ -12,10 +12,11 @@ ranks edges well but is no probability that one execution of the edge succeeds. 
 - ``ReliefCalibration`` (``models/predictors/relief_calibration.json``, schema ``s3d.relief_calibration/1``): the
   cost datasets' edges are isolated obstacles, a plan's are not (a riser reached walking, crossed off square,
   terraces in series): on executed plans, edges that cross relief (an obstacle feature ≥ ``RELIEF_MIN_M``: net
-  climb up or down, gap or hurdle) succeed less often than ``EdgeCalibration`` says (0.91 measured against 0.955
-  predicted on issue 15's plans; flat edges 0.991 against 0.989). A second isotonic map, fitted on executed plans'
-  relief edges (``bench/calibration.py --write-plan-model``), takes their calibrated p to what plans measured;
-  flat edges keep theirs. It is per edge and increasing in p, so ``min_success`` stays a Σ −log p budget.
+  climb up or down, gap or hurdle) succeed less often than ``EdgeCalibration`` says (on 547 executed plans, ECE
+  0.073 on their 668 relief edges against 0.010 on the flat ones: ``bench/results/calibration.md``). A second
+  isotonic map, fitted on executed plans' relief edges (``bench/calibration.py --write-plan-model``), takes their
+  calibrated p to what plans measured; flat edges keep theirs. It is per edge and increasing in p, so
+  ``min_success`` stays a Σ −log p budget.
 - ``PlanCalibration`` (``models/predictors/plan_calibration.json``, schema ``s3d.plan_calibration/1``): Π p of
   calibrated edges assumes independent edges; executed plans fail in correlated ways (one hard obstacle decides
   the run, or a policy that is bad on the whole course). A logistic model over plan features

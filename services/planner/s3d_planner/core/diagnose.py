@@ -14,15 +14,9 @@ import numpy as np
 from s3d_planner.core import kernels
 from s3d_planner.core.roadmap import Roadmap
 from s3d_shared.capability import CapabilitySpec
-from s3d_shared.rules import CLIMB_RUN_OUT_M, MAX_EDGE_M, MIN_EDGE_M
+from s3d_shared.rules import MAX_EDGE_M, MIN_EDGE_M
 from s3d_shared.terrain import TerrainMap
-from s3d_shared.traversal import (
-    GAP_OBLIQUE_TOL_DEG,
-    OBLIQUE_TOL_DEG,
-    STEEP_OBLIQUE_DEG,
-    SegmentFeatures,
-    segment_features,
-)
+from s3d_shared.traversal import SegmentFeatures, plan_limits, segment_features
 
 #: Most cut segments measured for the detail (the ones nearest the goal).
 MAX_CUT = 20000
@@ -52,25 +46,8 @@ def limit_violations(f: SegmentFeatures, cap: CapabilitySpec,
         above("slope across", gr.slope_across_deg, min(cap.max_slope_up_deg, cap.max_slope_down_deg), "°")
         above("steepest slope", gr.slope_max_deg, max(cap.max_slope_up_deg, cap.max_slope_down_deg), "°")
         above("roughness", gr.roughness_m, cap.max_roughness_m)
-        if cap.max_climb_running_m is not None:
-            above("riser up reached walking", gr.riser_up_m, cap.max_climb_running_m)
-        if cap.max_climb_oblique_m is not None and gr.riser_up_oblique_m is not None:
-            above(f"riser up crossed more than {OBLIQUE_TOL_DEG:g}° off square", gr.riser_up_oblique_m,
-                  cap.max_climb_oblique_m)
-        if cap.max_climb_down_oblique_m is not None and gr.riser_down_oblique_m is not None:
-            above(f"riser down crossed more than {OBLIQUE_TOL_DEG:g}° off square", gr.riser_down_oblique_m,
-                  cap.max_climb_down_oblique_m)
-        if cap.max_climb_steep_m is not None and gr.riser_up_steep_m is not None:
-            above(f"riser up crossed more than {STEEP_OBLIQUE_DEG:g}° off square", gr.riser_up_steep_m,
-                  cap.max_climb_steep_m)
-        if cap.max_gap_oblique_m is not None and gr.gap_oblique_m is not None:
-            above(f"gap crossed more than {GAP_OBLIQUE_TOL_DEG:g}° off square", gr.gap_oblique_m, cap.max_gap_oblique_m)
-        if cap.max_climb_down_steep_m is not None and gr.riser_down_steep_m is not None:
-            above(f"riser down crossed more than {STEEP_OBLIQUE_DEG:g}° off square", gr.riser_down_steep_m,
-                  cap.max_climb_down_steep_m)
-        if cap.max_climb_short_m is not None and gr.riser_up_end_m is not None:
-            above(f"riser up less than {CLIMB_RUN_OUT_M:g} m before the edge's end", gr.riser_up_end_m,
-                  cap.max_climb_short_m)
+        for name, feature, limit in plan_limits(gr, cap):
+            above(name, feature, limit)
     above("gap", f.gap_m, cap.max_gap_m)
     above("hurdle", f.hurdle_m, cap.max_hurdle_m)
     if f.clear_rise_m is not None:
