@@ -1,6 +1,7 @@
 """Reward design: the stage-IV loitering exploit stays closed (finishing beats parking near the goal)."""
 
 import numpy as np
+import pytest
 
 from s3d_shared.go1 import constants as C
 from s3d_trainer.rewards import RewardConfig, RewardContext
@@ -72,6 +73,41 @@ def test_turn_accel_is_not_hidden_by_the_positive_clip():
     rc = RewardConfig(weights={"tracking_goal_vel": 2.0, "turn_accel": -1.0})
     total, parts = rc.compute(ctx)
     np.testing.assert_allclose(total, parts["tracking_goal_vel"] + parts["turn_accel"])
+
+
+def test_rough_overspeed_caps_speed_on_rough_tiles_of_enough_amplitude_only():
+    ctx = _ctx(5, near=False, yaw_err=0.0, reached=False, finished=False, time_left=5.0)
+    ctx.vel_w = np.array([[0.9, 0.0, 0.0], [1.5, 0.0, 0.0], [0.0, 1.5, 0.0], [1.5, 0.0, 0.0], [5.0, 0.0, 0.0]])
+    ctx.rough_amp_m = np.array([0.05, 0.05, 0.0, 0.02, 0.07])
+    rc = RewardConfig(weights={"rough_overspeed": -1.0}, only_positive=False)
+    _, parts = rc.compute(ctx)
+    # under the 1 m/s cap; (1.5 − 1)²; not rough; rough under 3 cm (looks flat); capped at 9
+    np.testing.assert_allclose(parts["rough_overspeed"] / C.CONTROL_DT, [0.0, -0.25, 0.0, 0.0, -9.0])
+    ctx.rough_amp_m = None
+    _, none = rc.compute(ctx)
+    assert np.all(none["rough_overspeed"] == 0.0)
+    ctx.rough_amp_m = np.array([0.05] * 5)
+    total, parts = RewardConfig(weights={"tracking_goal_vel": 2.0, "rough_overspeed": -3.0}).compute(ctx)
+    np.testing.assert_allclose(total, parts["tracking_goal_vel"] + parts["rough_overspeed"])  # not clipped away
+    assert stage_config(5, 4).env.rewards.weights["rough_overspeed"] < 0.0
+    assert "rough_overspeed" not in stage_config(4, 4).env.rewards.weights
+
+
+def test_env_reports_the_rough_amplitude_of_each_robots_tile():
+    from s3d_trainer.env.go1_env import Go1WaypointEnv
+    from s3d_trainer.env.terrains import level_param
+
+    cfg = stage_config(5, 34).env
+    env = Go1WaypointEnv(cfg)
+    try:
+        amp = env._rough_amp()
+        kinds = [env.curriculum.kinds[c] for c in env.col]
+        for i, k in enumerate(kinds):
+            want = level_param("rough", int(env.play_level[i]), env.curriculum.n_levels) if k == "rough" else 0.0
+            assert amp[i] == pytest.approx(want)
+        assert amp.max() > 0.0
+    finally:
+        env.close()
 
 
 def test_rough_columns_are_the_rough_kind():

@@ -19,7 +19,8 @@ V   real ground: rough ground, slopes, stairs, hurdles of varied thickness, roug
     (``s3d-obs-v2``: each scandot the highest cell around it, so a 0.1 m bar never falls between two dots). From
     149.7 M steps 35 % of climbs start with a waypoint before the obstacle, off the run-up's line (a plan's node
     before a climb: the robot arrives walking and turns onto the run-up there). From 171.2 M steps half the robots
-    that solve a top level stay there, and a penalty on fast turns at speed applies on rough tiles.
+    that solve a top level stay there, and a penalty on fast turns at speed applies on rough tiles. From 248.2 M
+    steps rough tiles of ±3 cm and more penalise speed above 1 m/s.
 """
 
 from __future__ import annotations
@@ -90,6 +91,11 @@ STAGE5_TURN_ACCEL_WEIGHT = -1.0
 #: stage IV's 0.99 (100 trials), while with it 1.2 m past it ran 0.98. Of the step-up tasks, plan_offset_m's draw put
 #: 2 in 9 that close; this share of them now lies 0.3-0.5 m past the riser.
 STAGE5_SHORT_RUN_OUT_PROB = 0.35
+#: from 248.2 M steps: speed above 1 m/s on rough tiles of amplitude ≥ 3 cm (``rewards.rough_overspeed``). The
+#: rough target cell (±5 cm) stayed at 0.77-0.82 from 150 M to 248 M steps while the robot ran it at a median
+#: 1.47 m/s (flat ground's pace; ``bench/results/rough_falls_192M.md``). Weight: at 1.47 m/s it costs 0.66/s, more
+#: than the ~0.6/s of waypoint bonus that running at 1.47 instead of 1.0 m/s earns on the cell's 1.6 m legs.
+STAGE5_ROUGH_SPEED_WEIGHT = -3.0
 #: stage V's domain randomisation: the ranges (each named once, in DRRanges) and their ramp
 STAGE5_DR = DRRanges()
 
@@ -217,7 +223,8 @@ def _stage5(num_envs: int) -> StageConfig:
         # positions; with a scan that showed it, the 94.7 M policy crossed the thin hurdle 120/120 instead of 104/120
         obs_version=OBS_VERSION_POOLED,
         top_stay_prob=STAGE5_TOP_STAY_PROB,
-        rewards=replace(base.env.rewards, weights=dict(base.env.rewards.weights, turn_accel=STAGE5_TURN_ACCEL_WEIGHT)),
+        rewards=replace(base.env.rewards, weights=dict(base.env.rewards.weights, turn_accel=STAGE5_TURN_ACCEL_WEIGHT,
+                                                        rough_overspeed=STAGE5_ROUGH_SPEED_WEIGHT)),
     )
     # PPO: 3 epochs × 2 minibatches instead of 5 × 4 (the update was ~2/3 of the iteration time on one core)
     return replace(base, stage=5, name="real ground", env=env, budget_minutes=60.0, init_std=0.5,

@@ -471,6 +471,11 @@ class Go1WaypointEnv:
         bad = ~np.all(np.isfinite(self.state), axis=1)
         return fell | bad, left, bad
 
+    def _rough_amp(self) -> np.ndarray:
+        """(N,) m: the roughness amplitude of each robot's episode tile on rough columns, 0 elsewhere."""
+        ct = self.curriculum
+        return np.where(ct.rough_column[self.col], ct.params[self.play_level, self.col], 0.0)
+
     def _rewards(self, m: dict, a: np.ndarray, ended: np.ndarray) -> tuple[np.ndarray, dict]:
         """Feet air time bookkeeping (legged_gym) and the reward terms."""
         foot_contact = m["foot_contact"]
@@ -491,6 +496,7 @@ class Go1WaypointEnv:
             foot_contact=foot_contact, foot_force=m["foot_force"], body_contact=m["body_contact"],
             foot_first_contact=first_contact, foot_air_time=air_time_at_contact,
             edge_tile=self.curriculum.edge_column[self.col], rough_tile=self.curriculum.rough_column[self.col],
+            rough_amp_m=self._rough_amp(),
             time_left_s=(self.max_episode_length - self.episode_len - 1) * self.dt,
         )
         reward, parts = self.cfg.rewards.compute(ctx)

@@ -23,6 +23,7 @@ class RewardContext:
     body_contact (N, 5) bool: trunk, FL/FR/RL/RR thigh touching the terrain. foot_first_contact (N, 4) bool,
     foot_air_time (N, 4) s (air time that just ended at first contact). edge_tile (N,) bool: stage-II edge terrain.
     rough_tile (N,) bool: a rough-ground tile (``env.terrains.ROUGH_KINDS``; None: no such tiles).
+    rough_amp_m (N,) m: the roughness amplitude of the episode's tile on rough tiles, 0 elsewhere (None: not tracked).
     time_left_s (N,) s: episode time left after this step (None: not tracked).
     """
 
@@ -57,3 +58,4 @@ class RewardContext:
     edge_tile: np.ndarray
     time_left_s: np.ndarray | None = None
     rough_tile: np.ndarray | None = None
+    rough_amp_m: np.ndarray | None = None
