@@ -93,9 +93,11 @@ STAGE5_TURN_ACCEL_WEIGHT = -1.0
 STAGE5_SHORT_RUN_OUT_PROB = 0.35
 #: from 248.2 M steps: speed above 1 m/s on rough tiles of amplitude ≥ 3 cm (``rewards.rough_overspeed``). The
 #: rough target cell (±5 cm) stayed at 0.77-0.82 from 150 M to 248 M steps while the robot ran it at a median
-#: 1.47 m/s (flat ground's pace; ``bench/results/rough_falls_192M.md``). Weight: at 1.47 m/s it costs 0.66/s, more
-#: than the ~0.6/s of waypoint bonus that running at 1.47 instead of 1.0 m/s earns on the cell's 1.6 m legs.
-STAGE5_ROUGH_SPEED_WEIGHT = -3.0
+#: 1.46 m/s, 21 % of the time above 2 m/s (flat ground's pace), and it fell nose-first (trunk contact, pitch
+#: 13-35°) at 2.0-2.7 m/s. At −3 (248.2-263.0 M steps) the share above 2 m/s went 0.215 → 0.187 in 15 M steps and
+#: the median not at all (1.46 → 1.44); from 263.0 M steps −8: at the median pace that is 1.5/s, as much as the
+#: tracking reward, and speeds up to 1 m/s stay free.
+STAGE5_ROUGH_SPEED_WEIGHT = -8.0
 #: stage V's domain randomisation: the ranges (each named once, in DRRanges) and their ramp
 STAGE5_DR = DRRanges()
 
