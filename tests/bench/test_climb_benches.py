@@ -43,3 +43,14 @@ def test_the_ab_drops_only_the_named_limits(tmp_path):
     assert rec["course"] == "blocks-L0-10m-s0" and set(climb_limits_ab.ARMS) <= set(rec)
     assert all(rec[arm]["planned"] and rec[arm]["runs"] == 2 for arm in climb_limits_ab.ARMS)
     assert "without max_climb_steep_m, max_climb_down_steep_m" in (tmp_path / "ab.md").read_text()
+
+
+def test_rough_falls_reports_speeds_and_every_failure():
+    import rough_falls
+
+    r = rough_falls.run_policy("default", [100], 3, 0.05)
+    assert r["runs"] == 3 and r["success"] + r["fell"] + r["timeouts"] == 3
+    assert 0.0 < r["median_speed_mps"] <= r["p90_speed_mps"] < 5.0
+    assert 0.0 <= r["share_above_2mps"] <= 1.0
+    for f in r["falls"]:
+        assert f["peak_speed_mps"] >= f["speed_mps"] and 0.0 <= f["peak_pitch_deg"] <= 180.0
