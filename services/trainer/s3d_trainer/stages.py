@@ -20,7 +20,8 @@ V   real ground: rough ground, slopes, stairs, hurdles of varied thickness, roug
     149.7 M steps 35 % of climbs start with a waypoint before the obstacle, off the run-up's line (a plan's node
     before a climb: the robot arrives walking and turns onto the run-up there). From 171.2 M steps half the robots
     that solve a top level stay there, and a penalty on fast turns at speed applies on rough tiles. From 248.2 M
-    steps rough tiles of ±3 cm and more penalise speed above 1 m/s.
+    steps rough tiles of ±3 cm and more penalise speed above 1 m/s; from 272 M steps 60 % of rough tasks are a
+    plan's run along the tile (legs of 1.2-1.7 m within ±45°), where that speed is reached.
 """
 
 from __future__ import annotations
@@ -98,6 +99,11 @@ STAGE5_SHORT_RUN_OUT_PROB = 0.35
 #: the median not at all (1.46 → 1.44); from 263.0 M steps −8: at the median pace that is 1.5/s, as much as the
 #: tracking reward, and speeds up to 1 m/s stay free.
 STAGE5_ROUGH_SPEED_WEIGHT = -8.0
+#: from 272 M steps: the share of rough-tile tasks that are a plan's run (``TerrainConfig.run_prob``: three legs of
+#: 1.2-1.7 m along the tile, each within ±45°, passed at speed). The rough_overspeed term hardly bound in training:
+#: on the old rough tasks (legs bouncing in the 3 m tile, turns to ±137° at level 5, a stop at most waypoints) the
+#: 271 M checkpoint ran a median 0.74 m/s, 2 % of steps above 2 m/s, against 1.45 m/s and 19 % on the target cell.
+STAGE5_ROUGH_RUN_PROB = 0.6
 #: stage V's domain randomisation: the ranges (each named once, in DRRanges) and their ramp
 STAGE5_DR = DRRanges()
 
@@ -219,7 +225,8 @@ def _stage5(num_envs: int) -> StageConfig:
         terrain=replace(base.env.terrain, columns=STAGE5_COLUMNS, n_levels=8, seed=5,
                         oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0)), oblique_kinds=OBLIQUE_CLIMBS,
                         pre_waypoint_prob=STAGE5_PRE_WAYPOINT_PROB, pre_waypoint_kinds=OBLIQUE_CLIMBS,
-                        short_run_out_prob=STAGE5_SHORT_RUN_OUT_PROB, pre_near_prob=STAGE5_PRE_NEAR_PROB),
+                        short_run_out_prob=STAGE5_SHORT_RUN_OUT_PROB, pre_near_prob=STAGE5_PRE_NEAR_PROB,
+                        run_prob=STAGE5_ROUGH_RUN_PROB),
         dr=STAGE5_DR,
         # pooled scandots (from 111.6 M steps): the 0.15 m point grid missed a 0.1 m bar at a third of the robot's
         # positions; with a scan that showed it, the 94.7 M policy crossed the thin hurdle 120/120 instead of 104/120

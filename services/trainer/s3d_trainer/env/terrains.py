@@ -146,6 +146,14 @@ class TerrainConfig:
     short_run_out_prob: float = 0.0
     short_run_out_m: tuple[float, float] = (0.3, 0.5)
     short_run_out_kinds: tuple[str, ...] = ("block_up", "rough_block")
+    #: rough tiles: probability that the task is a plan's run (``_run_task``) instead of ``_flat_task``'s legs:
+    #: waypoints on legs of ``run_leg_m`` along the tile, each leg within ±``run_turn_rad`` of the tile's axis, to
+    #: be passed at speed (path headings), as a plan crosses rough ground. ``_flat_task``'s legs bounce inside the
+    #: 3 m wide tile with turns to ±137° at level 5, so the robot stops and turns at most waypoints (a median
+    #: 0.74 m/s on rough tiles) and almost never runs the 2+ m/s at which it falls on a plan's route.
+    run_prob: float = 0.0
+    run_leg_m: tuple[float, float] = (1.2, 1.7)
+    run_turn_rad: float = float(np.deg2rad(45.0))
 
 
 @dataclass
@@ -212,6 +220,10 @@ class CurriculumTerrain:
             yc = Y_CENTRE + rng.uniform(-corridor, corridor)
             j = rng.uniform(-0.25, 0.25, size=2)
             y0 = rng.uniform(-0.3, 0.3)
+            if kind == "rough" and self.cfg.run_prob > 0.0 and rng.random() < self.cfg.run_prob:
+                s, y, w = _run_task(rng, self.cfg.run_leg_m, self.cfg.run_turn_rad)
+                start[i], yaw[i], wps[i], count[i], headings[i] = s, y, w, MAX_WAYPOINTS, np.nan
+                continue
             if kind in ("flat", "rough"):
                 if kind == "rough":  # turns grow with the level like on flat tiles
                     p = level_param("flat", int(level[i]), self.n_levels)
@@ -371,6 +383,25 @@ def _flat_task(
         p = q
         heading = heading + rng.uniform(-turn, turn)
     return start, yaw, np.array(pts), heads
+
+
+def _run_task(
+    rng: np.random.Generator, leg_m: tuple[float, float], max_turn_rad: float
+) -> tuple[np.ndarray, float, np.ndarray]:
+    """Local start, yaw and ``MAX_WAYPOINTS`` waypoints of a plan's run along a tile: from x = 0.5 m, legs of
+    ``leg_m`` m, each heading within ±``max_turn_rad`` of +x (mirrored where it would leave the tile's
+    0.4 m margin); the robot starts facing the first leg within ±15°."""
+    lo, hi = 0.4, TILE_Y_M - 0.4
+    start = np.array([0.5, rng.uniform(1.0, TILE_Y_M - 1.0)])
+    p, pts, first = start, [], 0.0
+    for k in range(MAX_WAYPOINTS):
+        a, seg = rng.uniform(-max_turn_rad, max_turn_rad), rng.uniform(*leg_m)
+        if not lo <= p[1] + seg * np.sin(a) <= hi:
+            a = -a
+        first = a if k == 0 else first
+        p = p + seg * np.array([np.cos(a), np.sin(a)])
+        pts.append(p)
+    return start, float(first + rng.uniform(-0.26, 0.26)), np.array(pts)
 
 
 def level_param(kind: str, level: int, n_levels: int) -> float:
