@@ -20,7 +20,7 @@ V   real ground: rough ground, slopes, stairs, hurdles of varied thickness, roug
     149.7 M steps 35 % of climbs start with a waypoint before the obstacle, off the run-up's line (a plan's node
     before a climb: the robot arrives walking and turns onto the run-up there). From 171.2 M steps half the robots
     that solve a top level stay there, and a penalty on fast turns at speed applies on rough tiles. From 248.2 M
-    steps rough tiles of ±3 cm and more penalise speed above 1 m/s; from 272 M steps 60 % of rough tasks are a
+    steps rough tiles of ±3 cm and more penalise speed above 1 m/s; from 273.1 M steps 60 % of rough tasks are a
     plan's run along the tile (legs of 1.2-1.7 m within ±45°), where that speed is reached.
 """
 
@@ -99,7 +99,7 @@ STAGE5_SHORT_RUN_OUT_PROB = 0.35
 #: the median not at all (1.46 → 1.44); from 263.0 M steps −8: at the median pace that is 1.5/s, as much as the
 #: tracking reward, and speeds up to 1 m/s stay free.
 STAGE5_ROUGH_SPEED_WEIGHT = -8.0
-#: from 272 M steps: the share of rough-tile tasks that are a plan's run (``TerrainConfig.run_prob``: three legs of
+#: from 273.1 M steps: the share of rough-tile tasks that are a plan's run (``TerrainConfig.run_prob``: three legs of
 #: 1.2-1.7 m along the tile, each within ±45°, passed at speed). The rough_overspeed term hardly bound in training:
 #: on the old rough tasks (legs bouncing in the 3 m tile, turns to ±137° at level 5, a stop at most waypoints) the
 #: 271 M checkpoint ran a median 0.74 m/s, 2 % of steps above 2 m/s, against 1.45 m/s and 19 % on the target cell.
