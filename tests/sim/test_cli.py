@@ -2,6 +2,7 @@
 
 import json
 import os
+import signal
 import subprocess
 import sys
 
@@ -54,8 +55,12 @@ def test_render(tmp_path, ext):
     if backend is None:
         pytest.skip("no headless OpenGL: install libegl1 + libgl1-mesa-dri (MUJOCO_GL=egl) or libosmesa6 (osmesa)")
     out = tmp_path / f"out.{ext}"
-    p = _run("--map", "min_energy", "--plan", PLAN, "--policy", "stand", "--edge-timeout", "0.5", "--render",
-             str(out), env=dict(os.environ, MUJOCO_GL=backend))
+    args = ("--map", "min_energy", "--plan", PLAN, "--policy", "stand", "--edge-timeout", "0.5", "--render", str(out))
+    p = _run(*args, env=dict(os.environ, MUJOCO_GL=backend))
+    # the headless GL process died of SIGSEGV, with no output, once in a clean-clone CI run (2026-12-24; 12 reruns
+    # passed): one retry on that signal only; any other failure, or a second crash, fails the test
+    if p.returncode == -signal.SIGSEGV:
+        p = _run(*args, env=dict(os.environ, MUJOCO_GL=backend))
     assert p.returncode == 0, p.stderr
     data = out.read_bytes()
     if ext == "png":
