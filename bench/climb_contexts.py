@@ -127,6 +127,12 @@ def main() -> None:
 
     pol = MLPPolicy.load(a.policy)
     t0 = time.time()
+
+    def emit(label: str, rates: list[float]) -> None:
+        """Append the table row ``| label | rate | … |`` and print it with the elapsed time."""
+        lines.append(f"| {label} | " + " | ".join(f"{v:.2f}" for v in rates) + " |")
+        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+
     lines = [f"# Climbs by context ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})", "",
              f"`python bench/climb_contexts.py --policy {a.policy} --trials {a.trials}`; policy stage "
              f"{pol.meta.get('stage')}, {pol.meta.get('total_steps')} steps; CAPABILITY rules; a step up at x = 3 m.",
@@ -140,8 +146,7 @@ def main() -> None:
             tn = np.tan(np.radians(deg))
             seed += 1
             row.append(run(pol, h, [(1.0, 1.0), (4.2, 1.0 + 3.2 * tn), (5.4, 1.0 + 4.4 * tn)], a.trials, seed))
-        lines.append(f"| {h:g} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
-        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+        emit(f"{h:g}", row)
     lines += ["", "## Steps down off square (standing on the step 2 m before its edge)", "",
               "| height (m) | " + " | ".join(f"{d:g}°" for d in DOWN_ANGLES_DEG) + " |",
               "|---|" + "---|" * len(DOWN_ANGLES_DEG)]
@@ -152,8 +157,7 @@ def main() -> None:
             seed += 1
             row.append(run(pol, h, [(1.0, 1.0), (4.2, 1.0 + 3.2 * tn), (5.4, 1.0 + 4.4 * tn)], a.trials, seed,
                            width_m=5.5, down=True))
-        lines.append(f"| {h:g} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
-        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+        emit(f"{h:g}", row)
     lines += ["", "## Run-up and run-out (square on)", "",
               "| context | " + " | ".join(f"{h:g} m" for h in RUN_UP_HEIGHTS_M) + " |",
               "|---|" + "---|" * len(RUN_UP_HEIGHTS_M)]
@@ -165,8 +169,7 @@ def main() -> None:
             w1 = 3.0 - (before if before is not None else 2.0)
             pts = ([(w1 - 1.5, y)] if before is not None else []) + [(w1, y), (3.0 + out, y), (3.0 + out + 1.2, y)]
             row.append(run(pol, h, pts, a.trials, seed))
-        lines.append(f"| {label} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
-        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+        emit(label, row)
     lines += ["", "## The other obstacles, standing (the eval cell) and walking through a waypoint 1.0 m before", "",
               "| cell | standing | walking |", "|---|---|---|"]
     for kind, size, face in OTHERS:
@@ -178,14 +181,12 @@ def main() -> None:
             cfg = ExecConfig.of(CAPABILITY, trials=a.trials, seed=seed)
             res = execute_plan(build_scene(tmap, a.trials, mode=cfg.terrain_mode), pl, pol, cfg)
             rates.append(res.n_success / max(res.n_trials, 1))
-        lines.append(f"| {kind} {size:g} m | {rates[0]:.2f} | {rates[1]:.2f} |")
-        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+        emit(f"{kind} {size:g} m", rates)
     lines += ["", "## Passing a waypoint before the riser (0.6 m, square on, the same 2.5 m straight run-up)", "",
               "| context | 0.6 m |", "|---|---|"]
     for label, pts in SWITCHES:
         seed += 1
-        lines.append(f"| {label} | {run(pol, 0.6, pts, a.trials, seed):.2f} |")
-        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+        emit(label, [run(pol, 0.6, pts, a.trials, seed)])
     lines += ["", "## Far off square (standing 2 m before the riser along the line, waypoints 1.2 and 2.4 m past it)",
               "", "| height (m) | " + " | ".join(f"{d:g}°" for d in STEEP_ANGLES_DEG) + " |",
               "|---|" + "---|" * len(STEEP_ANGLES_DEG)]
@@ -195,8 +196,7 @@ def main() -> None:
             seed += 1
             pts = line(deg, 2.0, (-2.0, 1.2, 2.4))  # the start, 1.2 m and 2.4 m past the riser
             row.append(run(pol, h, pts, a.trials, seed, width_m=7.0))
-        lines.append(f"| {h:g} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
-        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+        emit(f"{h:g}", row)
     lines += ["", f"## Flights of {FLIGHT_RISERS} risers up off square (standing 2 m before the first, waypoints at "
               "most 2 m apart along the line)", "",
               "| riser (m), tread (m) | " + " | ".join(f"{d:g}°" for d in FLIGHT_ANGLES_DEG) + " |",
@@ -206,8 +206,7 @@ def main() -> None:
         for deg in FLIGHT_ANGLES_DEG:
             seed += 1
             row.append(flight(pol, riser, tread, deg, a.trials, seed))
-        lines.append(f"| {riser:g}, {tread:g} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
-        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+        emit(f"{riser:g}, {tread:g}", row)
     lines += ["", "## Trenches (1 m deep) off square (standing 2 m before, waypoints 1.2 and 2.4 m past it)", "",
               "| width (m) | " + " | ".join(f"{d:g}°" for d in TRENCH_ANGLES_DEG) + " |",
               "|---|" + "---|" * len(TRENCH_ANGLES_DEG)]
@@ -216,8 +215,7 @@ def main() -> None:
         for deg in TRENCH_ANGLES_DEG:
             seed += 1
             row.append(trench(pol, w, deg, a.trials, seed))
-        lines.append(f"| {w:g} | " + " | ".join(f"{v:.2f}" for v in row) + " |")
-        print(lines[-1], f"[{time.time() - t0:.0f} s]", flush=True)
+        emit(f"{w:g}", row)
     lines += ["", f"{time.time() - t0:.0f} s."]
     text = "\n".join(lines) + "\n"
     print(text)
