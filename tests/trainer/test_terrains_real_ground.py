@@ -204,3 +204,47 @@ def test_capability_png_panels_name_real_curves_and_cover_every_limit():
     shown = {k for _, series in REAL_PANELS for k, _ in series}
     assert shown <= set(REAL_SIZES) and set(REAL_LIMITS.values()) <= shown
     assert all(len(series) <= len(PANEL_MARKS) for _, series in REAL_PANELS)  # zip would drop a curve
+
+
+def test_a_config_range_replaces_the_kinds_level_range():
+    """``TerrainConfig.level_ranges``: the top rough_block level's step is the config's 0.6 m, not 0.5 m, and the
+    top layer draws it; other kinds keep ``LEVEL_RANGES``."""
+    cfg = TerrainConfig(columns=("rough_block", "block_up"), n_levels=3, seed=0,
+                        level_ranges=(("rough_block", 0.1, 0.6),))
+    ct2 = build_curriculum(cfg)
+    assert np.allclose(ct2.params[:, 0], [0.1, 0.35, 0.6])
+    assert np.allclose(ct2.params[:, 1], [T.LEVEL_RANGES["block_up"][0], np.mean(T.LEVEL_RANGES["block_up"]),
+                                          T.LEVEL_RANGES["block_up"][1]])
+    rs, cs = tile_slices(2, 0, ct2.terrain.shape[0])
+    top = ct2.top[rs, cs]
+    step = top[:, round(3.0 / T.RES_M):]  # the step from x = 3 m to the tile's end
+    assert step.min() == pytest.approx(0.6, abs=1e-6) and np.median(step) == pytest.approx(0.6, abs=1e-6)
+    assert T.level_param("rough_block", 2, 3) == pytest.approx(T.LEVEL_RANGES["rough_block"][1])
+
+
+@pytest.mark.parametrize("entry", [("stone", 0.0, 0.1), ("rough_block", 0.6, 0.5), ("rough_block", -0.1, 0.5)])
+def test_a_bad_level_range_is_refused(entry):
+    with pytest.raises(ValueError, match="level_ranges"):
+        build_curriculum(TerrainConfig(columns=("rough_block",), n_levels=2, level_ranges=(entry,)))
+
+
+def test_stage5_climbs_0_6_m_on_rough_block_tiles():
+    from s3d_trainer.stages import STAGE5_ROUGH_BLOCK_M, stage_config
+
+    t = stage_config(5, 4).env.terrain
+    assert dict((k, (lo, hi)) for k, lo, hi in t.level_ranges)["rough_block"] == STAGE5_ROUGH_BLOCK_M
+    assert STAGE5_ROUGH_BLOCK_M[1] == T.LEVEL_RANGES["block_up"][1] == 0.6
+    assert stage_config(4, 4).env.terrain.level_ranges == ()
+
+
+def test_stones_stand_on_the_rough_block_step(ct):
+    """No cell of the step (x ≥ 3 m) lies below it: stones past the riser stand on it, up to STONE_PER_AMP · a above
+    it, and the ground before the riser keeps its stones."""
+    for lv in range(2):
+        h, base, top = _tile(ct, "rough_block", lv)
+        p = ct.params[lv, COLS.index("rough_block")]
+        amp = 0.01 + 0.03 * lv  # the tile's roughness (frac = lv with 2 levels)
+        step, before = h[:, round(3.0 / T.RES_M):], top[:, : round(3.0 / T.RES_M)]
+        assert step.min() >= p - 1e-6
+        assert step.max() <= p + T.STONE_PER_AMP * amp + 1e-6
+        assert np.isfinite(before).any() and np.nanmax(before) <= T.STONE_PER_AMP * amp + 1e-6

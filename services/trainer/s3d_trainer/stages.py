@@ -104,6 +104,12 @@ STAGE5_ROUGH_SPEED_WEIGHT = -8.0
 #: on the old rough tasks (legs bouncing in the 3 m tile, turns to ±137° at level 5, a stop at most waypoints) the
 #: 271 M checkpoint ran a median 0.74 m/s, 2 % of steps above 2 m/s, against 1.45 m/s and 19 % on the target cell.
 STAGE5_ROUGH_RUN_PROB = 0.6
+#: from 296 M steps: rough_block's step-ups rise to 0.6 m (``LEVEL_RANGES``: 0.5 m), so 0.6 m climbs get a second
+#: column. Stage 5 lost its 0.6 m climbs while it learned rough runs (straight 2.5 m run-up: 1.00 at 191.9 M, 0.93 at
+#: 248.2 M, 0.68 at 292.3 M; oblique at 25°: 0.55, 0.80, 0.34; bench/climb_contexts.py, 60-100 trials), though it meets
+#: the riser as fast as before (a median 2.2 m/s) and falls on trunk contact; the 292.3 M checkpoint had 37 of 1024
+#: robots on 0.6 m step-ups (block_up and block top levels) against 73 on the top rough level.
+STAGE5_ROUGH_BLOCK_M = (0.05, 0.6)
 #: stage V's domain randomisation: the ranges (each named once, in DRRanges) and their ramp
 STAGE5_DR = DRRanges()
 
@@ -226,7 +232,7 @@ def _stage5(num_envs: int) -> StageConfig:
                         oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0)), oblique_kinds=OBLIQUE_CLIMBS,
                         pre_waypoint_prob=STAGE5_PRE_WAYPOINT_PROB, pre_waypoint_kinds=OBLIQUE_CLIMBS,
                         short_run_out_prob=STAGE5_SHORT_RUN_OUT_PROB, pre_near_prob=STAGE5_PRE_NEAR_PROB,
-                        run_prob=STAGE5_ROUGH_RUN_PROB),
+                        run_prob=STAGE5_ROUGH_RUN_PROB, level_ranges=(("rough_block", *STAGE5_ROUGH_BLOCK_M),)),
         dr=STAGE5_DR,
         # pooled scandots (from 111.6 M steps): the 0.15 m point grid missed a 0.1 m bar at a third of the robot's
         # positions; with a scan that showed it, the 94.7 M policy crossed the thin hurdle 120/120 instead of 104/120

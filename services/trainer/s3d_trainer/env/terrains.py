@@ -27,7 +27,8 @@ hurdles, blocks) a *top* layer of exact boxes; the map height is ``max(base, top
                     (k + level) mod n, so every level has a thin bar (0.08–0.14 m with two columns)
 - ``rough_block``   a step up of h (0.05–0.5 m) on rough ground (a = 0.01–0.04 m)
 
-Obstacle size at level l of L: ``lo + (hi − lo) · l / (L − 1)`` with the ranges in ``LEVEL_RANGES`` (m).
+Obstacle size at level l of L: ``lo + (hi − lo) · l / (L − 1)`` with the ranges in ``LEVEL_RANGES`` (m), or a
+config's own range for a kind (``TerrainConfig.level_ranges``).
 """
 
 from __future__ import annotations
@@ -154,6 +155,8 @@ class TerrainConfig:
     run_prob: float = 0.0
     run_leg_m: tuple[float, float] = (1.2, 1.7)
     run_turn_rad: float = float(np.deg2rad(45.0))
+    #: (kind, lo, hi) entries that replace ``LEVEL_RANGES[kind]`` on this map (sizes in m, turn ranges in rad)
+    level_ranges: tuple[tuple[str, float, float], ...] = ()
 
 
 @dataclass
@@ -226,7 +229,7 @@ class CurriculumTerrain:
                 continue
             if kind in ("flat", "rough"):
                 if kind == "rough":  # turns grow with the level like on flat tiles
-                    p = level_param("flat", int(level[i]), self.n_levels)
+                    p = level_param("flat", int(level[i]), self.n_levels, self.cfg.level_ranges)
                 u = rng.random()
                 r_app = self.cfg.approach_radius_m if u < self.cfg.approach_prob else 0.0
                 over = u >= 1.0 - self.cfg.overshoot_prob and r_app == 0.0
@@ -404,9 +407,11 @@ def _run_task(
     return start, float(first + rng.uniform(-0.26, 0.26)), np.array(pts)
 
 
-def level_param(kind: str, level: int, n_levels: int) -> float:
-    """Obstacle size (m) or turn range (rad) of ``kind`` at ``level``."""
-    lo, hi = LEVEL_RANGES[kind]
+def level_param(kind: str, level: int, n_levels: int,
+                overrides: tuple[tuple[str, float, float], ...] = ()) -> float:
+    """Obstacle size (m) or turn range (rad) of ``kind`` at ``level``: ``LEVEL_RANGES[kind]``, or the range an entry
+    (kind, lo, hi) of ``overrides`` gives it."""
+    lo, hi = next(((a, b) for k, a, b in overrides if k == kind), LEVEL_RANGES[kind])
     return float(lo + (hi - lo) * level / max(n_levels - 1, 1))
 
 
@@ -423,6 +428,9 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
     if not set(cfg.short_run_out_kinds) <= SHORT_RUN_OUT_KINDS:
         raise ValueError(f"short_run_out_kinds {sorted(set(cfg.short_run_out_kinds) - SHORT_RUN_OUT_KINDS)} have no "
                          f"riser with a waypoint past it (choose from {sorted(SHORT_RUN_OUT_KINDS)})")
+    for k, lo, hi in cfg.level_ranges:
+        if k not in LEVEL_RANGES or not 0.0 <= lo <= hi:
+            raise ValueError(f"level_ranges entry ({k!r}, {lo}, {hi}) needs a kind of {list(KINDS)} and 0 <= lo <= hi")
     rng = np.random.default_rng(cfg.seed)
     nl, nc = cfg.n_levels, len(cfg.columns)
     can = MapCanvas(nc * TILE_X_M, nl * TILE_Y_M, RES_M)
@@ -437,7 +445,7 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
     for lv in range(nl):
         frac = lv / max(nl - 1, 1)
         for c, kind in enumerate(cfg.columns):
-            p = level_param(kind, lv, nl)
+            p = level_param(kind, lv, nl, cfg.level_ranges)
             params[lv, c] = p
             x0, y0 = c * TILE_X_M, lv * TILE_Y_M
             mirror[lv, c] = bool(rng.random() < 0.5)
@@ -527,8 +535,12 @@ def _draw_real_tile(base: np.ndarray, top: MapCanvas, kind: str, p: float, frac:
     elif kind == "rough_block":
         amp = 0.01 + 0.03 * frac
         base[rs, cs] = rough_noise(amp, ny, nx, rng)
-        top.rect(x0 + 3.0, x0 + TILE_X_M, y0, y0 + TILE_Y_M, p)
         stones(amp)
+        # the step from x = 3 m, with the stones past the riser standing on it (drawn over them, the stones would cut
+        # square pits down to the ground in its top: ~90 cells of 3540 on every tile up to 296 M steps)
+        tile_top = top.heights[rs, cs]
+        on_step = xl >= 3.0
+        tile_top[:, on_step] = p + np.nan_to_num(tile_top[:, on_step], nan=0.0)
     else:
         raise ValueError(f"unknown real-ground kind {kind!r}")
     return extra
