@@ -104,7 +104,7 @@ STAGE5_ROUGH_SPEED_WEIGHT = -8.0
 #: on the old rough tasks (legs bouncing in the 3 m tile, turns to ±137° at level 5, a stop at most waypoints) the
 #: 271 M checkpoint ran a median 0.74 m/s, 2 % of steps above 2 m/s, against 1.45 m/s and 19 % on the target cell.
 STAGE5_ROUGH_RUN_PROB = 0.6
-#: from 296 M steps: rough_block's step-ups rise to 0.6 m (``LEVEL_RANGES``: 0.5 m), so 0.6 m climbs get a second
+#: from 293.9 M steps: rough_block's step-ups rise to 0.6 m (``LEVEL_RANGES``: 0.5 m), so 0.6 m climbs get a second
 #: column. Stage 5 lost its 0.6 m climbs while it learned rough runs (straight 2.5 m run-up: 1.00 at 191.9 M, 0.93 at
 #: 248.2 M, 0.68 at 292.3 M; oblique at 25°: 0.55, 0.80, 0.34; bench/climb_contexts.py, 60-100 trials), though it meets
 #: the riser as fast as before (a median 2.2 m/s) and falls on trunk contact; the 292.3 M checkpoint had 37 of 1024

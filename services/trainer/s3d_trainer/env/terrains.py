@@ -537,7 +537,7 @@ def _draw_real_tile(base: np.ndarray, top: MapCanvas, kind: str, p: float, frac:
         base[rs, cs] = rough_noise(amp, ny, nx, rng)
         stones(amp)
         # the step from x = 3 m, with the stones past the riser standing on it (drawn over them, the stones would cut
-        # square pits down to the ground in its top: ~90 cells of 3540 on every tile up to 296 M steps)
+        # square pits down to the ground in its top: ~90 cells of 3540 on every tile up to 293.9 M steps)
         tile_top = top.heights[rs, cs]
         on_step = xl >= 3.0
         tile_top[:, on_step] = p + np.nan_to_num(tile_top[:, on_step], nan=0.0)
