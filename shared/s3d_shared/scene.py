@@ -86,6 +86,12 @@ def _height_rgba(z: float) -> str:
     return " ".join(f"{v:.3f}" for v in (1 - a) * g + a * b) + " 1"
 
 
+#: significant digits of box positions and sizes in the scene XML: with 5, coordinates past 100 m kept 1 cm, so the
+#: centres of boxes on 0.05 m cells moved 5 mm and left cracks down to the floor between neighbours (up to 1 cm wide on
+#: the curriculum's last column, x 96-102 m); 9 keep 1 µm up to 1 km
+_SIG = 9
+
+
 def _terrain_boxes_xml(t: TerrainMap, base_z: float, limit: int | None = None) -> tuple[str, int] | None:
     res, (ox, oy), rows = t.resolution, t.origin, t.shape[0]
     rects = terrain_rectangles(t.heights, limit=limit)
@@ -97,8 +103,9 @@ def _terrain_boxes_xml(t: TerrainMap, base_z: float, limit: int | None = None) -
         y1, y0 = oy + (rows - r0) * res, oy + (rows - r1) * res
         hz = max((z - base_z) / 2, 1e-3)
         parts.append(
-            f'    <geom name="terrain_{k}" class="terrain" type="box" pos="{(x0 + x1) / 2:.5g} {(y0 + y1) / 2:.5g} '
-            f'{base_z + hz:.5g}" size="{(x1 - x0) / 2:.5g} {(y1 - y0) / 2:.5g} {hz:.5g}" rgba="{_height_rgba(z)}"/>'
+            f'    <geom name="terrain_{k}" class="terrain" type="box" pos="{(x0 + x1) / 2:.{_SIG}g} '
+            f'{(y0 + y1) / 2:.{_SIG}g} {base_z + hz:.{_SIG}g}" size="{(x1 - x0) / 2:.{_SIG}g} {(y1 - y0) / 2:.{_SIG}g} '
+            f'{hz:.{_SIG}g}" rgba="{_height_rgba(z)}"/>'
         )
     return "\n".join(parts), len(parts)
 
@@ -116,8 +123,8 @@ def _border_xml(t: TerrainMap, border_m: float, base_z: float) -> str:
         (x1 + b / 2, (y0 + y1) / 2, b / 2, (y1 - y0) / 2),  # east
     ]
     return "\n".join(
-        f'    <geom name="border_{i}" class="terrain" type="box" pos="{cx:.5g} {cy:.5g} {cz:.5g}" '
-        f'size="{sx:.5g} {sy:.5g} {hz:.5g}" rgba="0.45 0.5 0.45 1"/>'
+        f'    <geom name="border_{i}" class="terrain" type="box" pos="{cx:.{_SIG}g} {cy:.{_SIG}g} {cz:.{_SIG}g}" '
+        f'size="{sx:.{_SIG}g} {sy:.{_SIG}g} {hz:.{_SIG}g}" rgba="0.45 0.5 0.45 1"/>'
         for i, (cx, cy, sx, sy) in enumerate(slabs)
     )
 

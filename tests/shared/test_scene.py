@@ -118,3 +118,18 @@ def test_spec_edit_then_finish_scene():
     r = sc.model.hfield_nrow[0]
     # MuJoCo hfield row 0 = lowest y = our last row (which holds the pit at rows 30..34 → flipped rows 5..9)
     assert sc.model.hfield_data.reshape(r, -1)[5:10, 40:55].max() == pytest.approx(0.0)
+
+
+def test_no_cracks_between_boxes_far_from_the_origin():
+    """A map 120 m from the origin (a big user map, the curriculum's last column) built of one box per cell: rays at
+    1 mm steps across the cell boundaries all hit a top, none falls through a crack to the floor (box positions
+    written with 5 significant digits kept 1 cm there and left cracks up to 1 cm wide)."""
+    h = np.full((4, 40), 0.5, dtype=np.float32)
+    h[:, 1::2] = 0.52  # alternate heights: every cell its own box, a boundary every 0.05 m
+    t = TerrainMap(h, 0.05, origin=(120.0, 0.0), name="far")
+    sc = build_scene(t, 1, mode="boxes")
+    d = sc.make_data()
+    sc.place(d, [0], [0.0], [0.0], [0.0])
+    mujoco.mj_forward(sc.model, d)
+    zs = np.array([_ray_height(sc.model, d, x, 0.1) for x in np.arange(120.1, 121.9, 0.001)])
+    assert np.all((zs > 0.49) & (zs < 0.53))  # a ray through a crack hits nothing (mj_ray -1: 6 m)

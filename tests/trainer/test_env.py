@@ -215,3 +215,21 @@ def test_env_fall_rule_is_fall_check(make_env_cfg, monkeypatch):
         assert calls and fell[0] and not fell[1:].any()
     finally:
         env.close()
+
+
+def test_distractors_stand_on_a_step_and_never_cut_pits_into_it():
+    """On block_up tiles with distractors every cell of the step (x ≥ 3 m) is at least the step's height, except
+    where a gap distractor cuts down to GAP_DEPTH_M; a distractor block there stands on the step."""
+    from s3d_trainer.env.terrains import GAP_DEPTH_M, RES_M, tile_slices
+
+    nl = 6
+    ct = build_curriculum(TerrainConfig(columns=("block_up", "flat"), n_levels=nl, distractors=True, seed=1))
+    raised = 0
+    for lv in range(nl):
+        rs, cs = tile_slices(lv, 0, ct.terrain.shape[0])
+        step = ct.terrain.heights[rs, cs][:, round(3.0 / RES_M):].astype(np.float64)
+        p = ct.params[lv, 0]
+        pit = np.isclose(step, GAP_DEPTH_M)
+        assert np.all(step[~pit] >= p - 1e-6), lv
+        raised += int(np.sum(step[~pit] > p + 0.04))  # blocks (≥ 0.05 m) and walls standing on the step
+    assert raised > 0

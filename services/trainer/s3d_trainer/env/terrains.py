@@ -574,7 +574,8 @@ def _draw_tile(can: MapCanvas, kind: str, p: float, x0: float, y0: float, mirror
 
 
 def _draw_distractors(can: MapCanvas, x0: float, y0: float, frac: float, rng: np.random.Generator) -> None:
-    """Random blocks / gaps / walls in the bands y < 0.6 m and y > 2.4 m of the tile (beside the corridor)."""
+    """Random blocks / gaps / walls in the bands y < 0.6 m and y > 2.4 m of the tile (beside the corridor). Blocks and
+    walls stand on what is drawn there (a step's top, the ground over a pit); gaps cut down to ``GAP_DEPTH_M``."""
     for band in ((0.0, 0.6), (2.4, TILE_Y_M)):
         for _ in range(rng.integers(1, 3)):
             kind = rng.choice(["block", "gap", "wall"])
@@ -583,4 +584,12 @@ def _draw_distractors(can: MapCanvas, x0: float, y0: float, frac: float, rng: np
             ya = rng.uniform(*band)
             yb = min(ya + rng.uniform(0.2, 0.6), band[1])
             z = {"block": rng.uniform(0.05, 0.1 + 0.4 * frac), "gap": GAP_DEPTH_M, "wall": WALL_HEIGHT_M}[kind]
-            can.rect(x0 + xa, x0 + min(xb, TILE_X_M), y0 + ya, y0 + yb, float(z))
+            if kind == "gap":
+                can.rect(x0 + xa, x0 + min(xb, TILE_X_M), y0 + ya, y0 + yb, float(z))
+                continue
+            # drawn with rect over a step, a block lower than it cut a pit into its top (stage V: 679 cells of the
+            # block_up tiles, up to 0.43 m deep on a 0.6 m step, before 294 M steps)
+            mask = MapCanvas(TILE_X_M, TILE_Y_M, RES_M).rect(xa, min(xb, TILE_X_M), ya, yb, 1.0).heights > 0.5
+            rs, cs = tile_slices(round(y0 / TILE_Y_M), round(x0 / TILE_X_M), can.heights.shape[0])
+            tile = can.heights[rs, cs]
+            tile[mask] = np.maximum(tile[mask], 0.0) + float(z)
