@@ -233,3 +233,14 @@ def test_distractors_stand_on_a_step_and_never_cut_pits_into_it():
         assert np.all(step[~pit] >= p - 1e-6), lv
         raised += int(np.sum(step[~pit] > p + 0.04))  # blocks (≥ 0.05 m) and walls standing on the step
     assert raised > 0
+
+
+def test_gap_edge_waypoints_lie_on_solid_ground():
+    """A gap_edge task's waypoints lie beside the half-width pit, never over it (one did in a fifth of the tasks)."""
+    ct = build_curriculum(TerrainConfig(columns=("gap_edge",), n_levels=10, seed=0))
+    n = 400
+    lv = np.arange(n) % 10
+    _, _, wps, count, _ = ct.sample_tasks(lv, np.zeros(n, int), np.random.default_rng(0))
+    assert np.all(count == 2)
+    z = ct.terrain.height_at(wps[:, :2, 0].ravel(), wps[:, :2, 1].ravel())
+    assert np.all(z > -0.5)

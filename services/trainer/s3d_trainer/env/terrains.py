@@ -276,10 +276,11 @@ class CurriculumTerrain:
                 pts = [(rng.uniform(2.4, 2.7), yo[0]), (rng.uniform(3.5, 3.8), yo[1]), (4.8, ys[1])]
                 y0 = 0.0
             elif kind in ("block_edge", "gap_edge"):
-                # obstacle covers y < 1.5: run along its edge, the waypoints near the edge on either side
+                # obstacle covers y < 1.5: run along its edge, the waypoints near the edge on either side (a block's
+                # top may hold one; a pit may not: waypoint 0 lies over the gap's x span, so it keeps to the solid side)
                 yc = Y_CENTRE + rng.uniform(-0.45, 0.45)
-                pts = [(3.3 + rng.uniform(-0.3, 0.3), Y_CENTRE + rng.uniform(-0.4, 0.4)),
-                       (5.3, Y_CENTRE + rng.uniform(-0.6, 0.6))]
+                y_w0 = Y_CENTRE + (rng.uniform(0.1, 0.4) if kind == "gap_edge" else rng.uniform(-0.4, 0.4))
+                pts = [(3.3 + rng.uniform(-0.3, 0.3), y_w0), (5.3, Y_CENTRE + rng.uniform(-0.6, 0.6))]
             else:
                 raise ValueError(kind)
             w = np.array(pts)
