@@ -589,7 +589,7 @@ def _draw_distractors(can: MapCanvas, x0: float, y0: float, frac: float, rng: np
                 can.rect(x0 + xa, x0 + min(xb, TILE_X_M), y0 + ya, y0 + yb, float(z))
                 continue
             # drawn with rect over a step, a block lower than it cut a pit into its top (stage V: 679 cells of the
-            # block_up tiles, up to 0.43 m deep on a 0.6 m step, before 294 M steps)
+            # block_up tiles, up to 0.43 m deep on a 0.6 m step, before 297.6 M steps)
             mask = MapCanvas(TILE_X_M, TILE_Y_M, RES_M).rect(xa, min(xb, TILE_X_M), ya, yb, 1.0).heights > 0.5
             rs, cs = tile_slices(round(y0 / TILE_Y_M), round(x0 / TILE_X_M), can.heights.shape[0])
             tile = can.heights[rs, cs]
