@@ -157,6 +157,21 @@ def test_stage5_starts_from_init_checkpoint_writes_out_dir_and_resumes(tmp_path,
         assert seg["domain_randomization"]["friction"] == [0.15, 1.25]
         assert seg["reward_weights"]["turn_accel"] < 0.0 and seg["curriculum"]["top_stay_prob"] == 0.5
         assert seg["terrain"]["pre_waypoint_prob"] > 0.0
+        assert seg["code"] == train.code_version()  # the commit it trained with (None outside a git checkout)
     ck = torch.load(out / "checkpoints" / "stage5.pt", weights_only=True)
     assert json.loads(ck["progress"])["total_steps"] == 2 * steps1
     assert (out / "policy.npz").is_file()
+
+
+def test_code_version_is_the_checkouts_head_or_none_outside_git(tmp_path):
+    import subprocess
+
+    from s3d_shared.capability import REPO_ROOT
+    from s3d_trainer.train import code_version
+
+    v = code_version()
+    if (REPO_ROOT / ".git").exists():
+        head = subprocess.run(["git", "-C", str(REPO_ROOT), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              check=True).stdout.strip()
+        assert v is not None and v["commit"] == head and isinstance(v["dirty"], bool)
+    assert code_version(tmp_path) is None  # not a git checkout

@@ -15,6 +15,7 @@ import datetime as dt
 import json
 import os
 import shlex
+import subprocess
 import sys
 import time
 import uuid
@@ -40,6 +41,20 @@ def policy_dir() -> Path:
 
 def _now() -> str:
     return dt.datetime.now(dt.UTC).strftime("%Y-%m-%dT%H:%M:%SZ")
+
+
+def code_version(root: Path = REPO_ROOT) -> dict[str, Any] | None:
+    """The code a run trains with: {"commit": git HEAD, "dirty": uncommitted changes to tracked files}, or None
+    outside a git checkout (a Docker image). The card's config keys say what a segment trained on; the commit says
+    with which code (terrain drawing, rewards), which the config does not."""
+    try:
+        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
+                              timeout=10, check=True).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return {"commit": head, "dirty": bool(dirty)}
 
 
 class Trainer:
@@ -73,7 +88,8 @@ class Trainer:
         #: ranges as this run had them: a later run may change either, so the stage-level keys are the last run's)
         self.segment: dict[str, Any] = {"id": uuid.uuid4().hex[:12], "started_utc": _now(), "command": self.command,
                                         "start_steps": 0,
-                                        "start_wall_s": 0.0, "terrain": asdict(sc.env.terrain),
+                                        "start_wall_s": 0.0, "code": code_version(),
+                                        "terrain": asdict(sc.env.terrain),
                                         "obs_version": sc.env.obs_version,
                                         "reward_weights": dict(sc.env.rewards.weights),
                                         "reward_params": {k: dict(v) for k, v in sc.env.rewards.params.items()},
