@@ -24,7 +24,9 @@ hurdles, blocks) a *top* layer of exact boxes; the map height is ``max(base, top
                     0.45 → 0.25 m with the level
 - ``hurdle_var``    a bar of height h (0.05–0.4 m) on light rough ground; its thickness is drawn from one of
                     ``HURDLE_THICK_M``'s equal bands, the k-th ``hurdle_var`` column of a level taking band
-                    (k + level) mod n, so every level has a thin bar (0.08–0.14 m with two columns)
+                    (k + level) mod n, so every level draws a thin bar (0.08–0.14 m with two columns). The bar
+                    covers the 0.05 m cells whose centres it spans, so it is 0.10, 0.15 or 0.20 m thick: a thin draw
+                    above 0.125 m comes out 0.15 m (a quarter of them), and a level may then lack a 0.10 m bar
 - ``rough_block``   a step up of h (0.05–0.5 m) on rough ground (a = 0.01–0.04 m)
 
 Obstacle size at level l of L: ``lo + (hi − lo) · l / (L − 1)`` with the ranges in ``LEVEL_RANGES`` (m), or a
