@@ -53,3 +53,20 @@ def test_stage5_trains_runs_on_rough_tiles():
 
     assert stage_config(5, 4).env.terrain.run_prob == STAGE5_ROUGH_RUN_PROB > 0.0
     assert stage_config(4, 4).env.terrain.run_prob == 0.0
+
+
+def test_runs_keep_the_margin_over_many_draws():
+    """20 000 runs: every waypoint inside the 0.4 m margin, every leg within ±45° (mirroring alone left 0.2 % out)."""
+    from s3d_trainer.env.terrains import _run_task
+
+    rng = np.random.default_rng(11)
+    ys, angs = [], []
+    for _ in range(20_000):
+        start, _, w = _run_task(rng, (1.2, 1.7), np.deg2rad(45.0))
+        pts = np.vstack([start, w])
+        d = np.diff(pts, axis=0)
+        ys.append(w[:, 1])
+        angs.append(np.abs(np.arctan2(d[:, 1], d[:, 0])))
+    ys, angs = np.concatenate(ys), np.concatenate(angs)
+    assert ys.min() >= 0.4 - 1e-9 and ys.max() <= TILE_Y_M - 0.4 + 1e-9
+    assert angs.max() <= np.deg2rad(45.0) + 1e-9

@@ -396,7 +396,8 @@ def _run_task(
 ) -> tuple[np.ndarray, float, np.ndarray]:
     """Local start, yaw and ``MAX_WAYPOINTS`` waypoints of a plan's run along a tile: from x = 0.5 m, legs of
     ``leg_m`` m, each heading within ±``max_turn_rad`` of +x (mirrored where it would leave the tile's
-    0.4 m margin); the robot starts facing the first leg within ±15°."""
+    0.4 m margin, and turned less where the mirror leaves it too); the robot starts facing the first leg within
+    ±15°."""
     lo, hi = 0.4, TILE_Y_M - 0.4
     start = np.array([0.5, rng.uniform(1.0, TILE_Y_M - 1.0)])
     p, pts, first = start, [], 0.0
@@ -404,6 +405,8 @@ def _run_task(
         a, seg = rng.uniform(-max_turn_rad, max_turn_rad), rng.uniform(*leg_m)
         if not lo <= p[1] + seg * np.sin(a) <= hi:
             a = -a
+        if not lo <= p[1] + seg * np.sin(a) <= hi:  # out on both sides (a long leg across): end it at the margin
+            a = float(np.arcsin((np.clip(p[1] + seg * np.sin(a), lo, hi) - p[1]) / seg))
         first = a if k == 0 else first
         p = p + seg * np.array([np.cos(a), np.sin(a)])
         pts.append(p)
