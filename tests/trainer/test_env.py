@@ -1,6 +1,7 @@
 """The batched Go1 env: shapes, finiteness, resets, curriculum, and the shared observation code."""
 
 import numpy as np
+import pytest
 
 from s3d_shared import executor, observation
 from s3d_trainer.env import go1_env
@@ -217,13 +218,15 @@ def test_env_fall_rule_is_fall_check(make_env_cfg, monkeypatch):
         env.close()
 
 
-def test_distractors_stand_on_a_step_and_never_cut_pits_into_it():
+@pytest.mark.parametrize("seed", range(6))
+def test_distractors_stand_on_a_step_and_never_cut_pits_into_it(seed):
     """On block_up tiles with distractors every cell of the step (x ≥ 3 m) is at least the step's height, except
-    where a gap distractor cuts down to GAP_DEPTH_M; a distractor block there stands on the step."""
+    where a gap distractor cuts down to GAP_DEPTH_M; a distractor block there stands on the step (also where it
+    covers an earlier gap distractor)."""
     from s3d_trainer.env.terrains import GAP_DEPTH_M, RES_M, tile_slices
 
     nl = 6
-    ct = build_curriculum(TerrainConfig(columns=("block_up", "flat"), n_levels=nl, distractors=True, seed=1))
+    ct = build_curriculum(TerrainConfig(columns=("block_up", "flat"), n_levels=nl, distractors=True, seed=seed))
     raised = 0
     for lv in range(nl):
         rs, cs = tile_slices(lv, 0, ct.terrain.shape[0])

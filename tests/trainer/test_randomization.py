@@ -1,6 +1,7 @@
 """Domain randomisation (stage 5): sampled parameters stay in their ranges and reach the models, pushes change
 the base velocity, latency delays the action, noise reaches the actor observation and not the critic."""
 
+import subprocess
 from dataclasses import replace
 
 import numpy as np
@@ -164,8 +165,6 @@ def test_stage5_starts_from_init_checkpoint_writes_out_dir_and_resumes(tmp_path,
 
 
 def test_code_version_is_the_checkouts_head_or_none_outside_git(tmp_path):
-    import subprocess
-
     from s3d_shared.capability import REPO_ROOT
     from s3d_trainer.train import code_version
 

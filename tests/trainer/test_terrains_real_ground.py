@@ -222,10 +222,12 @@ def test_a_config_range_replaces_the_kinds_level_range():
     assert T.level_param("rough_block", 2, 3) == pytest.approx(T.LEVEL_RANGES["rough_block"][1])
 
 
-@pytest.mark.parametrize("entry", [("stone", 0.0, 0.1), ("rough_block", 0.6, 0.5), ("rough_block", -0.1, 0.5)])
-def test_a_bad_level_range_is_refused(entry):
+@pytest.mark.parametrize("entries", [(("stone", 0.0, 0.1),), (("rough_block", 0.6, 0.5),),
+                                     (("rough_block", -0.1, 0.5),),
+                                     (("rough_block", 0.1, 0.5), ("rough_block", 0.1, 0.6))])
+def test_a_bad_level_range_is_refused(entries):
     with pytest.raises(ValueError, match="level_ranges"):
-        build_curriculum(TerrainConfig(columns=("rough_block",), n_levels=2, level_ranges=(entry,)))
+        build_curriculum(TerrainConfig(columns=("rough_block",), n_levels=2, level_ranges=entries))
 
 
 def test_stage5_climbs_0_6_m_on_rough_block_tiles():

@@ -45,13 +45,16 @@ def _now() -> str:
 
 def code_version(root: Path = REPO_ROOT) -> dict[str, Any] | None:
     """The code a run trains with: {"commit": git HEAD, "dirty": uncommitted changes to tracked files}, or None
-    outside a git checkout (a Docker image). The card's config keys say what a segment trained on; the commit says
-    with which code (terrain drawing, rewards), which the config does not."""
+    where git cannot say (no git checkout, as in a Docker image, or no git). The card's config keys say what a
+    segment trained on; the commit says with which code (terrain drawing, rewards), which the config does not.
+    Read-only: ``--no-optional-locks`` keeps ``git status`` from rewriting the index beside a running checkout, and
+    ``safe.directory`` lets a checkout owned by another user answer."""
+    git = ["git", "-c", "safe.directory=*", "--no-optional-locks", "-C", str(root)]
     try:
-        head = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True,
-                              timeout=10, check=True).stdout.strip()
-        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-                               capture_output=True, text=True, timeout=10, check=True).stdout.strip()
+        head = subprocess.run([*git, "rev-parse", "HEAD"], capture_output=True, text=True, timeout=10,
+                              check=True).stdout.strip()
+        dirty = subprocess.run([*git, "status", "--porcelain", "--untracked-files=no"], capture_output=True,
+                               text=True, timeout=10, check=True).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return None
     return {"commit": head, "dirty": bool(dirty)}

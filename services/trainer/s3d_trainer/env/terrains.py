@@ -279,10 +279,12 @@ class CurriculumTerrain:
                 y0 = 0.0
             elif kind in ("block_edge", "gap_edge"):
                 # obstacle covers y < 1.5: run along its edge, the waypoints near the edge on either side (a block's
-                # top may hold one; a pit may not: waypoint 0 lies over the gap's x span, so it keeps to the solid side)
+                # top may hold one; a pit may not: waypoint 0 may lie over the gap's x span, so it keeps to the solid
+                # side)
                 yc = Y_CENTRE + rng.uniform(-0.45, 0.45)
+                x_w0 = 3.3 + rng.uniform(-0.3, 0.3)
                 y_w0 = Y_CENTRE + (rng.uniform(0.1, 0.4) if kind == "gap_edge" else rng.uniform(-0.4, 0.4))
-                pts = [(3.3 + rng.uniform(-0.3, 0.3), y_w0), (5.3, Y_CENTRE + rng.uniform(-0.6, 0.6))]
+                pts = [(x_w0, y_w0), (5.3, Y_CENTRE + rng.uniform(-0.6, 0.6))]
             else:
                 raise ValueError(kind)
             w = np.array(pts)
@@ -434,6 +436,8 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
     if not set(cfg.short_run_out_kinds) <= SHORT_RUN_OUT_KINDS:
         raise ValueError(f"short_run_out_kinds {sorted(set(cfg.short_run_out_kinds) - SHORT_RUN_OUT_KINDS)} have no "
                          f"riser with a waypoint past it (choose from {sorted(SHORT_RUN_OUT_KINDS)})")
+    if len({k for k, _, _ in cfg.level_ranges}) < len(cfg.level_ranges):
+        raise ValueError(f"level_ranges names a kind twice: {cfg.level_ranges}")
     for k, lo, hi in cfg.level_ranges:
         if k not in LEVEL_RANGES or not 0.0 <= lo <= hi:
             raise ValueError(f"level_ranges entry ({k!r}, {lo}, {hi}) needs a kind of {list(KINDS)} and 0 <= lo <= hi")
@@ -462,7 +466,7 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
                 continue
             _draw_tile(can, kind, p, x0, y0, mirror[lv, c])
             if cfg.distractors and kind not in ("flat", "wall"):  # a wall tile's opening stays open
-                _draw_distractors(can, x0, y0, frac, rng)
+                _draw_distractors(can, lv, c, frac, rng)
     h = can.heights + base
     h = np.where(np.isnan(top.heights), h, np.maximum(h, np.nan_to_num(top.heights, nan=-9.0)))
     t = TerrainMap(h.astype(np.float32), RES_M, (0.0, 0.0), name="curriculum",
@@ -542,8 +546,8 @@ def _draw_real_tile(base: np.ndarray, top: MapCanvas, kind: str, p: float, frac:
         amp = 0.01 + 0.03 * frac
         base[rs, cs] = rough_noise(amp, ny, nx, rng)
         stones(amp)
-        # the step from x = 3 m, with the stones past the riser standing on it (drawn over them, the stones would cut
-        # square pits down to the ground in its top: ~90 cells of 3540 on every tile up to 293.9 M steps)
+        # the step from x = 3 m, with the stones past the riser standing on it (drawn over them, the stones cut
+        # square pits down to the ground into its top: 78-107 of its 3600 cells on every tile, up to 293.9 M steps)
         tile_top = top.heights[rs, cs]
         on_step = xl >= 3.0
         tile_top[:, on_step] = p + np.nan_to_num(tile_top[:, on_step], nan=0.0)
@@ -579,9 +583,15 @@ def _draw_tile(can: MapCanvas, kind: str, p: float, x0: float, y0: float, mirror
         raise ValueError(f"unknown terrain kind {kind!r}")
 
 
-def _draw_distractors(can: MapCanvas, x0: float, y0: float, frac: float, rng: np.random.Generator) -> None:
-    """Random blocks / gaps / walls in the bands y < 0.6 m and y > 2.4 m of the tile (beside the corridor). Blocks and
-    walls stand on what is drawn there (a step's top, the ground over a pit); gaps cut down to ``GAP_DEPTH_M``."""
+def _draw_distractors(can: MapCanvas, lv: int, c: int, frac: float, rng: np.random.Generator) -> None:
+    """Random blocks / gaps / walls in the bands y < 0.6 m and y > 2.4 m of tile (level ``lv``, column ``c``), beside
+    the corridor. Blocks and walls stand on the tile as drawn before them (a step's top; the ground over a pit); gaps
+    cut down to ``GAP_DEPTH_M``. (Drawn over a step with ``rect``, a block lower than it cut a pit into its top: stage
+    V, 679 cells of the block_up tiles, up to 0.43 m deep on a 0.6 m step, before 297.6 M steps.)"""
+    rs, cs = tile_slices(lv, c, can.heights.shape[0])
+    tile = can.heights[rs, cs]  # a view: writes go to the map
+    under = np.maximum(tile, 0.0)  # what a block stands on (a copy)
+    xl, yl = _tile_xy(*tile.shape)
     for band in ((0.0, 0.6), (2.4, TILE_Y_M)):
         for _ in range(rng.integers(1, 3)):
             kind = rng.choice(["block", "gap", "wall"])
@@ -590,12 +600,5 @@ def _draw_distractors(can: MapCanvas, x0: float, y0: float, frac: float, rng: np
             ya = rng.uniform(*band)
             yb = min(ya + rng.uniform(0.2, 0.6), band[1])
             z = {"block": rng.uniform(0.05, 0.1 + 0.4 * frac), "gap": GAP_DEPTH_M, "wall": WALL_HEIGHT_M}[kind]
-            if kind == "gap":
-                can.rect(x0 + xa, x0 + min(xb, TILE_X_M), y0 + ya, y0 + yb, float(z))
-                continue
-            # drawn with rect over a step, a block lower than it cut a pit into its top (stage V: 679 cells of the
-            # block_up tiles, up to 0.43 m deep on a 0.6 m step, before 297.6 M steps)
-            mask = MapCanvas(TILE_X_M, TILE_Y_M, RES_M).rect(xa, min(xb, TILE_X_M), ya, yb, 1.0).heights > 0.5
-            rs, cs = tile_slices(round(y0 / TILE_Y_M), round(x0 / TILE_X_M), can.heights.shape[0])
-            tile = can.heights[rs, cs]
-            tile[mask] = np.maximum(tile[mask], 0.0) + float(z)
+            mask = ((yl >= ya) & (yl < yb))[:, None] & ((xl >= xa) & (xl < min(xb, TILE_X_M)))[None, :]
+            tile[mask] = float(z) if kind == "gap" else under[mask] + float(z)
