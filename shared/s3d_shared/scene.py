@@ -92,6 +92,11 @@ def _height_rgba(z: float) -> str:
 _SIG = 9
 
 
+def _nums(*values: float) -> str:
+    """Values for an MJCF attribute (a box's pos or size, m), ``_SIG`` significant digits each."""
+    return " ".join(f"{v:.{_SIG}g}" for v in values)
+
+
 def _terrain_boxes_xml(t: TerrainMap, base_z: float, limit: int | None = None) -> tuple[str, int] | None:
     res, (ox, oy), rows = t.resolution, t.origin, t.shape[0]
     rects = terrain_rectangles(t.heights, limit=limit)
@@ -103,9 +108,9 @@ def _terrain_boxes_xml(t: TerrainMap, base_z: float, limit: int | None = None) -
         y1, y0 = oy + (rows - r0) * res, oy + (rows - r1) * res
         hz = max((z - base_z) / 2, 1e-3)
         parts.append(
-            f'    <geom name="terrain_{k}" class="terrain" type="box" pos="{(x0 + x1) / 2:.{_SIG}g} '
-            f'{(y0 + y1) / 2:.{_SIG}g} {base_z + hz:.{_SIG}g}" size="{(x1 - x0) / 2:.{_SIG}g} {(y1 - y0) / 2:.{_SIG}g} '
-            f'{hz:.{_SIG}g}" rgba="{_height_rgba(z)}"/>'
+            f'    <geom name="terrain_{k}" class="terrain" type="box" '
+            f'pos="{_nums((x0 + x1) / 2, (y0 + y1) / 2, base_z + hz)}" '
+            f'size="{_nums((x1 - x0) / 2, (y1 - y0) / 2, hz)}" rgba="{_height_rgba(z)}"/>'
         )
     return "\n".join(parts), len(parts)
 
@@ -123,8 +128,8 @@ def _border_xml(t: TerrainMap, border_m: float, base_z: float) -> str:
         (x1 + b / 2, (y0 + y1) / 2, b / 2, (y1 - y0) / 2),  # east
     ]
     return "\n".join(
-        f'    <geom name="border_{i}" class="terrain" type="box" pos="{cx:.{_SIG}g} {cy:.{_SIG}g} {cz:.{_SIG}g}" '
-        f'size="{sx:.{_SIG}g} {sy:.{_SIG}g} {hz:.{_SIG}g}" rgba="0.45 0.5 0.45 1"/>'
+        f'    <geom name="border_{i}" class="terrain" type="box" pos="{_nums(cx, cy, cz)}" '
+        f'size="{_nums(sx, sy, hz)}" rgba="0.45 0.5 0.45 1"/>'
         for i, (cx, cy, sx, sy) in enumerate(slabs)
     )
 
