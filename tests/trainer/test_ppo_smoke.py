@@ -15,6 +15,8 @@ from s3d_trainer.train import Trainer
 def test_two_ppo_iterations_checkpoint_roundtrip_and_export(tiny_stage, tmp_path):
     out, run = tmp_path / "policy", tmp_path / "run"
     lines = []
+    out.mkdir()
+    (out / "card.json").write_text(json.dumps({"averaged": {"sources": []}}))  # an average-policy record
     tr = Trainer(tiny_stage, run_dir=run, out_dir=out, log=lines.append, command="test")
     try:
         w0 = {k: v.clone() for k, v in tr.runner.alg.actor.state_dict().items()}
@@ -26,6 +28,10 @@ def test_two_ppo_iterations_checkpoint_roundtrip_and_export(tiny_stage, tmp_path
         ckpt = out / "checkpoints" / "stage1.pt"
         card = json.loads((out / "card.json").read_text())
         assert card["stages"]["1"]["total_steps"] == 2 * 16 * 8
+        assert "averaged" not in card  # policy.npz is the raw export again
+        # each checkpoint keeps its export as a snapshot, named by steps: the history average-policy reads
+        snap = run / "snapshots" / f"policy-{2 * 16 * 8:012d}.npz"
+        assert snap.read_bytes() == (out / "policy.npz").read_bytes()
         obs = tr.env.get_observations()
         actor = tr.runner.alg.actor
         actor.eval()

@@ -40,6 +40,13 @@ def main(argv: list[str] | None = None) -> int:
                         "$S3D_RAY_ADDRESS, else in this process")
     x = sub.add_parser("export-policy", help="re-export models/policy/policy.npz from a stage checkpoint")
     x.add_argument("--stage", type=int, required=True, choices=[1, 2, 3, 4, 5])
+    v = sub.add_parser("average-policy",
+                       help="average exported policy snapshots (oldest first) into one policy.npz (SWA)")
+    v.add_argument("inputs", nargs="*", help="policy .npz files, oldest first (the last one's normaliser leads)")
+    v.add_argument("--stage", type=int, choices=[1, 2, 3, 4, 5], default=None,
+                   help="with --last: take snapshots from runs/policy/stage<N>/snapshots")
+    v.add_argument("--last", type=int, default=None, help="the last N snapshots of --stage (by steps)")
+    v.add_argument("--out", required=True, help="output .npz; a card.json beside it records the sources")
     from .costs import cli as costs_cli  # collect, fit-analytical, predictors, datasheet
 
     costs_cli.register(sub)
@@ -61,6 +68,10 @@ def main(argv: list[str] | None = None) -> int:
         from .train import export_from_checkpoint
 
         print(export_from_checkpoint(a.stage))
+    elif a.cmd == "average-policy":
+        from .averaging import average_cli
+
+        return average_cli(a.inputs, a.out, stage=a.stage, last=a.last, error=v.error)
     return 0
 
 

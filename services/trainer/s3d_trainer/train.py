@@ -15,6 +15,7 @@ import datetime as dt
 import json
 import os
 import shlex
+import shutil
 import subprocess
 import sys
 import time
@@ -166,6 +167,7 @@ class Trainer:
         card["obs_version"] = self.sc.env.obs_version
         card["latest_stage"] = self.sc.stage
         card["updated_utc"] = _now()
+        card.pop("averaged", None)  # policy.npz is this run's raw export again, not an average
         stages = card.setdefault("stages", {})
         last = self.history[-1] if self.history else {}
         stages[str(self.sc.stage)] = {
@@ -268,9 +270,19 @@ class Trainer:
         self.checkpoint_all()
         return self.progress
 
+    def snapshot(self, exported: Path) -> Path:
+        """Keep a copy of the export in ``<run_dir>/snapshots/policy-<total_steps>.npz`` (git-ignored): the
+        history ``python -m s3d_trainer average-policy`` averages (``s3d_trainer.averaging``)."""
+        d = self.run_dir / "snapshots"
+        d.mkdir(parents=True, exist_ok=True)
+        dst = d / f"policy-{int(self.progress['total_steps']):012d}.npz"
+        shutil.copy2(exported, dst)
+        return dst
+
     def checkpoint_all(self) -> None:
         c = self.save_checkpoint()
         e = self.export()
+        self.snapshot(e)
         self.write_card()
         self.log(f"[stage {self.sc.stage}] checkpoint {c.name}, exported {e.name} at {_now()}")
 
