@@ -1,6 +1,8 @@
 """Weight averaging of exported policies (s3d_trainer.averaging): folding the normaliser, checks, the CLI."""
 
 import json
+import os
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -60,6 +62,10 @@ def test_average_refuses_policies_that_do_not_match():
         average_policies([_random_policy(rng, meta={"action_scale": 0.5}), a])
     with pytest.raises(ValueError, match="obs_version"):
         average_policies([_random_policy(rng, meta={"obs_version": "s3d-obs-v1"}), a])
+    with pytest.raises(ValueError, match="stage"):
+        average_policies([_random_policy(rng, meta={"stage": 4}), _random_policy(rng, meta={"stage": 5})])
+    with pytest.raises(ValueError, match="run_id"):  # two runs of a stage: no path between them in weight space
+        average_policies([_random_policy(rng, meta={"run_id": "a"}), _random_policy(rng, meta={"run_id": "b"})])
     with pytest.raises(ValueError, match="weights"):
         average_policies([a, a], weights=[1.0, -1.0])
     with pytest.raises(ValueError, match="at least one"):
@@ -83,21 +89,68 @@ def test_average_policy_cli_writes_the_average_and_records_its_sources(tmp_path,
     assert [s["total_steps"] for s in card["averaged"]["sources"]] == [10, 20, 30]
     assert all(len(s["sha256"]) == 64 for s in card["averaged"]["sources"])
     assert len(card["averaged"]["out_sha256"]) == 64
-    # bad input is a usage error (exit 2), and nothing is written
-    for argv in (["average-policy", "--out", str(tmp_path / "x.npz")],
-                 ["average-policy", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "x.npz")],
-                 ["average-policy", "--last", "2", "--out", str(tmp_path / "x.npz")]):
-        with pytest.raises(SystemExit) as exc:
-            main(argv)
-        assert exc.value.code == 2
-    assert not (tmp_path / "x.npz").exists()
+    assert card["averaged"]["sources"][0]["file"] == str(srcs[0].resolve())  # outside the repository: absolute
 
 
-def test_snapshot_files_are_the_last_k_by_steps(tmp_path):
+def _bad_inputs(tmp: Path) -> dict[str, tuple[list[str], str]]:
+    """Name -> (argv after ``average-policy``, a phrase of the error). Every file named here is made below."""
+    rng = np.random.default_rng(3)
+    good = _random_policy(rng).save(tmp / "good.npz")
+    other = _random_policy(rng, dims=(9, 12, 8, 3)).save(tmp / "other.npz")
+    (tmp / "truncated.npz").write_bytes(good.read_bytes()[:200])  # a trainer killed mid-copy
+    (tmp / "text.npz").write_text("not a policy")
+    np.savez(tmp / "nometa.npz", w0=np.zeros((2, 2)))
+    (tmp / "outdir.npz").mkdir()
+    bad_card = tmp / "badcard"
+    bad_card.mkdir()
+    (bad_card / "card.json").write_text("{not json")
+    out = str(tmp / "x.npz")
+    return {
+        "nothing": (["--out", out], "give policy files"),
+        "missing": ([str(tmp / "missing.npz"), "--out", out], "no such policy file"),
+        "last without stage": (["--last", "2", "--out", out], "give policy files"),
+        "files and --last": ([str(good), "--stage", "5", "--last", "1", "--out", out], "not both"),
+        "twice": ([str(good), str(good), "--out", out], "named twice"),
+        "shapes": ([str(other), str(good), "--out", out], "layer shapes"),
+        "truncated": ([str(tmp / "truncated.npz"), str(good), "--out", out], "cannot read policy"),
+        "not an npz": ([str(tmp / "text.npz"), str(good), "--out", out], "cannot read policy"),
+        "no meta": ([str(tmp / "nometa.npz"), str(good), "--out", out], "cannot read policy"),
+        "out is a folder": ([str(good), "--out", str(tmp / "outdir.npz")], "--out must be a .npz file"),
+        "out not npz": ([str(good), "--out", str(tmp / "x.json")], "--out must be a .npz file"),
+        "card unreadable": ([str(good), "--out", str(bad_card / "policy.npz")], "cannot read"),
+    }
+
+
+BAD_CASES = ("nothing", "missing", "last without stage", "files and --last", "twice", "shapes", "truncated",
+             "not an npz", "no meta", "out is a folder", "out not npz", "card unreadable")
+
+
+def test_bad_cases_cover_every_bad_input(tmp_path):
+    assert set(_bad_inputs(tmp_path)) == set(BAD_CASES)
+
+
+@pytest.mark.parametrize("case", BAD_CASES)
+def test_average_policy_cli_bad_input_is_a_usage_error_and_writes_nothing(case, tmp_path, capsys):
+    argv, phrase = _bad_inputs(tmp_path)[case]
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    with pytest.raises(SystemExit) as exc:
+        main(["average-policy", *argv])
+    assert exc.value.code == 2
+    assert phrase in capsys.readouterr().err
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before  # no output, no temporary file
+
+
+def test_snapshot_files_are_one_runs_last_k_by_steps(tmp_path):
     d = tmp_path / "stage5" / "snapshots"
-    d.mkdir(parents=True)
-    for s in (5, 40, 300, 2000):
-        (d / f"policy-{s:012d}.npz").write_bytes(b"")
+    for run_id, steps in (("old", (7, 9000)), ("new", (5, 40, 300, 2000))):
+        (d / run_id).mkdir(parents=True)
+        for s in steps:
+            (d / run_id / f"policy-{s:012d}.npz").write_bytes(b"")
+    os.utime(d / "old" / f"policy-{9000:012d}.npz", (1, 1))  # the old run's snapshots are older
+    os.utime(d / "old" / f"policy-{7:012d}.npz", (1, 1))
+    # the run of the newest snapshot, never the old run's higher step counts
     assert [p.name for p in snapshot_files(5, 2, runs_dir=tmp_path)] == ["policy-000000000300.npz",
                                                                         "policy-000000002000.npz"]
     assert len(snapshot_files(5, 10, runs_dir=tmp_path)) == 4 and snapshot_files(4, 2, runs_dir=tmp_path) == []
+    assert [p.name for p in snapshot_files(5, 5, runs_dir=tmp_path, run_id="old")] == ["policy-000000000007.npz",
+                                                                                       "policy-000000009000.npz"]

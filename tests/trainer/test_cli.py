@@ -1,13 +1,14 @@
 """The trainer CLI end to end, as real subprocesses on tiny configs (a few seconds each): ``policy`` (fresh,
 ``--resume``, a new stage from the previous stage's checkpoint with ``--max-std``, a missing previous checkpoint),
-``export-policy``, ``eval-policy``, and the cost pipeline ``collect`` → ``fit-analytical`` → ``predictors`` →
-``datasheet`` (also through ``python -m s3d_trainer.costs.cli``).
+``export-policy``, ``average-policy``, ``eval-policy``, and the cost pipeline ``collect`` → ``fit-analytical`` →
+``predictors`` → ``datasheet`` (also through ``python -m s3d_trainer.costs.cli``).
 
 Nothing is written into the repository: ``S3D_MODELS_DIR`` points every command at a temporary models folder, all
 outputs go to tmp paths, and ``policy`` runs with the trainer's run folder (``<repo>/runs/policy``) moved into the
 temporary folder too (the one module global ``s3d_trainer.train.REPO_ROOT``, set before the real ``__main__`` runs).
 """
 
+import hashlib
 import json
 import os
 import shutil
@@ -118,6 +119,26 @@ def test_export_policy_rewrites_the_npz_from_a_checkpoint(stage1):
     assert pol.meta["stage"] == 1 and pol.meta["iterations"] == card(root)["stages"]["1"]["iterations"]
     obs = np.random.default_rng(0).normal(size=(3, 181)).astype(np.float32)
     assert pol.act(obs).shape == (3, 12) and np.isfinite(pol.act(obs)).all()
+
+
+def test_average_policy_takes_the_runs_snapshots_and_export_policy_drops_the_record(stage1):
+    root, _ = stage1
+    snaps = sorted((root / "runs" / "policy" / "stage1" / "snapshots").glob("*/policy-*.npz"))
+    assert snaps and len({s.parent for s in snaps}) == 1  # a resume keeps one run folder
+    npz = root / "models" / "policy" / "policy.npz"
+    p = ok(run(root, "average-policy", "--stage", "1", "--last", str(len(snaps)), "--out", str(npz), sandbox=True))
+    assert f"averaged {len(snaps)} policies" in p.stdout
+    rec = card(root)["averaged"]
+    assert [s["sha256"] for s in rec["sources"]] == [hashlib.sha256(s.read_bytes()).hexdigest() for s in snaps]
+    assert rec["out_sha256"] == hashlib.sha256(npz.read_bytes()).hexdigest()
+    assert len(MLPPolicy.load(npz).meta["averaged_from"]) == len(snaps)
+    # more snapshots than the run has: a usage error, and the average stays as it was
+    before = npz.read_bytes()
+    p = run(root, "average-policy", "--stage", "1", "--last", "99", "--out", str(npz), sandbox=True)
+    assert p.returncode == 2 and "fewer than --last 99" in p.stderr and npz.read_bytes() == before
+    # a raw export replaces the average: the card's record goes with it
+    ok(run(root, "export-policy", "--stage", "1"))
+    assert "averaged" not in card(root) and "averaged_from" not in MLPPolicy.load(npz).meta
 
 
 def test_eval_policy_quick_writes_a_capability_report(tmp_path):

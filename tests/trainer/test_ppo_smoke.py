@@ -30,8 +30,10 @@ def test_two_ppo_iterations_checkpoint_roundtrip_and_export(tiny_stage, tmp_path
         assert card["stages"]["1"]["total_steps"] == 2 * 16 * 8
         assert "averaged" not in card  # policy.npz is the raw export again
         # each checkpoint keeps its export as a snapshot, named by steps: the history average-policy reads
-        snap = run / "snapshots" / f"policy-{2 * 16 * 8:012d}.npz"
+        run_id = tr.progress["run_id"]
+        snap = run / "snapshots" / run_id / f"policy-{2 * 16 * 8:012d}.npz"
         assert snap.read_bytes() == (out / "policy.npz").read_bytes()
+        assert MLPPolicy.load(snap).meta["run_id"] == run_id
         obs = tr.env.get_observations()
         actor = tr.runner.alg.actor
         actor.eval()
@@ -45,6 +47,7 @@ def test_two_ppo_iterations_checkpoint_roundtrip_and_export(tiny_stage, tmp_path
     try:
         tr2.load_checkpoint(ckpt, full=True)
         assert tr2.progress["iterations"] == 2
+        assert tr2.progress["run_id"] == run_id  # a resume is the same run: its snapshots go on in one folder
         for k, v in tr2.runner.alg.actor.state_dict().items():
             assert torch.equal(v, w1[k])
         assert tr2.clamp_std(0.1)  # --max-std: restart exploration of a resumed policy

@@ -45,7 +45,9 @@ def main(argv: list[str] | None = None) -> int:
     v.add_argument("inputs", nargs="*", help="policy .npz files, oldest first (the last one's normaliser leads)")
     v.add_argument("--stage", type=int, choices=[1, 2, 3, 4, 5], default=None,
                    help="with --last: take snapshots from runs/policy/stage<N>/snapshots")
-    v.add_argument("--last", type=int, default=None, help="the last N snapshots of --stage (by steps)")
+    v.add_argument("--last", type=int, default=None, help="the last K snapshots of --stage (by steps)")
+    v.add_argument("--run-id", default=None,
+                   help="with --last: the run whose snapshots to take (default: the run of the newest snapshot)")
     v.add_argument("--out", required=True, help="output .npz; a card.json beside it records the sources")
     from .costs import cli as costs_cli  # collect, fit-analytical, predictors, datasheet
 
@@ -71,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     elif a.cmd == "average-policy":
         from .averaging import average_cli
 
-        return average_cli(a.inputs, a.out, stage=a.stage, last=a.last, error=v.error)
+        return average_cli(a.inputs, a.out, stage=a.stage, last=a.last, run_id=a.run_id, error=v.error)
     return 0
 
 

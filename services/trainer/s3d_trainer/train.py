@@ -85,7 +85,10 @@ class Trainer:
         self.runner = S3DRunner(self.env, sc.runner_cfg(), log_dir=str(self.run_dir), device="cpu")
         self.runner.logger.on_iteration = self._on_iteration
         self.steps_per_it = sc.num_steps_per_env * sc.env.num_envs
-        self.progress: dict[str, Any] = {"stage": sc.stage, "iterations": 0, "total_steps": 0, "wall_s": 0.0}
+        #: run_id: one stage run's lineage, kept across resumes (in the checkpoint's progress) and written into every
+        #: export, so snapshots of different runs of a stage never mix (``s3d_trainer.averaging``)
+        self.progress: dict[str, Any] = {"stage": sc.stage, "iterations": 0, "total_steps": 0, "wall_s": 0.0,
+                                         "run_id": uuid.uuid4().hex[:12]}
         self.history: list[dict[str, Any]] = []
         self.init_from: str | None = None
         #: this run's entry in the card: what it trained on (the curriculum map's config and the randomisation
@@ -155,7 +158,8 @@ class Trainer:
 
     # ---- export ----------------------------------------------------------------------------------------------
     def export(self) -> Path:
-        meta = policy_meta(self.sc, self.progress["iterations"], self.progress["total_steps"])
+        meta = policy_meta(self.sc, self.progress["iterations"], self.progress["total_steps"],
+                           self.progress.get("run_id"))
         pol = MLPPolicy.from_rsl_rl_state_dict(self.runner.alg.actor.state_dict(), meta)
         return pol.save(self.out_dir / "policy.npz")
 
@@ -194,7 +198,7 @@ class Trainer:
         card["total_steps_all_stages"] = sum(int(s["total_steps"]) for s in stages.values())
         card["total_wall_s_all_stages"] = round(sum(float(s["wall_s"]) for s in stages.values()), 1)
         p.parent.mkdir(parents=True, exist_ok=True)
-        p.write_text(json.dumps(card, indent=2, sort_keys=True) + "\n")
+        write_json_atomic(p, card)
         return p
 
     def _segments(self, old: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -271,12 +275,15 @@ class Trainer:
         return self.progress
 
     def snapshot(self, exported: Path) -> Path:
-        """Keep a copy of the export in ``<run_dir>/snapshots/policy-<total_steps>.npz`` (git-ignored): the
-        history ``python -m s3d_trainer average-policy`` averages (``s3d_trainer.averaging``)."""
-        d = self.run_dir / "snapshots"
+        """Keep a copy of the export in ``<run_dir>/snapshots/<run_id>/policy-<total_steps>.npz`` (git-ignored):
+        the history ``python -m s3d_trainer average-policy`` averages (``s3d_trainer.averaging``). Written to a
+        temporary name first, so a kill never leaves a truncated snapshot."""
+        d = self.run_dir / "snapshots" / str(self.progress.get("run_id") or "unknown")
         d.mkdir(parents=True, exist_ok=True)
         dst = d / f"policy-{int(self.progress['total_steps']):012d}.npz"
-        shutil.copy2(exported, dst)
+        tmp = dst.with_name(dst.name + ".tmp")
+        shutil.copy2(exported, tmp)
+        os.replace(tmp, dst)
         return dst
 
     def checkpoint_all(self) -> None:
@@ -339,9 +346,12 @@ def train_stage(
         tr.close()
 
 
-def policy_meta(sc: StageConfig, iterations: int | None, total_steps: int | None) -> dict[str, Any]:
-    """The exported ``policy.npz``'s metadata for a stage config after ``iterations`` / ``total_steps``."""
+def policy_meta(sc: StageConfig, iterations: int | None, total_steps: int | None,
+                run_id: str | None = None) -> dict[str, Any]:
+    """The exported ``policy.npz``'s metadata for a stage config after ``iterations`` / ``total_steps`` of the
+    stage run ``run_id``."""
     return {
+        "run_id": run_id,
         "obs_version": sc.env.obs_version,
         "obs_dim": OBS_DIM,
         "action_scale": C.ACTION_SCALE,
@@ -361,5 +371,18 @@ def export_from_checkpoint(stage: int, out_dir: Path | None = None) -> Path:
     out = Path(out_dir) if out_dir is not None else models_dir() / sc.out_subdir
     obj = torch.load(out / "checkpoints" / f"stage{stage}.pt", weights_only=True, map_location="cpu")
     prog = json.loads(obj["progress"])
-    meta = policy_meta(sc, prog.get("iterations"), prog.get("total_steps"))
-    return MLPPolicy.from_rsl_rl_state_dict(obj["actor_state_dict"], meta).save(out / "policy.npz")
+    meta = policy_meta(sc, prog.get("iterations"), prog.get("total_steps"), prog.get("run_id"))
+    written = MLPPolicy.from_rsl_rl_state_dict(obj["actor_state_dict"], meta).save(out / "policy.npz")
+    card_p = out / "card.json"
+    if card_p.is_file():  # policy.npz is a raw export again: the card no longer describes an average
+        card = json.loads(card_p.read_text())
+        if card.pop("averaged", None) is not None:
+            write_json_atomic(card_p, card)
+    return written
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    """Write ``obj`` as indented JSON through a temporary file and ``os.replace``."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(obj, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
