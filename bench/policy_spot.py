@@ -1,13 +1,16 @@
 """Spot check of policies on the capability cells that decide a promotion (CAPABILITY rules, fixed seeds).
 
-Three cell sets:
+Four cell sets:
 - ``spot`` (default, 50 trials): the real-ground gains and the old cells stage V once lost;
 - ``targets`` (issue 11's table, 200 trials): each target cell with its goal, so the verdict is measured;
 - ``top`` (100 trials): the largest old sizes the committed capability limits rest on (0.6 m up and down, a 0.9 m
   gap, a 0.4 m hurdle), the oblique climb and the climb with a plan's short run-out (``climb_short_m``), where a
-  new policy must keep stage IV's skills (issue 11: a drop of more than 3 points is a regression).
+  new policy must keep stage IV's skills (issue 11: a drop of more than 3 points is a regression);
+- ``decide``: the four cells that move most between stage-V checkpoints, to pick a candidate before the full sets:
+  the rough target cell (200 trials) and the 0.6 m climb square on, at 25° and with a short run-out (100 trials),
+  each on the seed it has in ``targets`` / ``top``, so its numbers are those sets' numbers.
 
-    .venv/bin/python bench/policy_spot.py [--policy models/policy-next/policy.npz ...] [--set spot|targets|top]
+    .venv/bin/python bench/policy_spot.py [--policy models/policy-next/policy.npz ...] [--set spot|targets|top|decide]
         [--trials N] [--out FILE.json] [--md FILE.md]
 
 Several ``--policy`` files run on the same cells and seeds, side by side (the first is the reference).
@@ -36,27 +39,32 @@ TARGETS = [("rough_m", 0.05, 0.95), ("slope_up_deg", 20.0, 0.95), ("slope_down_d
            ("friction", 0.4, 0.95), ("push_mps", 0.5, 0.95), ("block_up", 0.5, 0.90), ("block_down", 0.5, 0.90),
            ("gap", 0.8, 0.90)]
 
+#: (eval cell, size, goal, trials, seed): rough from TARGETS (index 0), the 0.6 m climbs from TOP (indices 1, 6, 8)
+DECIDE = [("rough_m", 0.05, 0.95, 200, 100), ("block_up", 0.6, None, 100, 101),
+          ("climb_oblique_m", 0.6, None, 100, 106), ("climb_short_m", 0.6, None, 100, 108)]
+
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", nargs="+", default=["models/policy-next/policy.npz"])
-    ap.add_argument("--set", choices=["spot", "targets", "top"], default="spot")
-    ap.add_argument("--trials", type=int, default=None, help="trials per cell (default 50 spot, 200 targets, 100 top)")
+    ap.add_argument("--set", choices=["spot", "targets", "top", "decide"], default="spot")
+    ap.add_argument("--trials", type=int, default=None,
+                    help="trials per cell (default 50 spot, 200 targets, 100 top; decide: 200 rough, 100 climbs)")
     ap.add_argument("--out", default=None, help="write the cells as JSON here")
     ap.add_argument("--md", default=None, help="write the table as markdown here")
     a = ap.parse_args()
     from s3d_shared.policy import MLPPolicy
     from s3d_trainer.evaluate import run_cell
 
-    cells = TARGETS if a.set == "targets" else [(k, s, None) for k, s in (TOP if a.set == "top" else SPOT)]
-    trials = a.trials or {"targets": 200, "top": 100}.get(a.set, 50)
+    cells = cell_set(a.set, a.trials)
+    trials = a.trials or {"targets": 200, "top": 100, "decide": None}.get(a.set, 50)
     pols = [MLPPolicy.load(p) for p in a.policy]
     t0 = time.time()
     rows = []
-    for i, (kind, size, goal) in enumerate(cells):
-        row = {"kind": kind, "size": size, "goal": goal, "trials": trials, "by_policy": []}
+    for i, (kind, size, goal, n, seed) in enumerate(cells):
+        row = {"kind": kind, "size": size, "goal": goal, "trials": n, "seed": seed, "by_policy": []}
         for p in pols:
-            c = run_cell(p, kind, size, trials, 100 + i, False)  # same seed for every policy: the same worlds
+            c = run_cell(p, kind, size, n, seed, False)  # same seed for every policy: the same worlds
             row["by_policy"].append({"success_rate": c["success_rate"], "failures": c["failures"]})
         rows.append(row)
         done = i + 1
@@ -74,20 +82,33 @@ def main() -> None:
             f.write(markdown(a, meta, rows, trials, time.time() - t0))
 
 
+def cell_set(name: str, trials: int | None) -> list[tuple[str, float, float | None, int, int]]:
+    """The cells of set ``name`` as (cell, size, goal or None, trials, seed); ``trials`` overrides the default."""
+    if name == "decide":
+        return [(k, s, g, trials or n, seed) for k, s, g, n, seed in DECIDE]
+    base = TARGETS if name == "targets" else [(k, s, None) for k, s in (TOP if name == "top" else SPOT)]
+    n = trials or {"targets": 200, "top": 100}.get(name, 50)
+    return [(k, s, g, n, 100 + i) for i, (k, s, g) in enumerate(base)]
+
+
 def markdown(a: argparse.Namespace, meta: list[dict], rows: list[dict], trials: int, seconds: float) -> str:
     """The cells as a table: one success column per policy, the goal and whether the last policy meets it."""
     names = [f"{m['file']} (stage {m.get('stage', '?')}, {m.get('total_steps', '?')} steps)" for m in meta]
+    opt = f" --trials {trials}" if trials else ""
     lines = [f"# Policy {a.set} cells ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})", "",
-             f"`python bench/policy_spot.py --set {a.set} --trials {trials} --policy {' '.join(a.policy)}`; "
-             f"{trials} trials per cell, seed 100 + cell index, CAPABILITY rules; {seconds:.0f} s.", "",
+             f"`python bench/policy_spot.py --set {a.set}{opt} --policy {' '.join(a.policy)}`; "
+             + (f"{trials} trials per cell, seed 100 + cell index" if trials else "trials and seed per cell as listed")
+             + f", CAPABILITY rules; {seconds:.0f} s.", "",
              *[f"- policy {i + 1}: {n}" for i, n in enumerate(names)], "",
-             "| cell | size | " + " | ".join(f"policy {i + 1}" for i in range(len(meta))) + " | goal | met (last) |",
-             "|---|---|" + "---|" * len(meta) + "---|---|"]
+             "| cell | size | trials | seed | " + " | ".join(f"policy {i + 1}" for i in range(len(meta)))
+             + " | goal | met (last) |",
+             "|---|---|---|---|" + "---|" * len(meta) + "---|---|"]
     for r in rows:
         rates = [b["success_rate"] for b in r["by_policy"]]
         goal = r["goal"]
         met = "" if goal is None else ("yes" if rates[-1] >= goal else "**no**")
-        lines.append(f"| {r['kind']} | {r['size']:g} | " + " | ".join(f"{x:.3f}" for x in rates) +
+        lines.append(f"| {r['kind']} | {r['size']:g} | {r['trials']} | {r['seed']} | "
+                     + " | ".join(f"{x:.3f}" for x in rates) +
                      f" | {'' if goal is None else f'≥ {goal:.2f}'} | {met} |")
     return "\n".join(lines) + "\n"
 

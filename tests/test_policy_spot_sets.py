@@ -1,0 +1,36 @@
+"""bench/policy_spot.py's cell sets: the ``decide`` cells run on the seed and trial count their cell has in
+``targets`` / ``top``, so a decide number is the same measurement as that set's (same worlds, same trials)."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "bench"))
+import policy_spot  # noqa: E402
+
+
+def test_decide_cells_are_the_targets_and_top_cells_on_their_seeds():
+    full = {(k, s): (n, seed) for name in ("targets", "top") for k, s, _, n, seed in policy_spot.cell_set(name, None)}
+    decide = policy_spot.cell_set("decide", None)
+    assert [(k, s) for k, s, *_ in decide] == [("rough_m", 0.05), ("block_up", 0.6), ("climb_oblique_m", 0.6),
+                                                ("climb_short_m", 0.6)]
+    for k, s, _, n, seed in decide:
+        assert full[(k, s)] == (n, seed), (k, s)
+
+
+def test_trials_override_and_default_seeds():
+    assert [c[3] for c in policy_spot.cell_set("decide", 7)] == [7, 7, 7, 7]
+    spot = policy_spot.cell_set("spot", None)
+    assert [c[4] for c in spot] == list(range(100, 100 + len(spot))) and {c[3] for c in spot} == {50}
+
+
+def test_markdown_lists_each_cells_trials_and_seed():
+    rows = [{"kind": k, "size": s, "goal": g, "trials": n, "seed": seed,
+             "by_policy": [{"success_rate": 0.5, "failures": {}}]} for k, s, g, n, seed in
+            policy_spot.cell_set("decide", None)]
+    md = policy_spot.markdown(argparse.Namespace(set="decide", policy=["p.npz"]), [{"file": "p.npz"}], rows, None, 1.0)
+    assert "| rough_m | 0.05 | 200 | 100 | 0.500 | ≥ 0.95 | **no** |" in md
+    assert "| climb_short_m | 0.6 | 100 | 108 | 0.500 |  |  |" in md
+    assert "--trials" not in md and "as listed" in md
