@@ -10,8 +10,11 @@ Four cell sets:
   the rough target cell (200 trials) and the 0.6 m climb square on, at 25° and with a short run-out (100 trials),
   each on the seed it has in ``targets`` / ``top``, so its numbers are those sets' numbers.
 
+``--seed-offset K`` moves every cell's seed by K: the same cells on other worlds. A candidate picked on the
+default seeds is confirmed on an offset (held out), since the best of several on one set of worlds reads high there.
+
     .venv/bin/python bench/policy_spot.py [--policy models/policy-next/policy.npz ...] [--set spot|targets|top|decide]
-        [--trials N] [--out FILE.json] [--md FILE.md]
+        [--trials N] [--seed-offset K] [--out FILE.json] [--md FILE.md]
 
 Several ``--policy`` files run on the same cells and seeds, side by side (the first is the reference).
 """
@@ -50,13 +53,15 @@ def main() -> None:
     ap.add_argument("--set", choices=["spot", "targets", "top", "decide"], default="spot")
     ap.add_argument("--trials", type=int, default=None,
                     help="trials per cell (default 50 spot, 200 targets, 100 top; decide: 200 rough, 100 climbs)")
+    ap.add_argument("--seed-offset", type=int, default=0,
+                    help="add K to every cell's seed (held-out worlds for confirming a pick; default 0)")
     ap.add_argument("--out", default=None, help="write the cells as JSON here")
     ap.add_argument("--md", default=None, help="write the table as markdown here")
     a = ap.parse_args()
     from s3d_shared.policy import MLPPolicy
     from s3d_trainer.evaluate import run_cell
 
-    cells = cell_set(a.set, a.trials)
+    cells = cell_set(a.set, a.trials, a.seed_offset)
     trials = a.trials or {"targets": 200, "top": 100, "decide": None}.get(a.set, 50)
     pols = [MLPPolicy.load(p) for p in a.policy]
     t0 = time.time()
@@ -75,29 +80,33 @@ def main() -> None:
     meta = [{"file": f, **p.meta} for f, p in zip(a.policy, pols, strict=True)]
     if a.out:
         with open(a.out, "w") as f:
-            json.dump({"set": a.set, "trials": trials, "seconds": time.time() - t0, "policies": meta,
-                       "cells": rows}, f, indent=2)
+            json.dump({"set": a.set, "trials": trials, "seed_offset": a.seed_offset, "seconds": time.time() - t0,
+                       "policies": meta, "cells": rows}, f, indent=2)
     if a.md:
         with open(a.md, "w") as f:
             f.write(markdown(a, meta, rows, trials, time.time() - t0))
 
 
-def cell_set(name: str, trials: int | None) -> list[tuple[str, float, float | None, int, int]]:
-    """The cells of set ``name`` as (cell, size, goal or None, trials, seed); ``trials`` overrides the default."""
+def cell_set(name: str, trials: int | None,
+             seed_offset: int = 0) -> list[tuple[str, float, float | None, int, int]]:
+    """The cells of set ``name`` as (cell, size, goal or None, trials, seed); ``trials`` overrides the default,
+    ``seed_offset`` is added to every seed."""
     if name == "decide":
-        return [(k, s, g, trials or n, seed) for k, s, g, n, seed in DECIDE]
+        return [(k, s, g, trials or n, seed + seed_offset) for k, s, g, n, seed in DECIDE]
     base = TARGETS if name == "targets" else [(k, s, None) for k, s in (TOP if name == "top" else SPOT)]
     n = trials or {"targets": 200, "top": 100}.get(name, 50)
-    return [(k, s, g, n, 100 + i) for i, (k, s, g) in enumerate(base)]
+    return [(k, s, g, n, 100 + i + seed_offset) for i, (k, s, g) in enumerate(base)]
 
 
 def markdown(a: argparse.Namespace, meta: list[dict], rows: list[dict], trials: int, seconds: float) -> str:
     """The cells as a table: one success column per policy, the goal and whether the last policy meets it."""
     names = [f"{m['file']} (stage {m.get('stage', '?')}, {m.get('total_steps', '?')} steps)" for m in meta]
-    opt = f" --trials {trials}" if trials else ""
+    off = getattr(a, "seed_offset", 0)
+    opt = (f" --trials {trials}" if trials else "") + (f" --seed-offset {off}" if off else "")
     lines = [f"# Policy {a.set} cells ({time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())})", "",
              f"`python bench/policy_spot.py --set {a.set}{opt} --policy {' '.join(a.policy)}`; "
-             + (f"{trials} trials per cell, seed 100 + cell index" if trials else "trials and seed per cell as listed")
+             + (f"{trials} trials per cell, seed {100 + off} + cell index" if trials
+                else "trials and seed per cell as listed")
              + f", CAPABILITY rules; {seconds:.0f} s.", "",
              *[f"- policy {i + 1}: {n}" for i, n in enumerate(names)], "",
              "| cell | size | trials | seed | " + " | ".join(f"policy {i + 1}" for i in range(len(meta)))

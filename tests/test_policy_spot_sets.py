@@ -34,3 +34,17 @@ def test_markdown_lists_each_cells_trials_and_seed():
     assert "| rough_m | 0.05 | 200 | 100 | 0.500 | ≥ 0.95 | **no** |" in md
     assert "| climb_short_m | 0.6 | 100 | 108 | 0.500 |  |  |" in md
     assert "--trials" not in md and "as listed" in md
+
+
+def test_seed_offset_moves_every_seed_and_is_in_the_markdown():
+    for name in ("decide", "targets", "top", "spot"):
+        base, held = policy_spot.cell_set(name, None), policy_spot.cell_set(name, None, 1000)
+        assert [c[:4] for c in held] == [c[:4] for c in base]
+        assert [c[4] for c in held] == [c[4] + 1000 for c in base]
+    rows = [{"kind": k, "size": s, "goal": g, "trials": n, "seed": seed,
+             "by_policy": [{"success_rate": 1.0, "failures": {}}]} for k, s, g, n, seed in
+            policy_spot.cell_set("targets", None, 1000)]
+    md = policy_spot.markdown(argparse.Namespace(set="targets", policy=["p.npz"], seed_offset=1000),
+                              [{"file": "p.npz"}], rows, 200, 1.0)
+    assert "--seed-offset 1000" in md and "seed 1100 + cell index" in md
+    assert "| rough_m | 0.05 | 200 | 1100 | 1.000 | ≥ 0.95 | yes |" in md
