@@ -79,10 +79,34 @@ def test_policy_stage1_from_scratch_writes_checkpoint_export_and_card(stage1):
 
 def test_policy_resume_continues_the_stage(stage1):
     root, _ = stage1
-    p = ok(run(root, "policy", "--stage", "1", "--resume", *TINY, sandbox=True))
+    p = ok(run(root, "policy", "--stage", "1", "--resume", "--desired-kl", "0.004", *TINY, sandbox=True))
     assert "resumed" in p.stdout and "at iteration 1" in p.stdout
+    assert "PPO desired_kl 0.004" in p.stdout
     s1 = card(root)["stages"]["1"]
     assert s1["iterations"] == 2 and s1["total_steps"] == 2 * STEPS_PER_ITERATION
+    # the run's KL target is in the stage's ppo record and in its own segment; the first segment kept the default
+    assert s1["ppo"]["desired_kl"] == 0.004 and s1["ppo"]["learning_rate_now"] > 0.0
+    assert [seg["ppo"]["desired_kl"] for seg in s1["segments"]] == [0.01, 0.004]
+
+
+def test_policy_desired_kl_must_be_positive(tmp_path):
+    models_folder(tmp_path)
+    p = run(tmp_path, "policy", "--stage", "1", "--desired-kl", "0", *TINY, sandbox=True)
+    assert p.returncode == 2 and "--desired-kl must be > 0" in p.stderr
+    assert not (tmp_path / "models" / "policy" / "checkpoints" / "stage1.pt").exists()
+
+
+def test_desired_kl_reaches_the_ppo_schedule(tiny_stage, tmp_path):
+    from dataclasses import replace
+
+    from s3d_trainer.train import Trainer
+
+    tr = Trainer(replace(tiny_stage, desired_kl=0.003), run_dir=tmp_path / "run", out_dir=tmp_path / "out",
+                 log=lambda m: None)
+    try:
+        assert tr.runner.alg.desired_kl == 0.003 and tr.runner.alg.schedule == "adaptive"
+    finally:
+        tr.close()
 
 
 def test_policy_next_stage_starts_from_the_previous_checkpoint_with_max_std(stage1):

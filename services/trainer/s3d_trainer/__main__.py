@@ -23,6 +23,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--checkpoint-every-s", type=float, default=180.0)
     p.add_argument("--max-iterations", type=int, default=None)
     p.add_argument("--max-std", type=float, default=None, help="clamp the loaded policy's action std to this")
+    p.add_argument("--desired-kl", type=float, default=None,
+                   help="PPO's adaptive-schedule KL target for this run (default: the stage's, 0.01); lower: smaller "
+                        "policy steps, e.g. to settle a late stage whose checkpoints swing")
     p.add_argument("--init-from", default=None,
                    help="checkpoint a new run starts from (default: the stage's; stage 5: models/policy/checkpoints/"
                         "stage4.pt)")
@@ -58,8 +61,11 @@ def main(argv: list[str] | None = None) -> int:
     if a.cmd == "policy":
         from .train import train_stage
 
+        if a.desired_kl is not None and not a.desired_kl > 0.0:
+            p.error(f"--desired-kl must be > 0, got {a.desired_kl}")
         train_stage(a.stage, a.resume, a.budget_minutes, a.num_envs, a.checkpoint_every_s,
-                    max_iterations=a.max_iterations, max_std=a.max_std, out_dir=a.out_dir, init_from=a.init_from)
+                    max_iterations=a.max_iterations, max_std=a.max_std, out_dir=a.out_dir, init_from=a.init_from,
+                    desired_kl=a.desired_kl)
     elif a.cmd == "eval-policy":
         from .evaluate import run_eval
         from .fanout import ray_address

@@ -126,6 +126,9 @@ class StageConfig:
     actor_hidden: tuple[int, ...] = (256, 128, 64)
     critic_hidden: tuple[int, ...] = (256, 128, 64)
     learning_rate: float = 1e-3
+    #: the adaptive schedule's KL target: the learning rate shrinks (÷1.5) when an update's KL passes twice this
+    #: and grows (×1.5) under half of it, so a lower target means smaller policy steps
+    desired_kl: float = 0.01
     entropy_coef: float = 0.005
     num_learning_epochs: int = 5
     num_mini_batches: int = 4
@@ -156,7 +159,7 @@ class StageConfig:
                 "max_grad_norm": 1.0,
                 "use_clipped_value_loss": True,
                 "schedule": "adaptive",
-                "desired_kl": 0.01,
+                "desired_kl": self.desired_kl,
             },
             "actor": {
                 "class_name": "MLPModel",

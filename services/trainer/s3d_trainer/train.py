@@ -20,7 +20,7 @@ import subprocess
 import sys
 import time
 import uuid
-from dataclasses import asdict
+from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
@@ -104,7 +104,8 @@ class Trainer:
                                                        "top_stay_prob": sc.env.top_stay_prob,
                                                        "spawn_speed_prob": sc.env.spawn_speed_prob,
                                                        "require_heading_prob": sc.env.require_heading_prob},
-                                        "domain_randomization": None if sc.env.dr is None else sc.env.dr.to_dict()}
+                                        "domain_randomization": None if sc.env.dr is None else sc.env.dr.to_dict(),
+                                        "ppo": {"desired_kl": sc.desired_kl}}
 
     # ---- checkpoints -----------------------------------------------------------------------------------------
     def ckpt_path(self) -> Path:
@@ -186,7 +187,8 @@ class Trainer:
             "initialised_from": self.init_from,
             "columns": list(self.sc.env.terrain.columns),
             "ppo": {"num_learning_epochs": self.sc.num_learning_epochs, "num_mini_batches": self.sc.num_mini_batches,
-                    "learning_rate_start": self.sc.learning_rate, "entropy_coef": self.sc.entropy_coef,
+                    "learning_rate_start": self.sc.learning_rate, "desired_kl": self.sc.desired_kl,
+                    "learning_rate_now": float(self.runner.alg.learning_rate), "entropy_coef": self.sc.entropy_coef,
                     "torch_threads": torch.get_num_threads()},
             "domain_randomization": None if self.sc.env.dr is None else self.sc.env.dr.to_dict(),
             "dr_strength_now": self.env.core.dr_strength(),
@@ -309,12 +311,18 @@ def train_stage(
     max_iterations: int | None = None,
     max_std: float | None = None,
     init_from: Path | None = None,
+    desired_kl: float | None = None,
 ) -> dict[str, Any]:
     """Train stage ``stage``: resume its own checkpoint (in ``out_dir``, default models/<stage's out_subdir>) with
     ``resume``, else start from ``init_from`` (default: the stage config's ``init_from``, else the previous stage's
     checkpoint in ``out_dir``; stage 1: from scratch). ``max_std``: clamp the loaded policy's action std to at most
-    this (restart exploration that the entropy bonus inflated). Returns the progress dict."""
+    this (restart exploration that the entropy bonus inflated). ``desired_kl``: this run's KL target for PPO's
+    adaptive learning rate (default: the stage config's). Returns the progress dict."""
     sc = stage_config(stage, num_envs)
+    if desired_kl is not None:
+        if not desired_kl > 0.0:
+            raise ValueError(f"desired_kl must be > 0, got {desired_kl}")
+        sc = replace(sc, desired_kl=float(desired_kl))
     tr = Trainer(sc, run_dir=run_dir, out_dir=out_dir)
     own = tr.ckpt_path()
     if init_from is not None:
@@ -339,6 +347,9 @@ def train_stage(
             tr.init_from = json.loads(card.read_text()).get("stages", {}).get(str(stage), {}).get("initialised_from")
     if max_std is not None and tr.clamp_std(max_std):
         tr.log(f"[stage {stage}] action std clamped to <= {max_std}")
+    if desired_kl is not None:
+        lr = tr.runner.alg.learning_rate
+        tr.log(f"[stage {stage}] PPO desired_kl {sc.desired_kl:g} (learning rate now {lr:.3g})")
     budget = sc.budget_minutes if budget_minutes is None else budget_minutes
     try:
         return tr.train(budget, checkpoint_every_s, max_iterations=max_iterations)
