@@ -67,8 +67,13 @@ STAGE4_COLUMNS = ("flat", "flat", "flat", "block_up", "block_down", "block", "ga
 #: (a 1 m box 0.4 m beside a clutter course's edge made the 60 M checkpoint fall 8 of 10 runs, stage IV 0; capped at
 #: 0.3 m, 10 of 10 passed), and slopes were solved (20-25° up and down 1.00 at 50-200 trials). A third rough column
 #: replaced the second stairs column at 94.7 M steps: stairs 0.15 m held 0.995-1.00 up and down, rough ±5 cm 0.60-0.74
-#: (200 trials, 60-94 M), falls on trunk contact and roll.
-STAGE5_COLUMNS = ("flat", "block_up", "block_down", "block", "gap", "hurdle", "gap", "block_edge",
+#: (200 trials, 60-94 M), falls on trunk contact and roll. A second block_up column replaced the flat column (the first,
+#: so no other robot changes column) at 347.6 M steps: the 0.6 m step-up square on read 0.78 / 0.80 at 344.7 M (100
+#: trials, two seeds; the promoted 191.9 M policy 0.98 / 1.00), all trunk contact, and 16 of the 1024 robots trained at
+#: that height (block_up's top level, half of them oblique). Flat walking was solved (training success 0.98, every flat
+#: target 0.995-1.00); the rough columns' tasks are the flat column's waypoints with turns, on uneven ground. An 18th
+#: column would pass the map's cell limit (``s3d_shared.terrain.MAX_CELLS``).
+STAGE5_COLUMNS = ("block_up", "block_up", "block_down", "block", "gap", "hurdle", "gap", "block_edge",
                   "rough", "rough", "slope", "wall", "stairs", "rough", "hurdle_var", "hurdle_var", "rough_block")
 #: the obstacle kinds whose stage-V run-ups may be oblique: the climbs a multi-level course's plans take at 20-30°
 OBLIQUE_CLIMBS = ("block", "block_down", "block_up", "rough_block")
