@@ -247,7 +247,11 @@ def test_the_predictor_applies_the_relief_calibration_with_the_obstacles(tmp_pat
     flat, mixed = model.costs(patches, feats), model.costs(patches, feats, obst)
     np.testing.assert_allclose(mixed.success_p[1::2], flat.success_p[1::2])
     np.testing.assert_allclose(mixed.success_p[::2], rel.apply(flat.success_p[::2], np.full(8, 0.2)), rtol=1e-6)
-    assert np.all(mixed.success_p[::2] < flat.success_p[::2])
+    # the map moves every climbing edge (which way depends on the committed net's p: these knots lower p > 0.5 and
+    # raise some low ones, so the direction is pinned on the map alone, not on the net's outputs)
+    assert np.all(np.abs(mixed.success_p[::2] - flat.success_p[::2]) > 1e-4)
+    p_in = np.array([0.6, 0.9, 0.99], np.float32)
+    assert np.all(rel.apply(p_in, np.full(3, 0.2)) < p_in)
     np.testing.assert_allclose(model.forward_reference(patches, feats, obst)["success_p"], mixed.success_p,
                                rtol=1e-4)
 
