@@ -62,7 +62,8 @@ def main() -> None:
     from s3d_trainer.evaluate import run_cell
 
     cells = cell_set(a.set, a.trials, a.seed_offset)
-    trials = a.trials or {"targets": 200, "top": 100, "decide": None}.get(a.set, 50)
+    counts = {n for *_, n, _ in cells}
+    trials = counts.pop() if len(counts) == 1 else None  # one count for every cell, else per row (decide)
     pols = [MLPPolicy.load(p) for p in a.policy]
     t0 = time.time()
     rows = []
