@@ -65,10 +65,13 @@ def test_long_run_ups_at_the_band_limit_stay_inside():
 
 
 def test_only_the_configured_kinds_run_up_obliquely():
-    """Stage 5 runs up obliquely on the climbs only: gaps and hurdles stay square on."""
+    """Stage 5 runs up obliquely on the climbs and on gaps no wider than 0.45 m: hurdles and wide gaps stay square
+    on."""
     from s3d_trainer.stages import stage_config
 
-    assert set(stage_config(5, 8).env.terrain.oblique_kinds) == {"block", "block_down", "block_up", "rough_block"}
+    terrain = stage_config(5, 8).env.terrain
+    assert set(terrain.oblique_kinds) == {"block", "block_down", "block_up", "rough_block", "gap"}
+    assert terrain.oblique_size_max == (("gap", 0.45),)
     ct = build_curriculum(TerrainConfig(columns=COLS, n_levels=2, seed=0, distractors=True, plan_offset_m=(0.3, 1.2),
                                         oblique_prob=1.0, oblique_max_rad=MAX, oblique_kinds=("block_up",)))
     rng = np.random.default_rng(1)
@@ -86,3 +89,27 @@ def test_a_kind_that_cannot_run_up_obliquely_is_refused():
     with pytest.raises(ValueError, match="oblique_kinds"):
         build_curriculum(TerrainConfig(columns=COLS, n_levels=2, oblique_prob=0.5, oblique_max_rad=MAX,
                                        oblique_kinds=("wall",)))
+
+
+def test_a_size_cap_keeps_wide_obstacles_square_on():
+    """``oblique_size_max``: gaps up to the cap run up obliquely, wider ones square on (the 8-level stage-5 range
+    0.1-0.9 m: levels 0-3 are 0.10-0.44 m)."""
+    cols = ("gap",)
+    ct = build_curriculum(TerrainConfig(columns=cols, n_levels=8, seed=0, distractors=True, plan_offset_m=(0.3, 1.2),
+                                        oblique_prob=1.0, oblique_max_rad=MAX, oblique_kinds=("gap",),
+                                        oblique_size_max=(("gap", 0.45),)))
+    level = np.repeat(np.arange(8), 60)
+    col = np.zeros_like(level)
+    start, _, wps, _, _ = ct.sample_tasks(level, col, np.random.default_rng(4))
+    start, wps = start - ct.tile_origin(level, col), wps - ct.tile_origin(level, col)[:, None, :]
+    run_up = np.degrees(np.abs(np.arctan2(wps[:, 0, 1] - start[:, 1], wps[:, 0, 0] - start[:, 0])))
+    narrow = ct.params[level, col] <= 0.45
+    assert narrow.sum() == 4 * 60
+    assert np.mean(run_up[narrow] > 15.0) > 0.3 and run_up[narrow].max() <= 30.0 + 1e-6
+    assert run_up[~narrow].max() < 12.0  # square on, as without oblique run-ups
+
+
+def test_a_size_cap_on_a_kind_that_does_not_run_up_obliquely_is_refused():
+    with pytest.raises(ValueError, match="oblique_size_max"):
+        build_curriculum(TerrainConfig(columns=COLS, n_levels=2, oblique_prob=0.5, oblique_max_rad=MAX,
+                                       oblique_kinds=("block_up",), oblique_size_max=(("gap", 0.4),)))

@@ -77,6 +77,12 @@ STAGE5_COLUMNS = ("block_up", "block_up", "block_down", "block", "gap", "hurdle"
                   "rough", "rough", "slope", "wall", "stairs", "rough", "hurdle_var", "hurdle_var", "rough_block")
 #: the obstacle kinds whose stage-V run-ups may be oblique: the climbs a multi-level course's plans take at 20-30°
 OBLIQUE_CLIMBS = ("block", "block_down", "block_up", "rough_block")
+#: from 363.6 M steps: gaps no wider than this (the gap columns' levels 0-3 of 8: 0.10-0.44 m) run up obliquely too
+#: (``TerrainConfig.oblique_size_max``). Plans cross narrow trenches at any angle (the planner holds a gap crossed
+#: more than 15° off square to ``max_gap_oblique_m``), and every gap task had been square on since the 60.1 M rewind:
+#: the 35° trench cell (eval-policy ``gap_oblique_m``, 200 trials) read 0.15 m 0.735 at 363.6 M against 0.91 at 191.9 M,
+#: so the limit fell to 0.10 m. Wide gaps stay square on: run up obliquely at every width, 0.8 m gaps went 1.00 → 0.71.
+STAGE5_OBLIQUE_GAP_MAX_M = 0.45
 #: climbs that start with a waypoint before the obstacle (from 149.7 M steps): the 149.7 M checkpoint climbed a 0.48 m
 #: block 20/20 from a standing start at a plan's node but 13/20 arriving there at speed from the edge before, turning
 #: 23° onto the run-up (built-in min_energy map; stage IV 20/20), and it fell on multi-level courses (81/160, stage IV
@@ -237,7 +243,8 @@ def _stage5(num_envs: int) -> StageConfig:
         # on the climbs only (from 60.1 M steps, a rewind): with gaps and hurdles run up obliquely too, 60.1 → 83.7 →
         # 93.5 M steps took the 0.3 × 0.1 m hurdle 0.78 → 0.40 → 0.21, the 0.8 m gap 1.00 → 0.96 → 0.71 (200 trials)
         terrain=replace(base.env.terrain, columns=STAGE5_COLUMNS, n_levels=8, seed=5,
-                        oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0)), oblique_kinds=OBLIQUE_CLIMBS,
+                        oblique_prob=0.5, oblique_max_rad=float(np.deg2rad(30.0)),
+                        oblique_kinds=(*OBLIQUE_CLIMBS, "gap"), oblique_size_max=(("gap", STAGE5_OBLIQUE_GAP_MAX_M),),
                         pre_waypoint_prob=STAGE5_PRE_WAYPOINT_PROB, pre_waypoint_kinds=OBLIQUE_CLIMBS,
                         short_run_out_prob=STAGE5_SHORT_RUN_OUT_PROB, pre_near_prob=STAGE5_PRE_NEAR_PROB,
                         run_prob=STAGE5_ROUGH_RUN_PROB, level_ranges=(("rough_block", *STAGE5_ROUGH_BLOCK_M),)),

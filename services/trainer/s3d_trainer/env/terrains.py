@@ -131,6 +131,10 @@ class TerrainConfig:
     oblique_max_rad: float = 0.0
     #: the kinds whose run-ups may be oblique (a subset of ``OBLIQUE_KINDS``, where the run-up geometry allows it)
     oblique_kinds: tuple[str, ...] = tuple(sorted(OBLIQUE_KINDS))
+    #: (kind, max size) entries: a kind of ``oblique_kinds`` named here runs up obliquely only on tiles whose size
+    #: (``LEVEL_RANGES``'s measure: m) is at most this, e.g. narrow trenches, which plans cross at any angle, while
+    #: wide gaps stay square on
+    oblique_size_max: tuple[tuple[str, float], ...] = ()
     #: obstacle tiles of ``pre_waypoint_kinds``: probability that the task starts with a waypoint before the
     #: obstacle, ``pre_offset_m`` to one side of the straight run-up, as a plan's node before a climb: the robot
     #: arrives at the run-up walking and turning (it must turn again there), not standing square on
@@ -290,6 +294,7 @@ class CurriculumTerrain:
             w = np.array(pts)
             jitter = y0
             if (kind in self.cfg.oblique_kinds and self.cfg.oblique_prob > 0.0
+                    and p <= dict(self.cfg.oblique_size_max).get(kind, np.inf)
                     and rng.random() < self.cfg.oblique_prob):
                 yc, a = _oblique(w, sx, self.cfg.oblique_max_rad, rng)
                 y0 += a
@@ -428,6 +433,10 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
     if not set(cfg.oblique_kinds) <= OBLIQUE_KINDS:
         raise ValueError(f"oblique_kinds {sorted(set(cfg.oblique_kinds) - OBLIQUE_KINDS)} cannot run up obliquely "
                          f"(choose from {sorted(OBLIQUE_KINDS)})")
+    capped = {k for k, _ in cfg.oblique_size_max}
+    if not capped <= set(cfg.oblique_kinds):
+        raise ValueError(f"oblique_size_max caps {sorted(capped - set(cfg.oblique_kinds))}, which do not run up "
+                         f"obliquely (oblique_kinds: {sorted(cfg.oblique_kinds)})")
     if not 0.0 < cfg.pre_near_m[0] <= cfg.pre_near_m[1]:
         raise ValueError(f"pre_near_m must be 0 < low <= high (m before the obstacle), got {cfg.pre_near_m}")
     if not set(cfg.pre_waypoint_kinds) <= set(OBSTACLE_FRONT_M):
