@@ -8,12 +8,17 @@ Four cell sets:
   new policy must keep stage IV's skills (issue 11: a drop of more than 3 points is a regression);
 - ``decide``: the four cells that move most between stage-V checkpoints, to pick a candidate before the full sets:
   the rough target cell (200 trials) and the 0.6 m climb square on, at 25° and with a short run-out (100 trials),
-  each on the seed it has in ``targets`` / ``top``, so its numbers are those sets' numbers.
+  each on the seed it has in ``targets`` / ``top``, so its numbers are those sets' numbers;
+- ``edges`` (100 trials): the measured edges that fell more than 3 points at the 363.6 M promotion (the 35° trench
+  at 0.15 and 0.2 m, the 0.18 m riser up, the 2.5 m/s push, the 0.5 m climb reached walking) and the built-in
+  min_energy map's first climb (``climb_by_wall_m``: a 0.48 m block in a wall's opening, climbed 0.375 m from the
+  wall after a 22° turn 1.9 m before the riser, the waypoint 0.425 m past it), each on seed 120 + its index.
 
 ``--seed-offset K`` moves every cell's seed by K: the same cells on other worlds. A candidate picked on the
 default seeds is confirmed on an offset (held out), since the best of several on one set of worlds reads high there.
 
-    .venv/bin/python bench/policy_spot.py [--policy models/policy-next/policy.npz ...] [--set spot|targets|top|decide]
+    .venv/bin/python bench/policy_spot.py [--policy models/policy-next/policy.npz ...]
+        [--set spot|targets|top|decide|edges]
         [--trials N] [--seed-offset K] [--out FILE.json] [--md FILE.md]
 
 Several ``--policy`` files run on the same cells and seeds, side by side (the first is the reference).
@@ -42,6 +47,10 @@ TARGETS = [("rough_m", 0.05, 0.95), ("slope_up_deg", 20.0, 0.95), ("slope_down_d
            ("friction", 0.4, 0.95), ("push_mps", 0.5, 0.95), ("block_up", 0.5, 0.90), ("block_down", 0.5, 0.90),
            ("gap", 0.8, 0.90)]
 
+#: the edges the 363.6 M promotion lost more than 3 points on, and the min_energy climb (100 trials, seed 120 + i)
+EDGES = [("gap_oblique_m", 0.15), ("gap_oblique_m", 0.2), ("stairs_up_m", 0.18), ("push_mps", 2.5),
+         ("climb_running_m", 0.5), ("climb_by_wall_m", 0.48)]
+
 #: (eval cell, size, goal, trials, seed): rough from TARGETS (index 0), the 0.6 m climbs from TOP (indices 1, 6, 8)
 DECIDE = [("rough_m", 0.05, 0.95, 200, 100), ("block_up", 0.6, None, 100, 101),
           ("climb_oblique_m", 0.6, None, 100, 106), ("climb_short_m", 0.6, None, 100, 108)]
@@ -50,9 +59,10 @@ DECIDE = [("rough_m", 0.05, 0.95, 200, 100), ("block_up", 0.6, None, 100, 101),
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--policy", nargs="+", default=["models/policy-next/policy.npz"])
-    ap.add_argument("--set", choices=["spot", "targets", "top", "decide"], default="spot")
+    ap.add_argument("--set", choices=["spot", "targets", "top", "decide", "edges"], default="spot")
     ap.add_argument("--trials", type=int, default=None,
-                    help="trials per cell (default 50 spot, 200 targets, 100 top; decide: 200 rough, 100 climbs)")
+                    help="trials per cell (default 50 spot, 200 targets, 100 top and edges; decide: 200 rough, 100 "
+                         "climbs)")
     ap.add_argument("--seed-offset", type=int, default=0,
                     help="add K to every cell's seed (held-out worlds for confirming a pick; default 0)")
     ap.add_argument("--out", default=None, help="write the cells as JSON here")
@@ -94,6 +104,8 @@ def cell_set(name: str, trials: int | None,
     ``seed_offset`` is added to every seed."""
     if name == "decide":
         return [(k, s, g, trials or n, seed + seed_offset) for k, s, g, n, seed in DECIDE]
+    if name == "edges":
+        return [(k, s, None, trials or 100, 120 + i + seed_offset) for i, (k, s) in enumerate(EDGES)]
     base = TARGETS if name == "targets" else [(k, s, None) for k, s in (TOP if name == "top" else SPOT)]
     n = trials or {"targets": 200, "top": 100}.get(name, 50)
     return [(k, s, g, n, 100 + i + seed_offset) for i, (k, s, g) in enumerate(base)]

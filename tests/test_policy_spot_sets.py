@@ -37,7 +37,7 @@ def test_markdown_lists_each_cells_trials_and_seed():
 
 
 def test_seed_offset_moves_every_seed_and_is_in_the_markdown():
-    for name in ("decide", "targets", "top", "spot"):
+    for name in ("decide", "targets", "top", "spot", "edges"):
         base, held = policy_spot.cell_set(name, None), policy_spot.cell_set(name, None, 1000)
         assert [c[:4] for c in held] == [c[:4] for c in base]
         assert [c[4] for c in held] == [c[4] + 1000 for c in base]
@@ -48,3 +48,17 @@ def test_seed_offset_moves_every_seed_and_is_in_the_markdown():
                               [{"file": "p.npz"}], rows, 200, 1.0)
     assert "--seed-offset 1000" in md and "seed 1100 + cell index" in md
     assert "| rough_m | 0.05 | 200 | 1100 | 1.000 | ≥ 0.95 | yes |" in md
+
+
+def test_edges_cells_run_on_seeds_of_their_own():
+    """``edges``: the regressed edges and the min_energy climb, 100 trials, seeds 120 + index (none shared with the
+    other sets, so no edge number is read off worlds a decide or top cell picked on)."""
+    edges = policy_spot.cell_set("edges", None)
+    assert ("gap_oblique_m", 0.15) in [(k, s) for k, s, *_ in edges]
+    assert ("climb_by_wall_m", 0.48) in [(k, s) for k, s, *_ in edges]
+    assert {c[3] for c in edges} == {100} and [c[4] for c in edges] == list(range(120, 120 + len(edges)))
+    others = {c[4] for name in ("decide", "targets", "top", "spot") for c in policy_spot.cell_set(name, None)}
+    assert not others & {c[4] for c in edges}
+    from s3d_trainer.evaluate import PLAN_LIKE_KINDS, REAL_SIZES
+
+    assert all(k in REAL_SIZES or k in PLAN_LIKE_KINDS for k, *_ in edges)  # run_cell builds every one

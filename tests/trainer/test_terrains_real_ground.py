@@ -154,6 +154,15 @@ def test_real_ground_eval_cells_match_their_spec():
     t, plan = E.real_cell_map_and_plan("climb_running_m", 0.6)  # reached walking: a waypoint 1 m before the riser
     assert np.allclose(t.heights[:, xs > 3.0], 0.6)
     assert np.allclose(plan[:3, 0], [0.5, 2.0, 4.2]) and np.allclose(plan[:, 2], 0.0)
+    t, plan = E.real_cell_map_and_plan("climb_by_wall_m", 0.48)  # min_energy's first climb: a 0.48 m block at
+    xs = (np.arange(t.shape[1]) + 0.5) * t.resolution  # x = 4-5.2 m in a 1 m wall's opening (y < 1.625 m)
+    ys = 4.0 - (np.arange(t.shape[0]) + 0.5) * t.resolution  # row 0 is the top (highest y)
+    on = (xs > 4.0) & (xs < 5.2)
+    assert np.allclose(t.heights[:, ~on], 0.0)
+    assert np.allclose(t.heights[np.ix_(ys > 1.625, on)], 0.48) and np.allclose(t.heights[np.ix_(ys < 1.625, on)], 1.0)
+    assert np.isclose(np.degrees(plan[1, 2]), -22.0) and np.allclose(plan[2, 2], 0.0)  # a 22° turn at waypoint 1,
+    assert np.allclose(plan[1:3], [[2.1, 2.0, plan[1, 2]], [4.425, 2.0, 0.0]])  # 1.9 m before the riser, and on
+    assert (plan[:, :2] > 0.3).all() and (plan[:, 0] < 7.5 - 0.3).all()  # the top 0.425 m past it, by the wall
     t, plan = E.real_cell_map_and_plan("climb_down_oblique_m", 0.3)  # a step down at x = 3 m, 40° off square
     xs = (np.arange(t.shape[1]) + 0.5) * t.resolution
     assert np.allclose(t.heights[:, xs < 3.0], 0.3) and np.allclose(t.heights[:, xs > 3.0], 0.0)

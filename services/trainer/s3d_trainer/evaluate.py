@@ -36,7 +36,7 @@ import numpy as np
 
 from s3d_shared.capability import models_dir
 from s3d_shared.executor import ExecConfig, ExecEvent, StepInfo, execute_plan
-from s3d_shared.maps import MapCanvas
+from s3d_shared.maps import WALL_HEIGHT_M, MapCanvas
 from s3d_shared.observation import quat_yaw, wrap_angle
 from s3d_shared.policy import MLPPolicy
 from s3d_shared.policy import policy_path as resolve_policy_path
@@ -105,7 +105,17 @@ REAL_SIZES: dict[str, list[float]] = {
 }
 #: plan-like cells (a plan's geometry rather than an isolated obstacle's)
 PLAN_LIKE_KINDS = frozenset({"climb_short_m", "climb_running_m", "climb_down_oblique_m", "climb_steep_m",
-                             "climb_down_steep_m", "gap_oblique_m"})
+                             "climb_down_steep_m", "gap_oblique_m", "climb_by_wall_m"})
+#: a bench cell (``bench/policy_spot.py --set edges``, not in the capability grid), ``climb_by_wall_m``: the built-in
+#: min_energy map's first climb, where the promoted 363.6 M policy fell 16 of 20 on the 191.9 M models' plan (trunk
+#: contact): a block BY_WALL_BLOCK_M long in the opening of a 1 m wall, climbed BY_WALL_CLEAR_M from the wall's face,
+#: reached walking through a waypoint CLIMB_TURN_RUN_UP_M before the riser with a CLIMB_TURN_DEG turn there, the next
+#: waypoint BY_WALL_RUN_OUT_M past the riser, then down off the block's far side
+CLIMB_TURN_RUN_UP_M = 1.9
+CLIMB_TURN_DEG = 22.0
+BY_WALL_BLOCK_M = 1.2
+BY_WALL_CLEAR_M = 0.375
+BY_WALL_RUN_OUT_M = 0.425
 #: the running climb's last waypoint before the riser (m before it)
 CLIMB_RUNNING_RUN_UP_M = 1.0
 QUICK_REAL_SIZES: dict[str, list[float]] = {
@@ -209,6 +219,13 @@ def real_cell_map_and_plan(kind: str, size: float, seed: int = 0) -> tuple[Terra
         can = MapCanvas(6.0, 3.0).rect(3.0, 6.0, 0.0, 3.0, size)
         w1 = 3.0 - CLIMB_RUNNING_RUN_UP_M
         pts = [(w1 - 1.5, y), (w1, y), (3.0 + CLIMB_RUN_OUT_M, y), (5.4, y)]
+    elif kind == "climb_by_wall_m":  # a block at x = 4-5.2 m in a 1 m wall's opening, climbed beside the wall
+        yw = 2.0 - BY_WALL_CLEAR_M
+        can = MapCanvas(7.5, 4.0).rect(4.0, 4.0 + BY_WALL_BLOCK_M, 0.0, yw, WALL_HEIGHT_M)
+        can.rect(4.0, 4.0 + BY_WALL_BLOCK_M, yw, 4.0, size)
+        w1, a = 4.0 - CLIMB_TURN_RUN_UP_M, np.deg2rad(CLIMB_TURN_DEG)
+        pts = [(w1 - 1.5 * np.cos(a), 2.0 + 1.5 * np.sin(a)), (w1, 2.0), (4.0 + BY_WALL_RUN_OUT_M, 2.0),
+               (4.0 + BY_WALL_BLOCK_M + 1.3, 2.3), (7.0, 2.5)]
     elif kind == "climb_oblique_m":  # a step up at x = 3 m across the map, run-up and on at OBLIQUE_DEG
         can = MapCanvas(6.0, 4.0).rect(3.0, 6.0, 0.0, 4.0, size)
         t = np.tan(np.deg2rad(OBLIQUE_DEG))
