@@ -83,6 +83,12 @@ OBLIQUE_CLIMBS = ("block", "block_down", "block_up", "rough_block")
 #: the 35° trench cell (eval-policy ``gap_oblique_m``, 200 trials) read 0.15 m 0.735 at 363.6 M against 0.91 at 191.9 M,
 #: so the limit fell to 0.10 m. Wide gaps stay square on: run up obliquely at every width, 0.8 m gaps went 1.00 → 0.71.
 STAGE5_OBLIQUE_GAP_MAX_M = 0.45
+#: from 365 M steps: the share of block_up tiles with a 1 m wall on the step beside the run-up, climbed 0.3-0.6 m from
+#: its face (``TerrainConfig.climb_wall_prob``). The built-in min_energy map's plan climbs a 0.48 m block in a wall's
+#: opening 0.375 m from the wall after a 22° turn; there the 363.6 M policy fell 16 of 20 (trunk contact), and in the
+#: bench cell ``climb_by_wall_m`` it climbs 0.46 (100 trials), against 1.00 for the same climb in the open. No
+#: training task had met a tall obstacle nearer than 0.7 m beside a climb (the distractor bands).
+STAGE5_CLIMB_WALL_PROB = 0.3
 #: climbs that start with a waypoint before the obstacle (from 149.7 M steps): the 149.7 M checkpoint climbed a 0.48 m
 #: block 20/20 from a standing start at a plan's node but 13/20 arriving there at speed from the edge before, turning
 #: 23° onto the run-up (built-in min_energy map; stage IV 20/20), and it fell on multi-level courses (81/160, stage IV
@@ -247,7 +253,8 @@ def _stage5(num_envs: int) -> StageConfig:
                         oblique_kinds=(*OBLIQUE_CLIMBS, "gap"), oblique_size_max=(("gap", STAGE5_OBLIQUE_GAP_MAX_M),),
                         pre_waypoint_prob=STAGE5_PRE_WAYPOINT_PROB, pre_waypoint_kinds=OBLIQUE_CLIMBS,
                         short_run_out_prob=STAGE5_SHORT_RUN_OUT_PROB, pre_near_prob=STAGE5_PRE_NEAR_PROB,
-                        run_prob=STAGE5_ROUGH_RUN_PROB, level_ranges=(("rough_block", *STAGE5_ROUGH_BLOCK_M),)),
+                        run_prob=STAGE5_ROUGH_RUN_PROB, level_ranges=(("rough_block", *STAGE5_ROUGH_BLOCK_M),),
+                        climb_wall_prob=STAGE5_CLIMB_WALL_PROB),
         dr=STAGE5_DR,
         # pooled scandots (from 111.6 M steps): the 0.15 m point grid missed a 0.1 m bar at a third of the robot's
         # positions; with a scan that showed it, the 94.7 M policy crossed the thin hurdle 120/120 instead of 104/120

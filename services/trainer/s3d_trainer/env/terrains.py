@@ -163,6 +163,15 @@ class TerrainConfig:
     run_turn_rad: float = float(np.deg2rad(45.0))
     #: (kind, lo, hi) entries that replace ``LEVEL_RANGES[kind]`` on this map (sizes in m, turn ranges in rad)
     level_ranges: tuple[tuple[str, float, float], ...] = ()
+    #: block_up tiles: probability that a 1 m wall stands on the step beside the run-up, as where a plan takes a block
+    #: in a wall's opening (drawn on a stream of its own, so the rest of the map is the same with or without it): from
+    #: the riser ``climb_wall_len_m``'s draw along x, from the tile's side (low y, or high y on a mirrored tile) to a
+    #: face ``climb_wall_face_m``'s draw from that side. Tasks there climb square on, ``climb_wall_clear_m``'s draw
+    #: from the face (a pre-waypoint turns in from the open side).
+    climb_wall_prob: float = 0.0
+    climb_wall_len_m: tuple[float, float] = (0.8, 1.6)
+    climb_wall_face_m: tuple[float, float] = (0.8, 1.2)
+    climb_wall_clear_m: tuple[float, float] = (0.3, 0.6)
 
 
 @dataclass
@@ -187,6 +196,9 @@ class CurriculumTerrain:
     hf_tile: np.ndarray | None = None
     #: (L, C) per-tile extra size: hurdle thickness (m) on ``hurdle_var``, tread (m) on ``stairs``, else 0
     extra: np.ndarray | None = None
+    #: (L, C) y (m, tile frame) of the face of a wall beside a climb (``TerrainConfig.climb_wall_prob``), NaN where
+    #: none; the wall lies below it (``mirror`` False) or above it (True)
+    wall_face: np.ndarray | None = None
     edge_column: np.ndarray = field(init=False)
     rough_column: np.ndarray = field(init=False)
 
@@ -291,9 +303,15 @@ class CurriculumTerrain:
                 pts = [(x_w0, y_w0), (5.3, Y_CENTRE + rng.uniform(-0.6, 0.6))]
             else:
                 raise ValueError(kind)
+            face = np.nan if self.wall_face is None else float(self.wall_face[level[i], col[i]])
+            away = 0.0
+            if not np.isnan(face):  # square on beside the wall: the start, the riser and waypoint 0 at one clearance
+                away = -1.0 if self.mirror[level[i], col[i]] else 1.0
+                yc = face + away * rng.uniform(*self.cfg.climb_wall_clear_m)
+                pts = [(pts[0][0], yc), (pts[1][0], yc + away * abs(j[1]))]
             w = np.array(pts)
             jitter = y0
-            if (kind in self.cfg.oblique_kinds and self.cfg.oblique_prob > 0.0
+            if (np.isnan(face) and kind in self.cfg.oblique_kinds and self.cfg.oblique_prob > 0.0
                     and p <= dict(self.cfg.oblique_size_max).get(kind, np.inf)
                     and rng.random() < self.cfg.oblique_prob):
                 yc, a = _oblique(w, sx, self.cfg.oblique_max_rad, rng)
@@ -303,6 +321,8 @@ class CurriculumTerrain:
                 near = self.cfg.pre_near_prob > 0.0 and rng.random() < self.cfg.pre_near_prob
                 w = _pre_waypoint(w, sx, yc, OBSTACLE_FRONT_M[kind], self.cfg.pre_offset_m, rng,
                                   self.cfg.pre_near_m if near else None)
+                if away * (w[0, 1] - yc) < 0.0:  # beside a wall the turn comes from the open side
+                    w[0, 1] = 2.0 * yc - w[0, 1]
                 # facing (±0.3 rad) the pre-waypoint it walks to, as a robot arriving from the plan's previous edge
                 y0 = jitter + float(np.arctan2(w[0, 1] - yc, w[0, 0] - sx))
             start[i] = (sx, yc)
@@ -445,6 +465,12 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
     if not set(cfg.short_run_out_kinds) <= SHORT_RUN_OUT_KINDS:
         raise ValueError(f"short_run_out_kinds {sorted(set(cfg.short_run_out_kinds) - SHORT_RUN_OUT_KINDS)} have no "
                          f"riser with a waypoint past it (choose from {sorted(SHORT_RUN_OUT_KINDS)})")
+    if not (0.0 <= cfg.climb_wall_prob <= 1.0 and 0.0 < cfg.climb_wall_face_m[0] <= cfg.climb_wall_face_m[1]
+            and cfg.climb_wall_face_m[1] + cfg.climb_wall_clear_m[1] <= OBLIQUE_BAND_M[1]
+            and 0.0 < cfg.climb_wall_clear_m[0] <= cfg.climb_wall_clear_m[1]):
+        raise ValueError(f"climb_wall_*: need 0 <= prob <= 1, 0 < face and clearance ranges, and face + clearance "
+                         f"within {OBLIQUE_BAND_M[1]} m of the tile's side (got prob {cfg.climb_wall_prob}, face "
+                         f"{cfg.climb_wall_face_m}, clearance {cfg.climb_wall_clear_m})")
     if len({k for k, _, _ in cfg.level_ranges}) < len(cfg.level_ranges):
         raise ValueError(f"level_ranges names a kind twice: {cfg.level_ranges}")
     for k, lo, hi in cfg.level_ranges:
@@ -461,6 +487,8 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
     hf = np.zeros((nl, nc), dtype=bool)
     extra = np.zeros((nl, nc))
     n_bands = max(cfg.columns.count("hurdle_var"), 1)  # hurdle thickness bands, one per hurdle_var column
+    wall_rng = np.random.default_rng([cfg.seed, 1])  # walls beside climbs: a stream of their own
+    wall_face = np.full((nl, nc), np.nan)
     for lv in range(nl):
         frac = lv / max(nl - 1, 1)
         for c, kind in enumerate(cfg.columns):
@@ -476,11 +504,19 @@ def build_curriculum(cfg: TerrainConfig) -> CurriculumTerrain:
             _draw_tile(can, kind, p, x0, y0, mirror[lv, c])
             if cfg.distractors and kind not in ("flat", "wall"):  # a wall tile's opening stays open
                 _draw_distractors(can, lv, c, frac, rng)
+            if kind == "block_up":
+                u, length, face = wall_rng.random(), wall_rng.uniform(*cfg.climb_wall_len_m), wall_rng.uniform(
+                    *cfg.climb_wall_face_m)
+                if u < cfg.climb_wall_prob:
+                    wall_face[lv, c] = TILE_Y_M - face if mirror[lv, c] else face
+                    ya, yb = (y0 + TILE_Y_M - face, y0 + TILE_Y_M) if mirror[lv, c] else (y0, y0 + face)
+                    can.rect(x0 + 3.0, x0 + 3.0 + length, ya, yb, p + WALL_HEIGHT_M)
     h = can.heights + base
     h = np.where(np.isnan(top.heights), h, np.maximum(h, np.nan_to_num(top.heights, nan=-9.0)))
     t = TerrainMap(h.astype(np.float32), RES_M, (0.0, 0.0), name="curriculum",
                    description=f"curriculum {nl} levels x {nc} columns: {','.join(cfg.columns)}")
-    return CurriculumTerrain(cfg, t, tuple(cfg.columns), params, mirror, base, top.heights, hf, extra)
+    return CurriculumTerrain(cfg, t, tuple(cfg.columns), params, mirror, base, top.heights, hf, extra,
+                             wall_face if cfg.climb_wall_prob > 0.0 else None)
 
 
 def tile_slices(level: int, col: int, map_rows: int) -> tuple[slice, slice]:
