@@ -77,5 +77,3 @@ def test_stage5_puts_walls_beside_some_climbs():
 def test_bad_wall_settings_are_refused(bad):
     with pytest.raises(ValueError, match="climb_wall"):
         build_curriculum(TerrainConfig(columns=COLS, n_levels=2, **bad))
-
-

@@ -163,6 +163,9 @@ def test_real_ground_eval_cells_match_their_spec():
     assert np.isclose(np.degrees(plan[1, 2]), -22.0) and np.allclose(plan[2, 2], 0.0)  # a 22° turn at waypoint 1,
     assert np.allclose(plan[1:3], [[2.1, 2.0, plan[1, 2]], [4.425, 2.0, 0.0]])  # 1.9 m before the riser, and on
     assert (plan[:, :2] > 0.3).all() and (plan[:, 0] < 7.5 - 0.3).all()  # the top 0.425 m past it, by the wall
+    far, far_plan = E.by_wall_map_and_plan(0.48, clear_m=0.7)  # bench/climb_by_wall.py's variant: the wall moved
+    assert np.allclose(far.heights[np.ix_(ys < 1.3, on)], 1.0) and np.allclose(far.heights[np.ix_(ys > 1.3, on)], 0.48)
+    assert np.allclose(far_plan, plan)  # the same path, 0.7 m from the wall's face
     t, plan = E.real_cell_map_and_plan("climb_down_oblique_m", 0.3)  # a step down at x = 3 m, 40° off square
     xs = (np.arange(t.shape[1]) + 0.5) * t.resolution
     assert np.allclose(t.heights[:, xs < 3.0], 0.3) and np.allclose(t.heights[:, xs > 3.0], 0.0)

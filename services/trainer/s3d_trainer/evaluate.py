@@ -219,13 +219,8 @@ def real_cell_map_and_plan(kind: str, size: float, seed: int = 0) -> tuple[Terra
         can = MapCanvas(6.0, 3.0).rect(3.0, 6.0, 0.0, 3.0, size)
         w1 = 3.0 - CLIMB_RUNNING_RUN_UP_M
         pts = [(w1 - 1.5, y), (w1, y), (3.0 + CLIMB_RUN_OUT_M, y), (5.4, y)]
-    elif kind == "climb_by_wall_m":  # a block at x = 4-5.2 m in a 1 m wall's opening, climbed beside the wall
-        yw = 2.0 - BY_WALL_CLEAR_M
-        can = MapCanvas(7.5, 4.0).rect(4.0, 4.0 + BY_WALL_BLOCK_M, 0.0, yw, WALL_HEIGHT_M)
-        can.rect(4.0, 4.0 + BY_WALL_BLOCK_M, yw, 4.0, size)
-        w1, a = 4.0 - CLIMB_TURN_RUN_UP_M, np.deg2rad(CLIMB_TURN_DEG)
-        pts = [(w1 - 1.5 * np.cos(a), 2.0 + 1.5 * np.sin(a)), (w1, 2.0), (4.0 + BY_WALL_RUN_OUT_M, 2.0),
-               (4.0 + BY_WALL_BLOCK_M + 1.3, 2.3), (7.0, 2.5)]
+    elif kind == "climb_by_wall_m":
+        return by_wall_map_and_plan(size)
     elif kind == "climb_oblique_m":  # a step up at x = 3 m across the map, run-up and on at OBLIQUE_DEG
         can = MapCanvas(6.0, 4.0).rect(3.0, 6.0, 0.0, 4.0, size)
         t = np.tan(np.deg2rad(OBLIQUE_DEG))
@@ -253,6 +248,18 @@ def real_cell_map_and_plan(kind: str, size: float, seed: int = 0) -> tuple[Terra
     else:
         raise ValueError(kind)
     return can.build(f"eval_{kind}_{size:g}"), _plan(pts)
+
+
+def by_wall_map_and_plan(size: float, clear_m: float = BY_WALL_CLEAR_M) -> tuple[TerrainMap, np.ndarray]:
+    """The ``climb_by_wall_m`` cell: a ``size`` m block at x = 4-5.2 m in a 1 m wall's opening (the wall at
+    y < 2 - ``clear_m``), climbed along y = 2 m, ``clear_m`` from the wall's face; map and plan (M, 3)."""
+    yw = 2.0 - clear_m
+    can = MapCanvas(7.5, 4.0).rect(4.0, 4.0 + BY_WALL_BLOCK_M, 0.0, yw, WALL_HEIGHT_M)
+    can.rect(4.0, 4.0 + BY_WALL_BLOCK_M, yw, 4.0, size)
+    w1, a = 4.0 - CLIMB_TURN_RUN_UP_M, np.deg2rad(CLIMB_TURN_DEG)
+    pts = [(w1 - 1.5 * np.cos(a), 2.0 + 1.5 * np.sin(a)), (w1, 2.0), (4.0 + BY_WALL_RUN_OUT_M, 2.0),
+           (4.0 + BY_WALL_BLOCK_M + 1.3, 2.3), (7.0, 2.5)]
+    return can.build(f"eval_climb_by_wall_m_{size:g}_{clear_m:g}"), _plan(pts)
 
 
 def cell_map_and_plan(kind: str, size: float) -> tuple[TerrainMap, np.ndarray]:
@@ -285,10 +292,15 @@ def cell_map_and_plan(kind: str, size: float) -> tuple[TerrainMap, np.ndarray]:
     return can.build(f"eval_{kind}_{size:g}"), np.column_stack([p, heads])
 
 
-def run_cell(policy: Any, kind: str, size: float, trials: int, seed: int, require_heading: bool) -> dict[str, Any]:
-    """One cell: success rate, energy/time means, and heading errors (rad) at reached waypoints."""
+def run_cell(policy: Any, kind: str, size: float, trials: int, seed: int, require_heading: bool,
+             cell: tuple[TerrainMap, np.ndarray] | None = None) -> dict[str, Any]:
+    """One cell: success rate, energy/time means, and heading errors (rad) at reached waypoints. ``cell``: the map
+    and plan to run instead of the cell's own (a variant of it, e.g. ``by_wall_map_and_plan`` at another clearance)."""
     real = kind in REAL_SIZES or kind in PLAN_LIKE_KINDS
-    tmap, plan = real_cell_map_and_plan(kind, size, seed) if real else cell_map_and_plan(kind, size)
+    if cell is not None:
+        tmap, plan = cell
+    else:
+        tmap, plan = real_cell_map_and_plan(kind, size, seed) if real else cell_map_and_plan(kind, size)
     scene_box: list[Any] = []
     pending: list[tuple[int, int]] = []
     head_err: list[float] = []

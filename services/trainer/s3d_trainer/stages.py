@@ -83,10 +83,10 @@ OBLIQUE_CLIMBS = ("block", "block_down", "block_up", "rough_block")
 #: the 35° trench cell (eval-policy ``gap_oblique_m``, 200 trials) read 0.15 m 0.735 at 363.6 M against 0.91 at 191.9 M,
 #: so the limit fell to 0.10 m. Wide gaps stay square on: run up obliquely at every width, 0.8 m gaps went 1.00 → 0.71.
 STAGE5_OBLIQUE_GAP_MAX_M = 0.45
-#: from 365 M steps: the share of block_up tiles with a 1 m wall on the step beside the run-up, climbed 0.3-0.6 m from
+#: from 364.8 M steps: the share of block_up tiles with a 1 m wall on the step beside the run-up, climbed 0.3-0.6 m from
 #: its face (``TerrainConfig.climb_wall_prob``). The built-in min_energy map's plan climbs a 0.48 m block in a wall's
 #: opening 0.375 m from the wall after a 22° turn; there the 363.6 M policy fell 16 of 20 (trunk contact), and in the
-#: bench cell ``climb_by_wall_m`` it climbs 0.46 (100 trials), against 1.00 for the same climb in the open. No
+#: bench cell ``climb_by_wall_m`` it climbs 0.46 (100 trials), against 1.00 for the same turn and climb with no wall. No
 #: training task had met a tall obstacle nearer than 0.7 m beside a climb (the distractor bands).
 STAGE5_CLIMB_WALL_PROB = 0.3
 #: climbs that start with a waypoint before the obstacle (from 149.7 M steps): the 149.7 M checkpoint climbed a 0.48 m

@@ -201,10 +201,13 @@ class CurriculumTerrain:
     wall_face: np.ndarray | None = None
     edge_column: np.ndarray = field(init=False)
     rough_column: np.ndarray = field(init=False)
+    #: kind → the largest tile size that may run up obliquely (``TerrainConfig.oblique_size_max``; inf when uncapped)
+    oblique_cap: dict[str, float] = field(init=False)
 
     def __post_init__(self) -> None:
         self.edge_column = np.array([k in EDGE_KINDS for k in self.kinds])
         self.rough_column = np.array([k in ROUGH_KINDS for k in self.kinds])
+        self.oblique_cap = {k: dict(self.cfg.oblique_size_max).get(k, np.inf) for k in self.cfg.oblique_kinds}
 
     @property
     def n_levels(self) -> int:
@@ -311,8 +314,8 @@ class CurriculumTerrain:
                 pts = [(pts[0][0], yc), (pts[1][0], yc + away * abs(j[1]))]
             w = np.array(pts)
             jitter = y0
-            if (np.isnan(face) and kind in self.cfg.oblique_kinds and self.cfg.oblique_prob > 0.0
-                    and p <= dict(self.cfg.oblique_size_max).get(kind, np.inf)
+            if (np.isnan(face) and kind in self.oblique_cap and self.cfg.oblique_prob > 0.0
+                    and p <= self.oblique_cap[kind]
                     and rng.random() < self.cfg.oblique_prob):
                 yc, a = _oblique(w, sx, self.cfg.oblique_max_rad, rng)
                 y0 += a
